@@ -1,0 +1,1 @@
+"""nightbench's command line: thin click wrappers over library functions."""

@@ -1,0 +1,276 @@
+"""Read a dataset in any supported layout: frames, intrinsics, splits, training segments, GT depth.
+
+Layouts (docs/dataset_layout.md):
+- ``nightbench``: ``dataset.json`` + ``frames.csv`` + ``images/`` + ``gt/<id>.npy`` + ``splits/<name>.txt``.
+- ``rnw-robotcar``: ``test_split.txt``, ``depth/<id>_depth.npy``, ``rgb/<id>.png`` (+ ``intrinsic.npy``,
+  ``train_split.txt`` when written by the builder), as RNW's released code reads them.
+- ``rnw-nuscenes``: ``splits/{day,night}_{train,test}_split.txt``, ``test/gt/<id>.npy``,
+  ``test/color/<id>.jpg``, ``sequences/<scene>/{file_list.txt,intrinsic.npy,<images>}``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from nightbench.errors import NightbenchError
+from nightbench.io.hashing import manifest_hash, sha256_file
+
+FRAME_COLUMNS = ["id", "sequence", "timestamp", "image", "width", "height",
+                 "fx", "fy", "cx", "cy", "segment", "split", "gt"]
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One image of a dataset. ``K`` is the 3x3 pinhole matrix of the stored (undistorted) image.
+
+    ``segment`` numbers continuous runs of training frames (-1 when not in a training run);
+    ``gt_path`` is the float32 HxW depth map in metres (0 = no measurement), or None.
+    """
+
+    id: str
+    sequence: str
+    timestamp: int
+    image_path: Path
+    width: int
+    height: int
+    K: np.ndarray = field(repr=False)
+    segment: int = -1
+    split: str = ""
+    gt_path: Path | None = None
+
+
+class Dataset:
+    """A dataset on disk in one of the supported layouts (see module docstring)."""
+
+    def __init__(self, root: Path, layout: str, kind: str, frames: list[Frame],
+                 splits: dict[str, list[str]], meta: dict | None = None):
+        self.root = root
+        self.layout = layout
+        self.kind = kind
+        self.meta = meta or {}
+        self._frames = {f.id: f for f in frames}
+        self._splits = splits
+
+    # --- identity -----------------------------------------------------------------------------
+    @property
+    def name(self) -> str:
+        return self.meta.get("name") or self.root.name
+
+    @property
+    def train_crop(self) -> dict | None:
+        """Crop ``{x, y, width, height}`` (pixels of the stored image) that training applies, or None."""
+        return self.meta.get("train_crop")
+
+    @cached_property
+    def manifest_hash(self) -> str:
+        """SHA-256 naming the dataset's content: the builder's manifest, or (RNW layouts) one computed
+        over the split files and every GT map of the test splits."""
+        if "manifest_hash" in self.meta:
+            return self.meta["manifest_hash"]
+        files = sorted({f.gt_path for f in self._frames.values() if f.gt_path is not None})
+        files += sorted(self.root.glob("*split*.txt")) + sorted(self.root.glob("splits/*.txt"))
+        return manifest_hash({p.relative_to(self.root).as_posix(): sha256_file(p) for p in files})
+
+    def identity(self) -> dict:
+        """What a result file records about the dataset it was scored on."""
+        return {"name": self.name, "kind": self.kind, "layout": self.layout,
+                "root": str(self.root), "manifest_hash": self.manifest_hash}
+
+    # --- frames and splits ----------------------------------------------------------------------
+    @property
+    def split_names(self) -> list[str]:
+        return sorted(self._splits)
+
+    def split_ids(self, split: str = "test") -> list[str]:
+        """Frame ids of a split, in file order. ``test`` also resolves a single ``*_test`` split."""
+        if split in self._splits:
+            return list(self._splits[split])
+        matches = [s for s in self._splits if s.endswith(f"_{split}")]
+        if len(matches) == 1:
+            return list(self._splits[matches[0]])
+        if matches:
+            raise NightbenchError(f"split '{split}' is ambiguous here: choose one of {', '.join(matches)}",
+                                  self.root)
+        raise NightbenchError(f"no split '{split}' (available: {', '.join(self.split_names) or 'none'})",
+                              self.root)
+
+    def frame(self, frame_id: str) -> Frame:
+        try:
+            return self._frames[frame_id]
+        except KeyError:
+            raise NightbenchError(f"no frame with id '{frame_id}'", self.root) from None
+
+    def frames(self, split: str | None = None) -> list[Frame]:
+        if split is None:
+            return list(self._frames.values())
+        return [self.frame(i) for i in self.split_ids(split)]
+
+    def train_segments(self, split: str = "train") -> list[list[Frame]]:
+        """Continuous runs of training frames in time order; triplets never cross a run boundary."""
+        runs: dict[tuple[str, int], list[Frame]] = {}
+        for f in self.frames(split):
+            runs.setdefault((f.sequence, f.segment), []).append(f)
+        return [sorted(r, key=lambda fr: fr.timestamp) for _, r in sorted(runs.items())]
+
+    # --- pixels ---------------------------------------------------------------------------------
+    def load_gt(self, frame_id: str) -> np.ndarray:
+        """GT depth (H, W) float32 metres, 0 = no measurement. Clear errors for missing/corrupt files."""
+        f = self.frame(frame_id)
+        if f.gt_path is None:
+            raise NightbenchError(f"frame '{frame_id}' has no ground truth", self.root)
+        return load_depth_npy(f.gt_path)
+
+    def load_image(self, frame_id: str) -> np.ndarray:
+        """RGB image (H, W, 3) uint8."""
+        return read_rgb(self.frame(frame_id).image_path)
+
+
+def read_rgb(path: Path) -> np.ndarray:
+    """Read a colour image as RGB uint8 (H, W, 3); a clear error when missing or undecodable."""
+    import cv2
+
+    if not path.is_file():
+        raise NightbenchError("image file is missing", path)
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise NightbenchError("image file cannot be decoded (truncated or not an image)", path)
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def load_depth_npy(path: Path) -> np.ndarray:
+    """Load a 2-D depth map from .npy as float32; one-line errors for missing, truncated or malformed files."""
+    if not path.is_file():
+        raise NightbenchError("ground-truth file is missing", path)
+    try:
+        arr = np.load(path, allow_pickle=False)
+    except Exception as exc:  # numpy raises ValueError/EOFError/OSError for corrupt files
+        raise NightbenchError(f"cannot read depth map ({type(exc).__name__}: {exc})", path) from None
+    if arr.ndim != 2:
+        raise NightbenchError(f"depth map must be 2-D (H, W), got shape {arr.shape}", path)
+    return arr.astype(np.float32, copy=False)
+
+
+# --- layout detection ---------------------------------------------------------------------------
+def open_dataset(path: str | Path) -> Dataset:
+    """Open a dataset directory in nightbench's layout or one of RNW's; error if it is neither."""
+    root = Path(path)
+    if not root.is_dir():
+        raise NightbenchError("dataset directory does not exist", root)
+    if (root / "dataset.json").is_file():
+        return _open_nightbench(root)
+    if (root / "test_split.txt").is_file() and (root / "depth").is_dir():
+        return _open_rnw_robotcar(root)
+    if (root / "splits").is_dir() and list((root / "splits").glob("*_split.txt")) and (root / "test").is_dir():
+        return _open_rnw_nuscenes(root)
+    raise NightbenchError(
+        "not a dataset: expected nightbench's layout (dataset.json), RNW's RobotCar layout "
+        "(test_split.txt + depth/) or RNW's nuScenes layout (splits/*_split.txt + test/)", root)
+
+
+def _read_lines(path: Path) -> list[str]:
+    return [ln.strip() for ln in path.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
+
+
+def _open_nightbench(root: Path) -> Dataset:
+    try:
+        meta = json.loads((root / "dataset.json").read_text())
+    except json.JSONDecodeError as exc:
+        raise NightbenchError(f"invalid JSON ({exc.msg} at line {exc.lineno})", root / "dataset.json") from None
+    frames_csv = root / "frames.csv"
+    if not frames_csv.is_file():
+        raise NightbenchError("frames.csv is missing", root)
+    frames = []
+    with open(frames_csv, newline="") as fh:
+        for row in csv.DictReader(fh):
+            K = np.array([[float(row["fx"]), 0, float(row["cx"])],
+                          [0, float(row["fy"]), float(row["cy"])], [0, 0, 1]])
+            frames.append(Frame(
+                id=row["id"], sequence=row["sequence"], timestamp=int(row["timestamp"]),
+                image_path=root / row["image"], width=int(row["width"]), height=int(row["height"]),
+                K=K, segment=int(row["segment"]), split=row["split"],
+                gt_path=(root / row["gt"]) if row["gt"] else None))
+    splits = {p.stem: _read_lines(p) for p in sorted((root / "splits").glob("*.txt"))}
+    return Dataset(root, "nightbench", meta.get("kind", "unknown"), frames, splits, meta)
+
+
+def _intrinsic_matrix(path: Path) -> np.ndarray | None:
+    if not path.is_file():
+        return None
+    K = np.load(path, allow_pickle=False).astype(np.float64)
+    return K[:3, :3]
+
+
+def _open_rnw_robotcar(root: Path) -> Dataset:
+    K = _intrinsic_matrix(root / "intrinsic.npy")
+    K = np.eye(3) if K is None else K
+    test_ids = _read_lines(root / "test_split.txt")
+    test_ids = [ln.split()[0] for ln in test_ids]
+    splits = {"test": test_ids}
+    frames: dict[str, Frame] = {}
+    for i in test_ids:
+        frames[i] = Frame(id=i, sequence=root.name, timestamp=_int_or_zero(i), image_path=root / "rgb" / f"{i}.png",
+                          width=0, height=0, K=K, split="test", gt_path=root / "depth" / f"{i}_depth.npy")
+    train_file = root / "train_split.txt"
+    if train_file.is_file():
+        train_ids, segment = [], 0
+        for ln in train_file.read_text().splitlines():
+            ln = ln.strip()
+            if not ln or ln.startswith("#"):
+                continue
+            if set(ln) <= {"-"}:
+                segment += 1
+                continue
+            fid = ln.split()[0]
+            train_ids.append(fid)
+            frames.setdefault(fid, Frame(id=fid, sequence=root.name, timestamp=_int_or_zero(fid),
+                                         image_path=root / "rgb" / f"{fid}.png", width=0, height=0,
+                                         K=K, segment=segment, split="train"))
+        splits["train"] = train_ids
+    return Dataset(root, "rnw-robotcar", "robotcar", list(frames.values()), splits)
+
+
+def _open_rnw_nuscenes(root: Path) -> Dataset:
+    splits: dict[str, list[str]] = {}
+    frames: dict[str, Frame] = {}
+    for p in sorted((root / "splits").glob("*_split.txt")):
+        name = p.name[: -len("_split.txt")]  # e.g. night_test
+        ids = _read_lines(p)
+        if name.endswith("_test"):
+            splits[name] = ids
+            for i in ids:
+                frames[i] = Frame(id=i, sequence="", timestamp=_timestamp_of_name(i),
+                                  image_path=root / "test" / "color" / f"{i}.jpg", width=0, height=0,
+                                  K=np.eye(3), split=name, gt_path=root / "test" / "gt" / f"{i}.npy")
+        else:  # train splits list scene tokens; frames come from sequences/<token>/file_list.txt
+            train_ids = []
+            for seg, token in enumerate(ids):
+                seq_dir = root / "sequences" / token
+                if not (seq_dir / "file_list.txt").is_file():
+                    continue
+                K = _intrinsic_matrix(seq_dir / "intrinsic.npy")
+                for fname in _read_lines(seq_dir / "file_list.txt"):
+                    fid = Path(fname).stem
+                    train_ids.append(fid)
+                    frames[fid] = Frame(id=fid, sequence=token, timestamp=_timestamp_of_name(fid),
+                                        image_path=seq_dir / fname, width=0, height=0,
+                                        K=np.eye(3) if K is None else K, segment=seg, split=name)
+            splits[name] = train_ids
+    return Dataset(root, "rnw-nuscenes", "nuscenes", list(frames.values()), splits)
+
+
+def _int_or_zero(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        return 0
+
+
+def _timestamp_of_name(name: str) -> int:
+    """nuScenes file basenames end in ``__<timestamp>``."""
+    return _int_or_zero(name.rsplit("__", 1)[-1])
