@@ -1,0 +1,52 @@
+"""Pinhole projection of 3-D points into sparse depth images (the GT stage of both builders).
+
+Pixel convention: pixel centres lie at integer coordinates (OpenCV's), so a projected point
+``(u, v)`` lands in pixel ``(round(u), round(v))``. Depth is the z coordinate in the camera frame
+(optical axis), in metres, as depth maps store it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def project_points(points_cam: np.ndarray, K: np.ndarray, width: int, height: int,
+                   min_depth: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Project camera-frame points (N, 3) with intrinsics K (3, 3).
+
+    Returns ``(col, row, depth, index)`` for the points in front of the camera (depth > min_depth)
+    that fall inside the ``width`` x ``height`` image: integer pixel column/row (M,), depth (M,)
+    float64 and the index of each kept point in the input.
+    """
+    p = np.asarray(points_cam, dtype=np.float64)
+    K = np.asarray(K, dtype=np.float64)
+    z = p[:, 2]
+    front = np.flatnonzero(z > min_depth)
+    pf = p[front]
+    zf = z[front]
+    u = K[0, 0] * pf[:, 0] / zf + K[0, 1] * pf[:, 1] / zf + K[0, 2]
+    v = K[1, 1] * pf[:, 1] / zf + K[1, 2]
+    col = np.rint(u)
+    row = np.rint(v)
+    inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
+    return col[inside].astype(np.int64), row[inside].astype(np.int64), zf[inside], front[inside]
+
+
+def nearest_per_pixel(col: np.ndarray, row: np.ndarray, depth: np.ndarray, width: int) -> np.ndarray:
+    """Indices (into the inputs) of the nearest point in each occupied pixel (a z-buffer, vectorized).
+
+    Ties keep the point listed first, so the result is deterministic.
+    """
+    pixel = row.astype(np.int64) * width + col.astype(np.int64)
+    order = np.lexsort((np.arange(len(depth)), depth, pixel))  # by pixel, then depth, then input order
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = pixel[order][1:] != pixel[order][:-1]
+    return order[first]
+
+
+def depth_image(col: np.ndarray, row: np.ndarray, depth: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Sparse depth image (height, width) float32 in metres, 0 where no point lands; nearest point wins."""
+    keep = nearest_per_pixel(col, row, depth, width)
+    img = np.zeros((height, width), dtype=np.float32)
+    img[row[keep], col[keep]] = depth[keep]
+    return img
