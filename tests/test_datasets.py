@@ -1,0 +1,91 @@
+"""The nightbench dataset layout round-trips through DatasetWriter and open_dataset; layouts are detected."""
+
+import json
+
+import numpy as np
+import pytest
+
+from nightbench.datasets import open_dataset
+from nightbench.datasets.writer import DatasetWriter, prepare_output_dir
+from nightbench.errors import NightbenchError
+
+
+def _write_tiny(root):
+    w = DatasetWriter(prepare_output_dir(root, resume=False, force=False))
+    frames = []
+    for k, split in enumerate(["train", "train", "train", "test"]):
+        fid = str(1000 + k)
+        w.write_image(f"images/seq/{fid}.png", np.full((8, 12, 3), 10 * k, np.uint8))
+        gt = ""
+        if split == "test":
+            gt = f"gt/{fid}.npy"
+            w.write_npy(gt, np.full((8, 12), 5.0, np.float32))
+        frames.append(dict(id=fid, sequence="seq", timestamp=1000 + k, image=f"images/seq/{fid}.png", width=12,
+                           height=8, fx=10.0, fy=10.0, cx=6.0, cy=4.0, segment=0 if split == "train" else -1,
+                           split=split, gt=gt))
+    splits = {s: [f["id"] for f in frames if f["split"] == s] for s in ("train", "test")}
+    return w.finalize(name="tiny", kind="robotcar", tool="test", parameters={"a": 1}, frames=frames, splits=splits,
+                      extra={"train_crop": None})
+
+
+def test_round_trip(tmp_path):
+    meta = _write_tiny(tmp_path / "ds")
+    ds = open_dataset(tmp_path / "ds")
+    assert ds.layout == "nightbench" and ds.kind == "robotcar" and ds.name == "tiny"
+    assert ds.split_ids("test") == ["1003"]
+    assert [f.id for f in ds.train_segments()[0]] == ["1000", "1001", "1002"]
+    assert ds.load_gt("1003").shape == (8, 12)
+    assert ds.load_image("1001").shape == (8, 12, 3)
+    np.testing.assert_allclose(ds.frame("1000").K, [[10, 0, 6], [0, 10, 4], [0, 0, 1]])
+    assert ds.manifest_hash == meta["manifest_hash"]
+    on_disk = json.loads((tmp_path / "ds" / "dataset.json").read_text())
+    assert set(on_disk["manifest"]) >= {"frames.csv", "gt/1003.npy", "splits/test.txt"}
+
+
+def test_rebuild_is_byte_identical_and_overwrite_rules(tmp_path):
+    a = _write_tiny(tmp_path / "a")["manifest_hash"]
+    b = _write_tiny(tmp_path / "b")["manifest_hash"]
+    assert a == b
+    with pytest.raises(NightbenchError, match="--force"):
+        prepare_output_dir(tmp_path / "a", resume=False, force=False)
+    (tmp_path / "c").mkdir()
+    (tmp_path / "c" / "partial.png").write_bytes(b"x")
+    with pytest.raises(NightbenchError, match="--resume"):
+        prepare_output_dir(tmp_path / "c", resume=False, force=False)
+    assert (prepare_output_dir(tmp_path / "c", resume=True, force=False) / "partial.png").exists()
+    prepare_output_dir(tmp_path / "a", resume=False, force=True)
+    assert not any((tmp_path / "a").iterdir())
+
+
+def test_rnw_layouts_detected(tmp_path):
+    rc = tmp_path / "rc"
+    (rc / "depth").mkdir(parents=True)
+    (rc / "test_split.txt").write_text("123\n456\n")
+    np.save(rc / "depth" / "123_depth.npy", np.ones((4, 4), np.float32))
+    ds = open_dataset(rc)
+    assert ds.layout == "rnw-robotcar" and ds.split_ids("test") == ["123", "456"]
+    assert ds.load_gt("123").shape == (4, 4)
+    with pytest.raises(NightbenchError, match="456_depth.npy: ground-truth file is missing"):
+        ds.load_gt("456")
+
+    ns = tmp_path / "ns"
+    (ns / "splits").mkdir(parents=True)
+    (ns / "test" / "gt").mkdir(parents=True)
+    (ns / "splits" / "night_test_split.txt").write_text("a__CAM_FRONT__1\n")
+    (ns / "splits" / "day_test_split.txt").write_text("b__CAM_FRONT__2\n")
+    ds = open_dataset(ns)
+    assert ds.layout == "rnw-nuscenes"
+    assert ds.split_ids("night_test") == ["a__CAM_FRONT__1"]
+    with pytest.raises(NightbenchError, match="ambiguous"):
+        ds.split_ids("test")
+
+
+def test_neither_layout_and_corrupt_gt(tmp_path):
+    with pytest.raises(NightbenchError, match="not a dataset"):
+        open_dataset(tmp_path)
+    with pytest.raises(NightbenchError, match="does not exist"):
+        open_dataset(tmp_path / "missing")
+    _write_tiny(tmp_path / "ds")
+    (tmp_path / "ds" / "gt" / "1003.npy").write_bytes(b"\x93NUMPY garbage")
+    with pytest.raises(NightbenchError, match="cannot read depth map"):
+        open_dataset(tmp_path / "ds").load_gt("1003")

@@ -1,0 +1,24 @@
+"""Projection and z-buffer against hand-computed pixels."""
+
+import numpy as np
+
+from nightbench.geometry.projection import depth_image, project_points
+
+
+def test_project_points_pixels_and_filtering():
+    K = np.array([[100.0, 0, 50], [0, 100.0, 40], [0, 0, 1]])
+    pts = np.array([[0, 0, 10], [1, 0.5, 10], [0, 0, -5], [100, 0, 1], [0.0, 0, 0.5]])
+    col, row, z, idx = project_points(pts, K, 100, 80, min_depth=1.0)
+    assert idx.tolist() == [0, 1]
+    assert col.tolist() == [50, 60] and row.tolist() == [40, 45]
+    np.testing.assert_allclose(z, [10, 10])
+
+
+def test_depth_image_keeps_nearest_point():
+    col = np.array([3, 3, 3, 1])
+    row = np.array([2, 2, 2, 0])
+    z = np.array([9.0, 4.0, 6.0, 2.5])
+    img = depth_image(col, row, z, 5, 4)
+    assert img.dtype == np.float32 and img.shape == (4, 5)
+    assert img[2, 3] == 4.0 and img[0, 1] == 2.5
+    assert np.count_nonzero(img) == 2
