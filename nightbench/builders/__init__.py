@@ -1,0 +1,1 @@
+"""Builders that turn raw logs into benchmark datasets."""

@@ -1,0 +1,1 @@
+"""Readers of raw RobotCar and nuScenes logs."""
