@@ -1,0 +1,61 @@
+"""``nightbench build nuscenes``: a thin click layer over :func:`nightbench.builders.nuscenes.build_nuscenes`."""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+
+@click.command("nuscenes")
+@click.option("--dataroot", required=True, type=click.Path(file_okay=False), help="nuScenes root (tables, samples/, "
+              "sweeps/, maps/).")
+@click.option("--version", "version", default="v1.0-trainval", show_default=True,
+              help="Table version folder, e.g. v1.0-trainval or v1.0-mini.")
+@click.option("--preset", type=click.Choice(["ns-night", "ns-day"]), default="ns-night", show_default=True,
+              help="ns-night: scenes whose description mentions night; ns-day: neither night nor rain.")
+@click.option("--out", type=click.Path(file_okay=False), help="Output directory (required unless --counts).")
+@click.option("--train-scenes", type=click.Path(dir_okay=False),
+              help="File of training scene tokens or names (e.g. RNW's night_train_split.txt); default: the "
+                   "devkit's official train split. The other selected scenes form the test pool.")
+@click.option("--test-split", type=click.Path(dir_okay=False),
+              help="File of CAM_FRONT basenames (no extension, samples/ or sweeps/) to use as test frames instead "
+                   "of the key frames of the test pool (e.g. RNW's night_test_split.txt).")
+@click.option("--lidar-sweeps", type=click.IntRange(min=1), default=1, show_default=True,
+              help="LIDAR_TOP sweeps accumulated around each test frame (>1: denser GT with an occlusion filter).")
+@click.option("--min-dist", type=click.FloatRange(min=0), default=1.0, show_default=True,
+              help="Keep LiDAR points more than this many metres in front of the camera.")
+@click.option("--layout", type=click.Choice(["nightbench", "rnw"]), default="nightbench", show_default=True,
+              help="nightbench's layout (dataset.json, frames.csv) or what RNW's code reads.")
+@click.option("--scale", type=click.FloatRange(min=0, min_open=True, max=1), default=1.0, show_default=True,
+              help="Resize training images after the 1536x768 crop (0.5 gives RNW's 768x384).")
+@click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True, help="Worker processes.")
+@click.option("--resume", is_flag=True, help="Continue an interrupted build in OUT (keeps finished files).")
+@click.option("--force", is_flag=True, help="Empty OUT first, even if it holds a finished dataset.")
+@click.option("--counts", is_flag=True, help="Only print the scenes/frames per condition and the planned build "
+              "(from the tables alone: no image or LiDAR file is opened), then exit.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def build_nuscenes(dataroot, version, preset, out, train_scenes, test_split, lidar_sweeps, min_dist, layout, scale,
+                   workers, resume, force, counts, quiet) -> None:
+    """Build NS-Night / NS-Day from raw nuScenes with projected LIDAR_TOP ground truth."""
+    from nightbench.builders.nuscenes import build_nuscenes as build
+    from nightbench.builders.nuscenes_plan import plan_build, table_counts
+    from nightbench.errors import NightbenchError
+    from nightbench.readers.nuscenes import open_nuscenes
+
+    nusc = open_nuscenes(dataroot, version)
+    if counts:
+        click.echo(json.dumps({"version": version, "conditions": table_counts(nusc),
+                               "plan": plan_build(nusc, preset, train_scenes, test_split, lidar_sweeps).summary()},
+                              indent=2))
+        return
+    if out is None:
+        raise NightbenchError("--out is required (unless --counts)")
+    meta = build(dataroot, version, preset, out, train_scenes=train_scenes, test_split=test_split,
+                 lidar_sweeps=lidar_sweeps, min_dist=min_dist, layout=layout, scale=scale, workers=workers,
+                 resume=resume, force=force, progress=not quiet, nusc=nusc)
+    plan, summary = meta["plan"], meta["stats_summary"]
+    click.echo(f"{out}: {preset} ({layout} layout): {plan['train_scenes']} training scenes, "
+               f"{plan['train_frames']} training frames, {plan['test_frames']} test frames "
+               f"(mean {summary.get('valid_pixels_mean', 0)} GT pixels per frame); "
+               f"manifest {meta['manifest_hash'][:12]}")

@@ -1,0 +1,137 @@
+"""Sparse LiDAR ground truth for one nuScenes camera frame: LIDAR_TOP points -> camera -> cropped depth image.
+
+The single-sweep path is the devkit's ``map_pointcloud_to_image`` (sensor -> ego at LiDAR time -> global -> ego at
+camera time -> camera, keep depth > ``min_dist``) but with the four transforms fused into one float64 4x4 and no
+image decoding; points are projected straight into the cropped image (``crop_intrinsics``), and the nearest point
+wins each pixel. With several sweeps, every sweep goes through its own ``T_cam_lidar`` (ego motion compensated
+through the global frame) and an occlusion test drops background points seen past foreground edges.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from nightbench.geometry.projection import depth_image, project_points
+from nightbench.geometry.transforms import transform_points
+
+
+@dataclass(frozen=True)
+class Crop:
+    """A crop of the 1600x900 CAM_FRONT image: top-left corner (x, y) and size, in pixels."""
+
+    x: int
+    y: int
+    width: int
+    height: int
+
+    def as_dict(self) -> dict:
+        return {"x": self.x, "y": self.y, "width": self.width, "height": self.height}
+
+
+# 1600x900 -> 1536x768: centred horizontally (32 px off each side); vertically the bottom 768 rows are kept, i.e.
+# the top 132 rows (sky, above the LIDAR_TOP's +10 degree field of view, so never any GT) are dropped and the
+# near road, where the LiDAR is densest, is kept. docs/builder_nuscenes.md gives the numbers.
+RNW_CROP = Crop(x=32, y=132, width=1536, height=768)
+
+
+def crop_intrinsics(K: np.ndarray, crop: Crop) -> np.ndarray:
+    """3x3 intrinsics of the cropped image: the principal point moves by the crop's corner."""
+    K2 = np.array(K, dtype=np.float64)
+    K2[0, 2] -= crop.x
+    K2[1, 2] -= crop.y
+    return K2
+
+
+def scale_intrinsics(K: np.ndarray, scale: float) -> np.ndarray:
+    """3x3 intrinsics after resizing an image by ``scale`` (pixel centres at integers, as OpenCV's resize maps
+    them: ``c' = (c + 0.5) * scale - 0.5``)."""
+    K2 = np.array(K, dtype=np.float64)
+    K2[0, 0] *= scale
+    K2[1, 1] *= scale
+    K2[0, 1] *= scale
+    K2[0, 2] = (K2[0, 2] + 0.5) * scale - 0.5
+    K2[1, 2] = (K2[1, 2] + 0.5) * scale - 0.5
+    return K2
+
+
+def remove_close(points: np.ndarray, radius: float) -> np.ndarray:
+    """Drop points within ``radius`` of the sensor in both x and y (the ego vehicle's own returns), exactly the
+    devkit's ``PointCloud.remove_close`` that its multi-sweep loader applies to every sweep; (N, k) -> (M, k)."""
+    far = ~((np.abs(points[:, 0]) < radius) & (np.abs(points[:, 1]) < radius))
+    return points[far]
+
+
+@dataclass
+class ProjectedSweeps:
+    """Projected LiDAR points of one frame: integer pixel (col, row), depth (m) and the sweep index (0 = the
+    nearest-in-time sweep, the single-sweep GT) of each point inside the image with depth > min_dist."""
+
+    col: np.ndarray
+    row: np.ndarray
+    depth: np.ndarray
+    sweep: np.ndarray
+    points_total: int
+
+
+def project_sweeps(sweeps: list[tuple[np.ndarray, np.ndarray]], K: np.ndarray, width: int, height: int,
+                   min_dist: float = 1.0, close_radius: float = 1.0) -> ProjectedSweeps:
+    """Project sweeps ``[(points_lidar (N, >=3), T_cam_lidar (4, 4)), ...]`` into a ``width`` x ``height`` image
+    with intrinsics ``K`` (3, 3).
+
+    Sweep 0 is taken as is (the devkit's single-frame path); the other sweeps first lose the ego vehicle's own
+    returns (:func:`remove_close` with ``close_radius``), as the devkit's multi-sweep loader does, because a past or
+    future sweep would otherwise place them in front of the camera.
+    """
+    cols, rows, depths, ids = [], [], [], []
+    total = 0
+    for i, (points, T) in enumerate(sweeps):
+        pts = points if i == 0 else remove_close(points, close_radius)
+        total += len(pts)
+        cam = transform_points(T, pts[:, :3])
+        c, r, d, _ = project_points(cam, K, width, height, min_depth=min_dist)
+        cols.append(c)
+        rows.append(r)
+        depths.append(d)
+        ids.append(np.full(len(d), i, dtype=np.int64))
+    if not cols:
+        e = np.zeros(0, dtype=np.int64)
+        return ProjectedSweeps(e, e, np.zeros(0), e, 0)
+    return ProjectedSweeps(np.concatenate(cols), np.concatenate(rows), np.concatenate(depths),
+                           np.concatenate(ids), total)
+
+
+def visible(proj: ProjectedSweeps, width: int, height: int) -> np.ndarray:
+    """Boolean mask of the projected points that pass the shared occlusion test (nightbench.geometry.occlusion),
+    which drops background points seen past foreground edges from another viewpoint."""
+    from nightbench.geometry.occlusion import visible_mask
+
+    return np.asarray(visible_mask(proj.col, proj.row, proj.depth, width, height), dtype=bool)
+
+
+def gt_from_sweeps(sweeps: list[tuple[np.ndarray, np.ndarray]], K: np.ndarray, width: int, height: int,
+                   min_dist: float = 1.0, occlusion: bool | None = None) -> tuple[np.ndarray, dict]:
+    """Sparse GT depth (height, width) float32 metres (0 = none) and statistics for one frame.
+
+    ``occlusion`` defaults to on for several sweeps and off for one (the paper's single-frame GT is the devkit's
+    projection as is). Statistics: points read, points projected into the image, points removed by the occlusion
+    test, valid pixels, coverage and depth range.
+    """
+    proj = project_sweeps(sweeps, K, width, height, min_dist)
+    use_occlusion = (len(sweeps) > 1) if occlusion is None else occlusion
+    keep = visible(proj, width, height) if use_occlusion and len(proj.depth) else np.ones(len(proj.depth), bool)
+    depth = depth_image(proj.col[keep], proj.row[keep], proj.depth[keep], width, height)
+    stats = {"sweeps": len(sweeps), "points": proj.points_total, "points_in_image": int(len(proj.depth)),
+             "points_occluded": int((~keep).sum()), **depth_stats(depth)}
+    return depth, stats
+
+
+def depth_stats(depth: np.ndarray) -> dict:
+    """Valid pixels, coverage (share of pixels with GT) and min/median/max depth (m) of a sparse depth map."""
+    valid = depth[depth > 0]
+    if valid.size == 0:
+        return {"valid_pixels": 0, "coverage": 0.0, "depth_min": 0.0, "depth_median": 0.0, "depth_max": 0.0}
+    return {"valid_pixels": int(valid.size), "coverage": round(float(valid.size / depth.size), 6),
+            "depth_min": round(float(valid.min()), 4), "depth_median": round(float(np.median(valid)), 4),
+            "depth_max": round(float(valid.max()), 4)}
