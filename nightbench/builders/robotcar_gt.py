@@ -1,0 +1,133 @@
+"""Projected-LiDAR ground truth for one RobotCar image: accumulate front-LMS scans, remove occluded points.
+
+Every scan within +-window seconds of the image is moved into the camera at the image time,
+``T_img_scan = T_img_vehicle @ inv(T_world_vehicle[t_img]) @ T_world_vehicle[t_scan] @ T_vehicle_laser``,
+projected with the undistorted pinhole model, filtered for visibility
+(:func:`nightbench.geometry.occlusion.visible_mask`) and reduced to the nearest point per pixel.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from nightbench.builders.robotcar_sequence import RobotCarSequence
+from nightbench.errors import NightbenchError
+from nightbench.geometry.occlusion import visible_mask
+from nightbench.geometry.projection import nearest_per_pixel, project_points
+from nightbench.geometry.transforms import inv_se3
+from nightbench.readers.robotcar import read_lms_scan
+
+
+@dataclass(frozen=True)
+class GtParams:
+    """Parameters of the GT stage (all recorded in the dataset's provenance).
+
+    ``window_s``: half-width of the scan window (s); ``pose_interp``: ``exact`` | ``sdk-legacy``;
+    ``min_depth``: points nearer than this (m) are dropped; ``min_range``: LMS returns with a range below this (m)
+    are non-returns; ``occlusion``: apply the visibility filter; ``occ_*``: its parameters.
+    """
+
+    window_s: float = 4.0
+    pose_interp: str = "exact"
+    min_depth: float = 0.1
+    min_range: float = 0.05
+    occlusion: bool = True
+    occ_radius: int = 3
+    occ_max_radius: int = 12
+    occ_scale: float = 40.0
+    occ_rel_tol: float = 0.05
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class FrameCloud:
+    """Projected points of one frame before/after the visibility filter (for GT and for its evaluation)."""
+
+    col: np.ndarray
+    row: np.ndarray
+    depth: np.ndarray
+    visible: np.ndarray
+    n_scans: int
+    n_returns: int
+    window_coverage: float
+
+
+def scans_in_window(seq: RobotCarSequence, t_img: int, window_s: float) -> np.ndarray:
+    """Timestamps (S,) of the LMS scans with ``|t_scan - t_img| <= window``."""
+    w = int(round(window_s * 1e6))
+    lo = np.searchsorted(seq.lms_t, t_img - w, side="left")
+    hi = np.searchsorted(seq.lms_t, t_img + w, side="right")
+    return seq.lms_t[lo:hi]
+
+
+def window_coverage(seq: RobotCarSequence, t_scans: np.ndarray, t_img: int, window_s: float) -> float:
+    """Share of the +-window that the scan log covers (1 inside the log, less near its ends)."""
+    if len(t_scans) == 0:
+        return 0.0
+    w = window_s * 1e6
+    lo = max(float(seq.lms_t[0]), t_img - w)
+    hi = min(float(seq.lms_t[-1]), t_img + w)
+    return float(max(0.0, hi - lo) / (2 * w)) if w > 0 else 1.0
+
+
+def frame_cloud(seq: RobotCarSequence, t_img: int, params: GtParams) -> FrameCloud:
+    """Accumulate, transform and project the scans of one image (see module docstring)."""
+    t_img = int(t_img)
+    t_scans = scans_in_window(seq, t_img, params.window_s)
+    mode = params.pose_interp
+    T_world_img = seq.poses.interpolate([t_img], mode, what=f"image {t_img}")[0]
+    if len(t_scans):
+        if not seq.poses.covers(t_scans).all():
+            lo, hi = seq.poses.t_range
+            raise NightbenchError(f"pose log [{lo}, {hi}] does not cover the +-{params.window_s:g} s LiDAR window "
+                                  f"of image {t_img}", seq.poses.path)
+        T_world_scans, kept = seq.poses.scan_poses(t_scans, mode)
+    else:
+        T_world_scans, kept = np.zeros((0, 4, 4)), np.zeros(0, dtype=np.int64)
+    T_img_scans = seq.T_img_vehicle @ inv_se3(T_world_img) @ T_world_scans @ seq.T_vehicle_laser  # (K, 4, 4)
+    scans = [read_lms_scan(seq.scan_path(t)) for t in t_scans[kept]]
+    W, H = seq.camera.width, seq.camera.height
+    if not scans:
+        e = np.zeros(0, dtype=np.int64)
+        return FrameCloud(e, e, np.zeros(0), np.zeros(0, bool), 0, 0, 0.0)
+    counts = np.array([len(s) for s in scans])
+    xyr = np.concatenate(scans)
+    scan_of = np.repeat(np.arange(len(scans)), counts)
+    ok = np.isfinite(xyr[:, :2]).all(axis=1) & (np.hypot(xyr[:, 0], xyr[:, 1]) >= params.min_range)
+    pts = xyr[ok, :2]
+    T = T_img_scans[scan_of[ok]]
+    # Laser points have z = 0: p_img = R[:, :, :2] @ (x, y) + t.
+    p_img = np.einsum("nij,nj->ni", T[:, :3, :2], pts) + T[:, :3, 3]
+    col, row, depth, _ = project_points(p_img, seq.K, W, H, min_depth=params.min_depth)
+    if params.occlusion:
+        visible = visible_mask(col, row, depth, W, H, radius=params.occ_radius, rel_tol=params.occ_rel_tol,
+                               max_radius=params.occ_max_radius, scale=params.occ_scale)
+    else:
+        visible = np.ones(len(depth), dtype=bool)
+    return FrameCloud(col, row, depth, visible, len(scans), int(ok.sum()),
+                      window_coverage(seq, t_scans, t_img, params.window_s))
+
+
+def depth_from_cloud(cloud: FrameCloud, width: int, height: int) -> np.ndarray:
+    """Sparse GT (height, width) float32 metres from the visible points, nearest per pixel, 0 = none."""
+    v = np.flatnonzero(cloud.visible)
+    keep = v[nearest_per_pixel(cloud.col[v], cloud.row[v], cloud.depth[v], width)]
+    gt = np.zeros((height, width), dtype=np.float32)
+    gt[cloud.row[keep], cloud.col[keep]] = cloud.depth[keep]
+    return gt
+
+
+def frame_gt(seq: RobotCarSequence, t_img: int, params: GtParams) -> tuple[np.ndarray, dict]:
+    """GT depth (960, 1280) float32 metres (0 = none) for one image, and its cloud statistics."""
+    cloud = frame_cloud(seq, t_img, params)
+    gt = depth_from_cloud(cloud, seq.camera.width, seq.camera.height)
+    n_proj = len(cloud.depth)
+    n_occ = int(n_proj - cloud.visible.sum())
+    stats = {"scans": cloud.n_scans, "returns": cloud.n_returns, "points_projected": n_proj,
+             "points_occluded": n_occ, "share_occluded": n_occ / n_proj if n_proj else 0.0,
+             "window_coverage": cloud.window_coverage}
+    return gt, stats
