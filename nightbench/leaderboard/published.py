@@ -1,0 +1,92 @@
+"""The numbers published in the RNW paper, shipped as reference leaderboard rows.
+
+They live as YAML under ``nightbench/data/published/`` (one file per paper table), typed from the paper's
+LaTeX source; a test checks every number against ``../shared/reference/rnw_paper.tex``. They were measured
+by the paper's authors on the real RobotCar-Night / nuScenes-Night benchmarks and are never recomputed here.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+from pathlib import Path
+
+import pandas as pd
+import yaml
+
+from nightbench.errors import NightbenchError
+from nightbench.leaderboard.results import PAPER_METRICS
+
+PUBLISHED_DIR = Path(__file__).resolve().parents[1] / "data" / "published"
+ROW_FIELDS = ["dataset", "protocol", "method", "label", "source", "citation", "table", "metrics"]
+# The benchmark each published dataset name stands for (shown so nobody mistakes them for synthetic runs).
+REAL_BENCHMARKS = {"rc-night": "real RobotCar-Night (paper)", "ns-night": "real nuScenes-Night (paper)"}
+
+
+def _check_row(row: dict, path: Path, index: int) -> None:
+    where = f"row {index + 1}"
+    if not isinstance(row, dict):
+        raise NightbenchError(f"{where} is not a mapping", path)
+    missing = [f for f in ROW_FIELDS if f not in row]
+    if missing:
+        raise NightbenchError(f"{where} lacks {', '.join(missing)}", path)
+    if row["source"] != "published":
+        raise NightbenchError(f"{where} has source '{row['source']}', expected 'published'", path)
+    metrics = row["metrics"]
+    if not isinstance(metrics, dict) or sorted(metrics) != sorted(PAPER_METRICS):
+        raise NightbenchError(f"{where} must give exactly the metrics {', '.join(PAPER_METRICS)}", path)
+    for m, v in metrics.items():
+        if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise NightbenchError(f"{where} metric {m} is not a non-negative number ({v!r})", path)
+    if "@" not in str(row["protocol"]):
+        raise NightbenchError(f"{where} protocol '{row['protocol']}' has no version (name@N)", path)
+
+
+def load_published_file(path: str | Path) -> list[dict]:
+    """Rows of one published-table YAML file, validated; each a flat dict (metrics as top-level keys)."""
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise NightbenchError(f"invalid YAML ({exc})", path) from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("rows"), list):
+        raise NightbenchError("published table must be a mapping with a 'rows' list", path)
+    rows = []
+    for i, row in enumerate(doc["rows"]):
+        _check_row(row, path, i)
+        flat = {k: v for k, v in row.items() if k != "metrics"}
+        flat.update({m: float(row["metrics"][m]) for m in PAPER_METRICS})
+        flat["table_label"] = doc.get("table_label", "")
+        flat.setdefault("note", "")
+        rows.append(flat)
+    return rows
+
+
+@lru_cache(maxsize=1)
+def _all_rows() -> tuple[dict, ...]:
+    files = sorted(PUBLISHED_DIR.glob("*.yaml"))
+    rows: list[dict] = []
+    for f in files:
+        rows.extend(load_published_file(f))
+    return tuple(rows)
+
+
+def published_rows(tables: list[str] | None = None) -> pd.DataFrame:
+    """All shipped published rows (optionally only those of the named paper tables, e.g. ``["Table 1"]``)."""
+    df = pd.DataFrame([dict(r) for r in _all_rows()])
+    if tables is not None:
+        known = sorted(df["table"].unique())
+        unknown = [t for t in tables if t not in known]
+        if unknown:
+            raise NightbenchError(f"no published table {', '.join(unknown)} (known: {', '.join(known)})")
+        df = df[df["table"].isin(tables)]
+    return df.reset_index(drop=True)
+
+
+def published_tables() -> list[str]:
+    """Names of the paper tables shipped, in file order."""
+    seen: list[str] = []
+    for r in _all_rows():
+        if r["table"] not in seen:
+            seen.append(r["table"])
+    return seen
