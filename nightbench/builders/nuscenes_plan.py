@@ -122,7 +122,7 @@ def default_train_names(version: str) -> set[str]:
     return set(splits["mini_train"] if "mini" in version else splits["train"])
 
 
-def _planned(nusc, dataroot: Path, rec: dict, scene: dict, sweeps: tuple[SweepRef, ...] = ()) -> PlannedFrame:
+def planned_frame(nusc, dataroot: Path, rec: dict, scene: dict, sweeps: tuple[SweepRef, ...] = ()) -> PlannedFrame:
     return PlannedFrame(id=nsr.frame_id(rec), token=rec["token"], scene_token=scene["token"],
                         scene_name=scene["name"], timestamp=int(rec["timestamp"]),
                         is_key_frame=bool(rec["is_key_frame"]), image=nsr.sample_data_path(dataroot, rec),
@@ -162,8 +162,8 @@ def plan_build(nusc, preset: str, train_scenes: str | Path | None = None, test_s
     train = [s for s in selected if s["token"] in train_tokens]
     test = [s for s in selected if s["token"] not in train_tokens]
 
-    train_frames = {s["token"]: [_planned(nusc, dataroot, rec, s) for rec in nsr.sensor_chain(nusc, s, nsr.CAMERA)]
-                    for s in train}
+    train_frames = {s["token"]: [planned_frame(nusc, dataroot, rec, s)
+                                 for rec in nsr.sensor_chain(nusc, s, nsr.CAMERA)] for s in train}
 
     lidar_chains: dict[str, list[dict]] = {}
 
@@ -181,11 +181,12 @@ def plan_build(nusc, preset: str, train_scenes: str | Path | None = None, test_s
             if scene["token"] in train_tokens:
                 raise NightbenchError(f"test frame '{nsr.frame_id(cam)}' belongs to training scene {scene['name']} "
                                       f"({scene['token']})", test_split)
-            test_frames.append(_planned(nusc, dataroot, cam, scene,
+            test_frames.append(planned_frame(nusc, dataroot, cam, scene,
                                         gt_sweeps(nusc, dataroot, cam, lidar_chain(scene), lidar_sweeps)))
     else:
         source = "key frames of the test scenes"
-        test_frames = [_planned(nusc, dataroot, cam, s, gt_sweeps(nusc, dataroot, cam, lidar_chain(s), lidar_sweeps))
+        test_frames = [planned_frame(nusc, dataroot, cam, s,
+                                     gt_sweeps(nusc, dataroot, cam, lidar_chain(s), lidar_sweeps))
                        for s in test for cam in nsr.key_frames(nusc, s)]
     return BuildPlan(preset=preset, condition=condition, train_scenes=train, test_scenes=test,
                      train_frames=train_frames, test_frames=test_frames, test_source=source)

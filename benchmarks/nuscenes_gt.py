@@ -1,0 +1,97 @@
+"""Frames per second of nightbench's nuScenes GT projection against the devkit's ``map_pointcloud_to_image``.
+
+Both read the same LIDAR_TOP file and project it into the same CAM_FRONT frame. The devkit applies four transforms
+in float32 one after another and opens the image (PIL, header only); nightbench fuses the chain into one float64 4x4,
+opens no image and also builds the cropped depth image (nearest point per pixel), which the devkit does not.
+
+    python benchmarks/nuscenes_gt.py [--dataroot DIR --version v1.0-mini] [--frames N] [--repeat R]
+
+Without ``--dataroot`` a small synthetic nuScenes is written to a temporary directory first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from nightbench.builders.nuscenes import frame_gt  # noqa: E402
+from nightbench.builders.nuscenes_gt import RNW_CROP  # noqa: E402
+from nightbench.builders.nuscenes_plan import gt_sweeps, planned_frame  # noqa: E402
+from nightbench.readers import nuscenes as nsr  # noqa: E402
+
+
+def frames_of(nusc, limit: int):
+    """(camera sample_data, nearest LIDAR_TOP sample_data) pairs over all scenes' CAM_FRONT key frames."""
+    pairs = []
+    for scene in sorted(nusc.scene, key=lambda s: s["name"]):
+        chain = nsr.sensor_chain(nusc, scene, nsr.LIDAR)
+        for cam in nsr.key_frames(nusc, scene):
+            pairs.append((cam, nsr.sweeps_nearest(chain, cam["timestamp"], 1)[0]))
+    return pairs[:limit]
+
+
+def bench(fn, items, repeat: int) -> float:
+    """Best-of-``repeat`` frames per second of ``fn`` over ``items``."""
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for it in items:
+            fn(it)
+        best = min(best, time.perf_counter() - t0)
+    return len(items) / best
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--dataroot")
+    ap.add_argument("--version", default="v1.0-mini")
+    ap.add_argument("--frames", type=int, default=40)
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args(argv)
+    from nuscenes.nuscenes import NuScenesExplorer
+
+    with tempfile.TemporaryDirectory() as tmp:
+        dataroot = args.dataroot
+        if dataroot is None:
+            from nightbench.synth import write_nuscenes_logs
+
+            t0 = time.perf_counter()
+            dataroot = write_nuscenes_logs(Path(tmp) / "ns", version=args.version, day_scenes=1, night_scenes=1,
+                                           rain_scenes=0, seconds_per_scene=6.0, seed=0)
+            print(f"synthetic nuScenes written in {time.perf_counter() - t0:.1f} s")
+        nusc = nsr.open_nuscenes(dataroot, args.version)
+        explorer = NuScenesExplorer(nusc)
+        pairs = frames_of(nusc, args.frames)
+        planned = []
+        for cam, _ in pairs:
+            scene = nsr.scene_of(nusc, cam)
+            sweeps = gt_sweeps(nusc, Path(nusc.dataroot), cam, nsr.sensor_chain(nusc, scene, nsr.LIDAR), 1)
+            planned.append(planned_frame(nusc, Path(nusc.dataroot), cam, scene, sweeps))
+
+        def devkit(pair):
+            with contextlib.redirect_stdout(io.StringIO()):
+                explorer.map_pointcloud_to_image(pair[1]["token"], pair[0]["token"], min_dist=1.0)
+
+        def ours(frame):
+            frame_gt(frame, RNW_CROP, 1.0)
+
+        fps_dev = bench(devkit, pairs, args.repeat)
+        fps_ours = bench(ours, planned, args.repeat)
+        n_points = sum(len(nsr.read_lidar_points(nsr.sample_data_path(nusc.dataroot, p[1]))) for p in pairs)
+        print(f"{len(pairs)} frames, {n_points / len(pairs):.0f} LiDAR points per sweep (best of {args.repeat})")
+        print(f"devkit map_pointcloud_to_image (points only):        {fps_dev:8.1f} frames/s "
+              f"({1000 / fps_dev:.2f} ms/frame)")
+        print(f"nightbench frame_gt (fused float64 + depth image):   {fps_ours:8.1f} frames/s "
+              f"({1000 / fps_ours:.2f} ms/frame)")
+        print(f"speed-up: {fps_ours / fps_dev:.2f}x")
+
+
+if __name__ == "__main__":
+    main()
