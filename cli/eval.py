@@ -1,0 +1,32 @@
+"""``nightbench eval``: score depth predictions on a dataset split under a named protocol."""
+
+from __future__ import annotations
+
+import click
+
+
+@click.command("eval")
+@click.option("--dataset", "dataset_dir", required=True, type=click.Path(file_okay=False, path_type=str),
+              help="Dataset directory (nightbench layout or RNW's RobotCar/nuScenes layout).")
+@click.option("--pred", default=None, type=click.Path(path_type=str),
+              help="Prediction directory (<id>.npy/.npz/16-bit .png) or stacked predictions.npy in split order.")
+@click.option("--model", default=None,
+              help="Instead of --pred: a checkpoint .pt or a 'package.module:function' to run (writes OUT/pred).")
+@click.option("--protocol", required=True, help="Protocol name (rnw-robotcar, rnw-robotcar@1) or a .yaml file.")
+@click.option("--split", default="test", show_default=True, help="Split to score (e.g. test, night_test).")
+@click.option("--out", "out_dir", default=None, type=click.Path(path_type=str),
+              help="Output directory [default: results/<dataset>/<protocol>/<split>].")
+@click.option("--workers", default=1, show_default=True, type=int, help="Processes scoring images in parallel.")
+@click.option("--pred-type", default="depth", show_default=True, type=click.Choice(["depth", "disparity"]),
+              help="What the prediction files hold.")
+@click.option("--device", default="cpu", show_default=True, help="Device for --model checkpoints.")
+@click.option("--force", is_flag=True, help="Overwrite results already in OUT.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def eval_cmd(dataset_dir, pred, model, protocol, split, out_dir, workers, pred_type, device, force, quiet):
+    """Score predictions: writes OUT/results.json and OUT/per_image.csv and prints the table."""
+    from nightbench.metrics.run import format_results, run_eval
+
+    results = run_eval(dataset_dir, protocol, pred=pred, model=model, split=split, out_dir=out_dir,
+                       workers=workers, pred_type=pred_type, force=force, device=device, progress=not quiet)
+    click.echo(format_results(results))
+    click.echo(f"\nwrote {results['_out_dir']}/results.json and per_image.csv")

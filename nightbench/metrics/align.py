@@ -1,0 +1,107 @@
+"""Apply a protocol to one (GT, prediction) pair: crop, check, resize, mask, scale, clip -> valid pixel values.
+
+Order (each step pinned by tests/test_metrics_protocol_rules.py):
+1. crop the GT with the protocol's ``gt_crop`` (centre crop, e.g. 1152x640 of 1280x960);
+2. check the prediction: 2-D, every pixel finite and > 0, aspect ratio within 1 % of the cropped GT's;
+3. turn it into depth (``1 / disparity`` for disparity predictions) and resize it to the cropped GT size with the
+   protocol's interpolation, on depth or on disparity (OpenCV ``cv2.resize``, as RNW's script does);
+4. valid pixels: ``min_depth < gt < max_depth``;
+5. scale: ``median(gt[valid]) / median(pred[valid])`` (``scaling: median``) or 1 (``none``);
+6. clip the scaled prediction to ``[min_depth, max_depth]`` when ``clip_after_scaling``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from nightbench.errors import NightbenchError
+from nightbench.predictors.files import as_2d_prediction
+from nightbench.protocols import Protocol
+
+ASPECT_TOLERANCE = 0.01
+
+
+@dataclass
+class Aligned:
+    """Valid pixels of one image after the protocol: ``gt``, ``pred`` (N,) float32 metres; ``scale`` applied."""
+
+    gt: np.ndarray
+    pred: np.ndarray
+    scale: float
+    crop: tuple[int, int, int, int]
+
+
+def check_values(pred: np.ndarray, frame_id: str, path: str | Path | None, kind: str = "depth") -> None:
+    """Every prediction pixel must be finite and > 0; the error names the id and how many pixels are bad."""
+    p = np.asarray(pred)
+    if np.issubdtype(p.dtype, np.floating):
+        n_nan = int(np.count_nonzero(np.isnan(p)))
+        n_inf = int(np.count_nonzero(np.isinf(p)))
+    else:
+        n_nan = n_inf = 0
+    with np.errstate(invalid="ignore"):
+        n_nonpos = int(np.count_nonzero(p <= 0))
+    if n_nan or n_inf or n_nonpos:
+        parts = [f"{n} {what}" for n, what in ((n_nan, "NaN"), (n_inf, "inf"), (n_nonpos, "zero/negative")) if n]
+        raise NightbenchError(f"prediction for '{frame_id}' has {', '.join(parts)} {kind} pixel(s) of {p.size} "
+                              f"(every pixel must be finite and > 0)", path)
+
+
+def check_aspect(pred_hw: tuple[int, int], gt_hw: tuple[int, int], frame_id: str, path: str | Path | None,
+                 protocol: Protocol) -> None:
+    """Error when the prediction's aspect ratio differs by more than 1 % from the cropped GT's."""
+    ph, pw = pred_hw
+    gh, gw = gt_hw
+    ratio = (pw / ph) / (gw / gh)
+    if abs(ratio - 1.0) > ASPECT_TOLERANCE:
+        hint = ""
+        if protocol.gt_crop is not None:
+            hint = (f"; under {protocol.id} predictions cover the GT crop ({gw}x{gh}), e.g. the network output on "
+                    "the cropped image")
+        raise NightbenchError(f"prediction for '{frame_id}' is {pw}x{ph} (aspect {pw / ph:.4f}) but the GT after "
+                              f"the protocol crop is {gw}x{gh} (aspect {gw / gh:.4f}), more than 1 % apart{hint}",
+                              path)
+
+
+def resize_prediction(depth: np.ndarray, width: int, height: int, protocol: Protocol) -> np.ndarray:
+    """Resize a depth map (h, w) to (height, width) by the protocol's rule (interpolation, on depth or disparity)."""
+    import cv2
+
+    d = np.ascontiguousarray(depth, dtype=np.float32)
+    if d.shape == (height, width):
+        return d
+    interp = cv2.INTER_NEAREST if protocol.resize_method == "nearest" else cv2.INTER_LINEAR
+    if protocol.resize_domain == "disparity":
+        return (1.0 / cv2.resize(1.0 / d, (width, height), interpolation=interp)).astype(np.float32)
+    return cv2.resize(d, (width, height), interpolation=interp)
+
+
+def align(gt_full: np.ndarray, pred: np.ndarray, protocol: Protocol, frame_id: str,
+          pred_type: str = "depth", gt_path: str | Path | None = None,
+          pred_path: str | Path | None = None) -> Aligned | None:
+    """Run steps 1-6 above; None when the GT has no valid pixel under the protocol (the caller reports it)."""
+    H, W = gt_full.shape
+    x, y, w, h = protocol.crop_box(W, H, gt_path)
+    gt = gt_full[y:y + h, x:x + w]
+    pred = as_2d_prediction(pred, frame_id, pred_path)
+    check_values(pred, frame_id, pred_path, pred_type)
+    check_aspect(pred.shape, gt.shape, frame_id, pred_path, protocol)
+    p = pred.astype(np.float32)
+    depth = 1.0 / p if pred_type == "disparity" else p
+    depth = resize_prediction(depth, w, h, protocol)
+    with np.errstate(invalid="ignore"):
+        valid = (gt > protocol.min_depth) & (gt < protocol.max_depth)
+    if not valid.any():
+        return None
+    gt_v = gt[valid].astype(np.float32)
+    pred_v = depth[valid].astype(np.float32)
+    scale = 1.0
+    if protocol.scaling == "median":
+        scale = float(np.median(gt_v)) / float(np.median(pred_v))
+        pred_v = pred_v * np.float32(scale)
+    if protocol.clip_after_scaling:
+        pred_v = np.clip(pred_v, protocol.min_depth, protocol.max_depth)
+    return Aligned(gt=gt_v, pred=pred_v, scale=scale, crop=(x, y, w, h))

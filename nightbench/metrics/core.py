@@ -1,0 +1,79 @@
+"""Depth metric formulas (RNW supplementary "Evaluation Metrics", plus silog and log10), vectorized with numpy.
+
+All metrics take the valid pixels of ONE image as 1-D arrays ``gt`` and ``pred`` (metres, > 0) and are then
+averaged over images by the caller (the paper's per-image protocol). Definitions, with D the valid pixels:
+
+- abs_rel  = mean(|gt - pred| / gt)
+- sq_rel   = mean((gt - pred)^2 / gt)
+- rmse     = sqrt(mean((gt - pred)^2))
+- rmse_log = sqrt(mean((ln gt - ln pred)^2))
+- a_i      = share of pixels with max(gt/pred, pred/gt) < 1.25^i, i = 1, 2, 3
+- silog    = 100 * sqrt(mean(d^2) - mean(d)^2), d = ln pred - ln gt (KITTI's scale-invariant log error)
+- log10    = mean(|log10 gt - log10 pred|)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+METRIC_NAMES: tuple[str, ...] = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3", "silog", "log10")
+HIGHER_IS_BETTER: frozenset[str] = frozenset({"a1", "a2", "a3"})
+
+
+def binned_metrics(gt: np.ndarray, pred: np.ndarray, labels: np.ndarray | None = None,
+                   n_bins: int = 1) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Every metric over each group of pixels at once.
+
+    ``gt``, ``pred``: (N,) depths in metres, > 0. ``labels``: (N,) int group of each pixel in [0, n_bins)
+    (pixels labelled outside that range are ignored); None puts every pixel in group 0.
+    Returns ({metric: (n_bins,) float64}, counts (n_bins,) int64); metrics of an empty group are NaN.
+    """
+    gt = np.asarray(gt, dtype=np.float64).ravel()
+    pred = np.asarray(pred, dtype=np.float64).ravel()
+    if labels is None:
+        labels = np.zeros(gt.shape, dtype=np.int64)
+    else:
+        labels = np.asarray(labels, dtype=np.int64).ravel()
+        keep = (labels >= 0) & (labels < n_bins)
+        if not keep.all():
+            gt, pred, labels = gt[keep], pred[keep], labels[keep]
+    counts = np.bincount(labels, minlength=n_bins).astype(np.int64)
+
+    diff = gt - pred
+    log_d = np.log(pred) - np.log(gt)
+    thresh = np.maximum(gt / pred, pred / gt)
+    sums = {
+        "abs_rel": np.abs(diff) / gt,
+        "sq_rel": diff * diff / gt,
+        "rmse": diff * diff,
+        "rmse_log": log_d * log_d,
+        "a1": thresh < 1.25,
+        "a2": thresh < 1.25 ** 2,
+        "a3": thresh < 1.25 ** 3,
+        "log_d": log_d,
+        "log10": np.abs(log_d) / np.log(10.0),
+    }
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = {k: np.bincount(labels, weights=v.astype(np.float64), minlength=n_bins) / counts
+                for k, v in sums.items()}
+        out = {
+            "abs_rel": mean["abs_rel"],
+            "sq_rel": mean["sq_rel"],
+            "rmse": np.sqrt(mean["rmse"]),
+            "rmse_log": np.sqrt(mean["rmse_log"]),
+            "a1": mean["a1"],
+            "a2": mean["a2"],
+            "a3": mean["a3"],
+            # mean(d^2) - mean(d)^2 can dip a hair below 0 by rounding when d is constant
+            "silog": 100.0 * np.sqrt(np.maximum(mean["rmse_log"] - mean["log_d"] ** 2, 0.0)),
+            "log10": mean["log10"],
+        }
+    return out, counts
+
+
+def compute_metrics(gt: np.ndarray, pred: np.ndarray) -> dict[str, float]:
+    """The nine metrics of one image from its valid pixels ``gt``, ``pred`` (N,) metres, N >= 1."""
+    if np.size(gt) == 0:
+        raise ValueError("compute_metrics needs at least one valid pixel")
+    out, _ = binned_metrics(gt, pred)
+    return {k: float(out[k][0]) for k in METRIC_NAMES}

@@ -1,0 +1,135 @@
+"""Streaming evaluation of a prediction set against a dataset split under one protocol.
+
+Each image is scored independently (GT, prediction and test image are loaded, scored and dropped), so memory stays
+bounded by a few images whatever the split size; ``workers > 1`` scores images in a process pool whose results come
+back in split order, so the output does not depend on the number of workers.
+"""
+
+from __future__ import annotations
+
+import functools
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from nightbench.datasets.reader import Dataset, load_depth_npy, read_rgb
+from nightbench.errors import NightbenchError
+from nightbench.metrics.align import align
+from nightbench.metrics.core import METRIC_NAMES, binned_metrics
+from nightbench.predictors.files import Entry, PredictionSet, load_entry, open_predictions, predictions_hash
+from nightbench.protocols import Protocol
+
+# Rec.601 luma weights for the mean luminance (0-255) of an RGB image.
+LUMA = np.array([0.299, 0.587, 0.114])
+
+
+@dataclass
+class ImageResult:
+    """Scores of one test image. ``metrics`` is None when its GT has no valid pixel under the protocol.
+
+    ``bin_metrics[m]`` / ``bin_counts``: the metric and valid pixel count inside each depth bin of the protocol
+    (the image's scale factor is the one computed over all its valid pixels).
+    """
+
+    id: str
+    metrics: dict[str, float] | None
+    valid_pixels: int
+    scale: float | None
+    mean_luminance: float
+    bin_metrics: dict[str, list[float]] = field(default_factory=dict)
+    bin_counts: list[int] = field(default_factory=list)
+    pred_sha256: str | None = None
+
+
+@dataclass
+class Evaluation:
+    """Everything ``nightbench eval`` measured, in split order."""
+
+    images: list[ImageResult]
+    predictions: PredictionSet
+    predictions_sha256: str
+
+    @property
+    def scored(self) -> list[ImageResult]:
+        return [r for r in self.images if r.metrics is not None]
+
+    @property
+    def without_valid_gt(self) -> list[str]:
+        return [r.id for r in self.images if r.metrics is None]
+
+
+def mean_luminance(rgb: np.ndarray, crop: tuple[int, int, int, int], gt_shape: tuple[int, int]) -> float:
+    """Mean Rec.601 luminance (0-255) of the image region matching the protocol's GT crop.
+
+    The crop box is given in GT pixels; it is rescaled when the image is stored at another size than the GT.
+    """
+    H, W = gt_shape
+    h_img, w_img = rgb.shape[:2]
+    x, y, w, h = crop
+    sx, sy = w_img / W, h_img / H
+    region = rgb[int(round(y * sy)):int(round((y + h) * sy)), int(round(x * sx)):int(round((x + w) * sx))]
+    if region.size == 0:
+        region = rgb
+    return float(region.reshape(-1, 3).mean(axis=0) @ LUMA)
+
+
+def score_frame(task: tuple[str, str, str, Entry], protocol: Protocol, pred_type: str) -> ImageResult:
+    """Load and score one frame (runs in a worker process when ``workers > 1``)."""
+    frame_id, gt_path, image_path, entry = task
+    gt = load_depth_npy(Path(gt_path))
+    pred, sha = load_entry(entry)
+    aligned = align(gt, pred, protocol, frame_id, pred_type, gt_path=gt_path, pred_path=entry.path)
+    crop = aligned.crop if aligned is not None else protocol.crop_box(gt.shape[1], gt.shape[0], gt_path)
+    lum = mean_luminance(read_rgb(Path(image_path)), crop, gt.shape)
+    if aligned is None:
+        return ImageResult(frame_id, None, 0, None, lum, pred_sha256=sha)
+    edges = np.asarray(protocol.depth_bins)
+    labels = np.digitize(aligned.gt, edges) - 1
+    per_bin, counts = binned_metrics(aligned.gt, aligned.pred, labels, len(edges) - 1)
+    overall, _ = binned_metrics(aligned.gt, aligned.pred)
+    metrics = {k: float(overall[k][0]) for k in METRIC_NAMES}
+    bins = {k: [float(v) for v in per_bin[k]] for k in METRIC_NAMES}
+    return ImageResult(frame_id, metrics, int(aligned.gt.size), aligned.scale, lum, bins,
+                       [int(c) for c in counts], sha)
+
+
+def check_protocol_fits(dataset: Dataset, protocol: Protocol) -> None:
+    """A protocol written for one dataset kind (robotcar/nuscenes) refuses the other."""
+    if protocol.dataset_kind and dataset.kind in ("robotcar", "nuscenes") and dataset.kind != protocol.dataset_kind:
+        raise NightbenchError(f"protocol {protocol.id} is for {protocol.dataset_kind} datasets but this dataset is "
+                              f"{dataset.kind}", dataset.root)
+
+
+def evaluate(dataset: Dataset, split: str, pred_path: str | Path, protocol: Protocol, pred_type: str = "depth",
+             workers: int = 1, progress: bool = True) -> Evaluation:
+    """Score every frame of ``split``; errors (missing/extra ids, bad values, bad files) stop before any write."""
+    from tqdm import tqdm
+
+    if pred_type not in ("depth", "disparity"):
+        raise NightbenchError(f"prediction type must be depth or disparity, not '{pred_type}'")
+    check_protocol_fits(dataset, protocol)
+    ids = dataset.split_ids(split)
+    if not ids:
+        raise NightbenchError(f"split '{split}' is empty", dataset.root)
+    frames = [dataset.frame(i) for i in ids]
+    no_gt = [f.id for f in frames if f.gt_path is None]
+    if no_gt:
+        raise NightbenchError(f"{len(no_gt)} frame(s) of split '{split}' have no ground truth, e.g. '{no_gt[0]}'",
+                              dataset.root)
+    pset = open_predictions(pred_path, ids)
+    tasks = [(f.id, str(f.gt_path), str(f.image_path), e) for f, e in zip(frames, pset.entries)]
+    fn = functools.partial(score_frame, protocol=protocol, pred_type=pred_type)
+    bar = functools.partial(tqdm, total=len(tasks), desc=f"eval {protocol.id}", unit="img", disable=not progress)
+    if workers <= 1:
+        results = list(bar(map(fn, tasks)))
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            try:
+                results = list(bar(pool.map(fn, tasks, chunksize=max(1, min(16, len(tasks) // (4 * workers))))))
+            except BaseException:
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise
+    file_hashes = {r.id: r.pred_sha256 for r in results if r.pred_sha256 is not None}
+    return Evaluation(results, pset, predictions_hash(pset, file_hashes))

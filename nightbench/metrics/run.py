@@ -1,0 +1,84 @@
+"""The ``nightbench eval`` job: open the dataset and protocol, (optionally predict), score, write results, format.
+
+Every check that can fail on the user's input runs before anything is written; results.json is written last.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from nightbench.datasets.reader import open_dataset
+from nightbench.errors import NightbenchError
+from nightbench.metrics.core import HIGHER_IS_BETTER, METRIC_NAMES
+from nightbench.metrics.evaluate import check_protocol_fits, evaluate
+from nightbench.metrics.results import build_results, check_out_dir, write_results
+from nightbench.protocols import load_protocol
+
+
+def default_out_dir(dataset_name: str, protocol_id: str, split: str) -> Path:
+    """``results/<dataset>/<protocol>/<split>`` under the working directory."""
+    return Path("results") / dataset_name / protocol_id.replace("@", "_v") / split
+
+
+def run_eval(dataset_dir: str | Path, protocol: str, pred: str | Path | None = None, model: str | None = None,
+             split: str = "test", out_dir: str | Path | None = None, workers: int = 1, pred_type: str = "depth",
+             force: bool = False, device: str = "cpu", progress: bool = True) -> dict[str, Any]:
+    """Score ``pred`` (or the predictions of ``model``, written to OUT/pred) and write OUT/results.json +
+    OUT/per_image.csv. Returns the results dict (with ``_out_dir``)."""
+    if (pred is None) == (model is None):
+        raise NightbenchError("give exactly one of --pred (prediction files) or --model (a predictor to run)")
+    if workers < 1:
+        raise NightbenchError(f"--workers must be >= 1, got {workers}")
+    proto = load_protocol(protocol)
+    dataset = open_dataset(dataset_dir)
+    check_protocol_fits(dataset, proto)
+    dataset.split_ids(split)  # unknown split -> error before anything else
+    out = check_out_dir(out_dir if out_dir is not None else default_out_dir(dataset.name, proto.id, split), force)
+    if model is not None:
+        from nightbench.predictors.run import predict_split
+
+        pred = predict_split(model, dataset, split, out / "pred", device=device, force=force, progress=progress)
+        pred_type = "depth"
+    ev = evaluate(dataset, split, pred, proto, pred_type=pred_type, workers=workers, progress=progress)
+    parameters = {"dataset": str(Path(dataset_dir)), "protocol": proto.id, "split": split,
+                  "predictions": str(pred), "pred_type": pred_type, "model": model}
+    results = build_results(ev, proto, dataset, split, pred, pred_type, parameters)
+    write_results(out, results, ev)
+    results["_out_dir"] = str(out)
+    return results
+
+
+def format_results(results: dict[str, Any]) -> str:
+    """A readable text table of a results dict: metrics with 95 % CIs, counts, breakdowns, protocol notes."""
+    proto = results["protocol"]
+    ds = results["dataset"]
+    c = results["counts"]
+    lines = [f"dataset  {ds['name']} ({ds['kind']}, {ds['layout']} layout)  split {results['split']}  "
+             f"manifest {ds['manifest_hash'][:12]}",
+             f"protocol {proto['name']}: {proto['description']}",
+             f"images   {c['images']} ({c['images_scored']} scored, {c['images_without_valid_gt']} without a valid GT "
+             f"pixel), {c['valid_pixels']} valid pixels", ""]
+    lines.append(f"{'metric':<10}{'value':>10}   95% CI")
+    for k in METRIC_NAMES:
+        lo, hi = results["ci95"][k]
+        arrow = "higher is better" if k in HIGHER_IS_BETTER else ""
+        lines.append(f"{k:<10}{results['metrics'][k]:>10.4f}   [{lo:.4f}, {hi:.4f}]  {arrow}".rstrip())
+    short = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1")
+    for title, key in (("by GT depth range", "by_depth_range"), ("by darkness (mean luminance 0-255)",
+                                                                  "by_darkness")):
+        lines += ["", f"{title}:", f"  {'bin':<12}{'images':>7}" + "".join(f"{k:>10}" for k in short)]
+        for b in results[key]:
+            vals = "".join(f"{b['metrics'][k]:>10.4f}" if b["metrics"] else f"{'-':>10}" for k in short)
+            lines.append(f"  {b['label']:<12}{b['images']:>7}{vals}")
+    excluded = results.get("images_without_valid_gt", {}).get("ids", [])
+    if excluded:
+        shown = ", ".join(excluded[:5]) + (f" and {len(excluded) - 5} more" if len(excluded) > 5 else "")
+        lines += ["", f"warning: {len(excluded)} image(s) without a valid GT pixel were excluded from the means: "
+                      f"{shown}"]
+    if proto.get("not_comparable_with"):
+        lines += ["", f"note: results under {proto['name']} are not comparable with "
+                      f"{', '.join(proto['not_comparable_with'])}."]
+    if proto.get("notes"):
+        lines.append(f"note: {proto['notes']}")
+    return "\n".join(lines)

@@ -1,0 +1,173 @@
+"""Read depth/disparity predictions from disk, one frame at a time (docs/evaluation.md, "Prediction formats").
+
+Accepted PRED forms:
+- a directory with one file per test id: ``<id>.npy`` (2-D array), ``<id>.npz`` (one array, or a key among
+  ``depth``/``disp``/``disparity``/``pred``), or a 16-bit ``<id>.png`` holding ``value * 256`` (KITTI's convention);
+- one stacked ``predictions.npy`` (N, H, W) or (N, 1, H, W) in split order (RNW's convention), given as the file or
+  as a directory holding only it. It is memory-mapped, so memory stays bounded by one map.
+
+:func:`open_predictions` validates the id set (missing ids, extra ids, a wrong count) before any scoring;
+:func:`load_entry` decodes one prediction and returns its bytes' SHA-256 so that hashing costs no second read.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from nightbench.errors import NightbenchError
+from nightbench.io.hashing import manifest_hash, sha256_file
+
+SUFFIXES = (".npy", ".npz", ".png")
+STACKED_NAME = "predictions.npy"
+NPZ_KEYS = ("depth", "disp", "disparity", "pred")
+
+
+@dataclass(frozen=True)
+class Entry:
+    """Where one frame's prediction lives: a file, or row ``index`` of a stacked array file."""
+
+    frame_id: str
+    path: Path
+    index: int | None = None
+
+
+@dataclass
+class PredictionSet:
+    """Validated predictions for a list of ids, in split order."""
+
+    root: Path
+    kind: str  # "files" | "stacked"
+    entries: list[Entry]
+    stacked_shape: tuple[int, ...] | None = None
+
+    def describe(self) -> str:
+        return "one stacked array file" if self.kind == "stacked" else "one file per id"
+
+
+def _preview(ids: list[str], n: int = 5) -> str:
+    head = ", ".join(f"'{i}'" for i in ids[:n])
+    return head + (f" and {len(ids) - n} more" if len(ids) > n else "")
+
+
+def open_predictions(path: str | Path, ids: list[str]) -> PredictionSet:
+    """Match a prediction directory/file to the split ``ids``; one-line errors for every mismatch."""
+    root = Path(path)
+    if not root.exists():
+        raise NightbenchError("predictions path does not exist", root)
+    if root.is_file():
+        if root.suffix != ".npy":
+            raise NightbenchError("a predictions file must be a stacked .npy array (N, H, W) in split order", root)
+        return _open_stacked(root, ids)
+    files = sorted(p for p in root.iterdir() if p.is_file() and p.suffix.lower() in SUFFIXES
+                   and not p.name.startswith("."))
+    if len(files) == 1 and files[0].name == STACKED_NAME and STACKED_NAME[:-4] not in ids:
+        return _open_stacked(files[0], ids)
+    by_id: dict[str, Path] = {}
+    for p in files:
+        if p.stem in by_id:
+            raise NightbenchError(f"two prediction files for id '{p.stem}' ({by_id[p.stem].name}, {p.name})", root)
+        by_id[p.stem] = p
+    wanted = set(ids)
+    missing = [i for i in ids if i not in by_id]
+    extra = sorted(set(by_id) - wanted)
+    if missing:
+        raise NightbenchError(f"{len(missing)} of {len(ids)} split id(s) have no prediction file "
+                              f"(<id>.npy/.npz/.png): {_preview(missing)}", root)
+    if extra:
+        raise NightbenchError(f"{len(extra)} prediction file(s) match no id of the split: {_preview(extra)}", root)
+    return PredictionSet(root, "files", [Entry(i, by_id[i]) for i in ids])
+
+
+def _open_stacked(path: Path, ids: list[str]) -> PredictionSet:
+    try:
+        arr = np.load(path, mmap_mode="r", allow_pickle=False)
+    except Exception as exc:
+        raise NightbenchError(f"cannot read stacked predictions ({type(exc).__name__}: {exc})", path) from None
+    shape = tuple(arr.shape)
+    del arr
+    ok = len(shape) == 3 or (len(shape) == 4 and shape[1] == 1)
+    if not ok:
+        raise NightbenchError(f"stacked predictions must have shape (N, H, W) or (N, 1, H, W), got {shape}", path)
+    if shape[0] != len(ids):
+        raise NightbenchError(f"stacked predictions hold {shape[0]} maps but the split has {len(ids)} ids "
+                              "(predictions.npy must follow the split order)", path)
+    return PredictionSet(path.parent, "stacked", [Entry(i, path, k) for k, i in enumerate(ids)], shape)
+
+
+def as_2d_prediction(pred: np.ndarray, frame_id: str, path: str | Path | None) -> np.ndarray:
+    """Accept (H, W), (1, H, W) or (H, W, 1) predictions; anything else is an error."""
+    arr = np.asarray(pred)
+    if arr.ndim == 3 and 1 in (arr.shape[0], arr.shape[2]):
+        arr = arr.reshape(arr.shape[1:] if arr.shape[0] == 1 else arr.shape[:2])
+    if arr.ndim != 2 or arr.shape[0] < 1 or arr.shape[1] < 1:
+        raise NightbenchError(f"prediction for '{frame_id}' must be a 2-D (H, W) map, got shape {arr.shape}", path)
+    if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+        raise NightbenchError(f"prediction for '{frame_id}' has non-numeric dtype {arr.dtype}", path)
+    return arr
+
+
+_MMAPS: dict[str, np.ndarray] = {}
+
+
+def _stacked_row(path: Path, index: int) -> np.ndarray:
+    key = str(path)
+    if key not in _MMAPS:
+        _MMAPS.clear()  # keep at most one open map per process
+        try:
+            _MMAPS[key] = np.load(path, mmap_mode="r", allow_pickle=False)
+        except Exception as exc:
+            raise NightbenchError(f"cannot read stacked predictions ({type(exc).__name__}: {exc})", path) from None
+    return np.array(_MMAPS[key][index], dtype=np.float32)
+
+
+def decode_bytes(data: bytes, path: Path, frame_id: str) -> np.ndarray:
+    """Decode one prediction file's bytes by its suffix; one-line errors for truncated or malformed files."""
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".npy":
+            return np.load(io.BytesIO(data), allow_pickle=False)
+        if suffix == ".npz":
+            with np.load(io.BytesIO(data), allow_pickle=False) as z:
+                keys = list(z.keys())
+                key = next((k for k in NPZ_KEYS if k in keys), keys[0] if len(keys) == 1 else None)
+                if key is None:
+                    raise NightbenchError(f"prediction .npz for '{frame_id}' holds arrays {keys}; expected one "
+                                          f"array or one named {'/'.join(NPZ_KEYS)}", path)
+                return z[key]
+    except NightbenchError:
+        raise
+    except Exception as exc:
+        raise NightbenchError(f"cannot read prediction for '{frame_id}' (truncated or not a {suffix} file: "
+                              f"{type(exc).__name__})", path) from None
+    import cv2
+
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
+    if img is None:
+        raise NightbenchError(f"cannot decode prediction PNG for '{frame_id}' (truncated or not a PNG)", path)
+    if img.dtype != np.uint16 or img.ndim != 2:
+        raise NightbenchError(f"prediction PNG for '{frame_id}' must be single-channel 16-bit (depth x 256), got "
+                              f"{img.dtype} with {1 if img.ndim == 2 else img.shape[2]} channel(s)", path)
+    return img.astype(np.float32) / 256.0
+
+
+def load_entry(entry: Entry) -> tuple[np.ndarray, str | None]:
+    """(prediction array, SHA-256 of its file bytes or None for a stacked row)."""
+    if entry.index is not None:
+        return _stacked_row(entry.path, entry.index), None
+    try:
+        data = entry.path.read_bytes()
+    except OSError as exc:
+        raise NightbenchError(f"cannot read prediction file ({exc.strerror})", entry.path) from None
+    return decode_bytes(data, entry.path, entry.frame_id), hashlib.sha256(data).hexdigest()
+
+
+def predictions_hash(pset: PredictionSet, file_hashes: dict[str, str]) -> str:
+    """SHA-256 naming the predictions: of the stacked file, or of the manifest {file name: sha256}."""
+    if pset.kind == "stacked":
+        return sha256_file(pset.entries[0].path)
+    return manifest_hash({e.path.name: file_hashes[e.frame_id] for e in pset.entries})

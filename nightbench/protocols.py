@@ -1,0 +1,228 @@
+"""Evaluation protocols: named, versioned YAML definitions in ``splits/protocols/`` (docs/protocols.md).
+
+A protocol fixes every detail that makes published night-depth numbers differ: the GT crop, how a prediction is
+resized to the GT (nearest/bilinear, on depth or disparity), the valid GT range, the scaling rule, whether predictions
+are clipped after scaling, and the aggregation. Names carry a version (``rnw-robotcar@1``); every result embeds the
+full definition (:meth:`Protocol.definition`).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from nightbench.errors import NightbenchError
+
+PROTOCOL_DIR_ENV = "NIGHTBENCH_PROTOCOL_DIR"
+REQUIRED = ("name", "version", "description", "gt_crop", "resize", "min_depth", "max_depth", "scaling",
+            "clip_after_scaling", "aggregation")
+OPTIONAL = ("dataset_kind", "citation", "notes", "not_comparable_with", "depth_bins", "luminance_bins")
+RESIZE_METHODS = ("nearest", "bilinear")
+RESIZE_ON = ("depth", "disparity")
+SCALINGS = ("median", "none")
+AGGREGATIONS = ("per_image_mean",)
+CROP_MODES = ("centre",)
+# Darkness bins: edges in mean Rec.601 luminance (0-255) of the test image inside the protocol crop.
+DEFAULT_LUMINANCE_BINS = [0.0, 10.0, 20.0, 30.0, 40.0, 60.0, 80.0, 120.0, 256.0]
+
+
+def protocol_dir() -> Path:
+    """Directory of the shipped protocol files: ``$NIGHTBENCH_PROTOCOL_DIR`` or ``<repo>/splits/protocols``."""
+    env = os.environ.get(PROTOCOL_DIR_ENV)
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parents[1] / "splits" / "protocols"
+
+
+def default_depth_bins(min_depth: float, max_depth: float) -> list[float]:
+    """Depth-range breakdown edges in metres: 0, 10, 20, 40, 80, ... below ``max_depth``, then ``max_depth``.
+
+    E.g. 40 m -> [0, 10, 20, 40]; 60 m -> [0, 10, 20, 40, 60]; 50 m -> [0, 10, 20, 40, 50].
+    """
+    edges = [0.0]
+    e = 10.0
+    while e < max_depth:
+        edges.append(e)
+        e *= 2
+    edges.append(float(max_depth))
+    return edges
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """One validated protocol. ``gt_crop`` is None or ``{mode, width, height[, expect_width, expect_height]}``."""
+
+    name: str
+    version: int
+    description: str
+    gt_crop: dict | None
+    resize_method: str
+    resize_domain: str
+    min_depth: float
+    max_depth: float
+    scaling: str
+    clip_after_scaling: bool
+    aggregation: str
+    dataset_kind: str | None = None
+    citation: str = ""
+    notes: str = ""
+    not_comparable_with: tuple[str, ...] = ()
+    depth_bins: tuple[float, ...] = field(default=())
+    luminance_bins: tuple[float, ...] = field(default=())
+
+    @property
+    def id(self) -> str:
+        """Versioned name, e.g. ``rnw-robotcar@1``."""
+        return f"{self.name}@{self.version}"
+
+    def definition(self) -> dict[str, Any]:
+        """The full definition as embedded in results.json (``name`` is the versioned name)."""
+        return {
+            "name": self.id,
+            "base_name": self.name,
+            "version": self.version,
+            "description": self.description,
+            "dataset_kind": self.dataset_kind,
+            "gt_crop": None if self.gt_crop is None else dict(self.gt_crop),
+            "resize": {"method": self.resize_method, "domain": self.resize_domain},
+            "min_depth": self.min_depth,
+            "max_depth": self.max_depth,
+            "valid_gt": "min_depth < gt < max_depth (open interval), gt > 0",
+            "scaling": self.scaling,
+            "clip_after_scaling": self.clip_after_scaling,
+            "aggregation": self.aggregation,
+            "depth_bins": list(self.depth_bins),
+            "luminance_bins": list(self.luminance_bins),
+            "citation": self.citation,
+            "notes": self.notes,
+            "not_comparable_with": list(self.not_comparable_with),
+        }
+
+    def crop_box(self, width: int, height: int, path: str | Path | None = None) -> tuple[int, int, int, int]:
+        """(x, y, w, h) of the GT crop for a GT map of ``width`` x ``height``; the whole map when no crop."""
+        if self.gt_crop is None:
+            return 0, 0, width, height
+        c = self.gt_crop
+        ew, eh = c.get("expect_width"), c.get("expect_height")
+        if (ew is not None and ew != width) or (eh is not None and eh != height):
+            raise NightbenchError(f"GT map is {width}x{height} but protocol {self.id} crops {c['width']}x"
+                                  f"{c['height']} from {ew}x{eh} maps", path)
+        if c["width"] > width or c["height"] > height:
+            raise NightbenchError(f"GT map is {width}x{height}, smaller than protocol {self.id}'s crop "
+                                  f"{c['width']}x{c['height']}", path)
+        x = (width - c["width"]) // 2
+        y = (height - c["height"]) // 2
+        return x, y, int(c["width"]), int(c["height"])
+
+
+def _check(cond: bool, msg: str, path: Path | str) -> None:
+    if not cond:
+        raise NightbenchError(f"invalid protocol: {msg}", path)
+
+
+def _number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def protocol_from_dict(d: Any, path: Path | str = "<protocol>") -> Protocol:
+    """Validate a parsed YAML mapping and build a :class:`Protocol`; one-line errors naming the field."""
+    _check(isinstance(d, dict), "the file must hold a YAML mapping", path)
+    unknown = sorted(set(d) - set(REQUIRED) - set(OPTIONAL))
+    _check(not unknown, f"unknown field(s) {', '.join(unknown)}", path)
+    missing = [k for k in REQUIRED if k not in d]
+    _check(not missing, f"missing field(s) {', '.join(missing)}", path)
+    name = d["name"]
+    _check(isinstance(name, str) and name and "@" not in name and name.strip() == name,
+           "'name' must be a non-empty string without '@' (the version goes in 'version')", path)
+    _check(isinstance(d["version"], int) and not isinstance(d["version"], bool) and d["version"] >= 1,
+           "'version' must be an integer >= 1", path)
+    _check(_number(d["min_depth"]) and _number(d["max_depth"]) and 0 <= d["min_depth"] < d["max_depth"],
+           "'min_depth' and 'max_depth' must be numbers with 0 <= min_depth < max_depth", path)
+    crop = d["gt_crop"]
+    if crop is not None:
+        _check(isinstance(crop, dict), "'gt_crop' must be null or a mapping", path)
+        bad = sorted(set(crop) - {"mode", "width", "height", "expect_width", "expect_height"})
+        _check(not bad, f"unknown gt_crop field(s) {', '.join(bad)}", path)
+        _check(crop.get("mode") in CROP_MODES, f"gt_crop.mode must be one of {', '.join(CROP_MODES)}", path)
+        for k in ("width", "height"):
+            _check(isinstance(crop.get(k), int) and crop[k] > 0, f"gt_crop.{k} must be a positive integer", path)
+        for k in ("expect_width", "expect_height"):
+            _check(crop.get(k) is None or (isinstance(crop[k], int) and crop[k] > 0),
+                   f"gt_crop.{k} must be a positive integer", path)
+        crop = {k: crop[k] for k in ("mode", "width", "height", "expect_width", "expect_height") if k in crop}
+    rs = d["resize"]
+    _check(isinstance(rs, dict) and set(rs) == {"method", "domain"},
+           "'resize' must be {method: nearest|bilinear, domain: depth|disparity}", path)
+    _check(rs["method"] in RESIZE_METHODS, f"resize.method must be one of {', '.join(RESIZE_METHODS)}", path)
+    _check(rs["domain"] in RESIZE_ON, f"resize.domain must be one of {', '.join(RESIZE_ON)}", path)
+    _check(d["scaling"] in SCALINGS, f"'scaling' must be one of {', '.join(SCALINGS)}", path)
+    _check(isinstance(d["clip_after_scaling"], bool), "'clip_after_scaling' must be true or false", path)
+    _check(d["aggregation"] in AGGREGATIONS, f"'aggregation' must be one of {', '.join(AGGREGATIONS)}", path)
+    kind = d.get("dataset_kind")
+    _check(kind in (None, "robotcar", "nuscenes"), "'dataset_kind' must be robotcar, nuscenes or absent", path)
+    ncw = d.get("not_comparable_with") or []
+    _check(isinstance(ncw, list) and all(isinstance(x, str) for x in ncw),
+           "'not_comparable_with' must be a list of protocol names", path)
+    min_d, max_d = float(d["min_depth"]), float(d["max_depth"])
+    bins = d.get("depth_bins") or default_depth_bins(min_d, max_d)
+    lum = d.get("luminance_bins") or DEFAULT_LUMINANCE_BINS
+    for key, edges in (("depth_bins", bins), ("luminance_bins", lum)):
+        _check(isinstance(edges, list) and len(edges) >= 2 and all(_number(e) for e in edges)
+               and all(a < b for a, b in zip(edges, edges[1:])),
+               f"'{key}' must be an increasing list of at least two numbers", path)
+    for k in ("description", "citation", "notes"):
+        _check(isinstance(d.get(k, ""), str), f"'{k}' must be text", path)
+    return Protocol(
+        name=name, version=int(d["version"]), description=" ".join(d["description"].split()), gt_crop=crop,
+        resize_method=rs["method"], resize_domain=rs["domain"], min_depth=min_d, max_depth=max_d,
+        scaling=d["scaling"],
+        clip_after_scaling=d["clip_after_scaling"], aggregation=d["aggregation"], dataset_kind=kind,
+        citation=" ".join(str(d.get("citation", "")).split()), notes=" ".join(str(d.get("notes", "")).split()),
+        not_comparable_with=tuple(ncw), depth_bins=tuple(float(e) for e in bins),
+        luminance_bins=tuple(float(e) for e in lum))
+
+
+def load_protocol_file(path: str | Path) -> Protocol:
+    """Load and validate one protocol YAML file."""
+    path = Path(path)
+    if not path.is_file():
+        raise NightbenchError("protocol file does not exist", path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise NightbenchError(f"protocol file is not valid YAML ({type(exc).__name__})", path) from None
+    return protocol_from_dict(data, path)
+
+
+def available_protocols(directory: str | Path | None = None) -> dict[str, Protocol]:
+    """All shipped protocols, keyed by versioned name, sorted."""
+    directory = Path(directory) if directory is not None else protocol_dir()
+    found: dict[str, Protocol] = {}
+    for p in sorted(directory.glob("*.yaml")) + sorted(directory.glob("*.yml")):
+        proto = load_protocol_file(p)
+        if proto.id in found:
+            raise NightbenchError(f"protocol {proto.id} is defined twice", p)
+        found[proto.id] = proto
+    return dict(sorted(found.items()))
+
+
+def load_protocol(spec: str | Path, directory: str | Path | None = None) -> Protocol:
+    """Resolve ``spec``: a YAML path, ``name@version``, or a bare ``name`` (its highest version)."""
+    text = str(spec)
+    p = Path(text)
+    if text.endswith((".yaml", ".yml")) or p.is_file():
+        return load_protocol_file(p)
+    protos = available_protocols(directory)
+    if "@" in text:
+        if text in protos:
+            return protos[text]
+    else:
+        versions = [pr for pr in protos.values() if pr.name == text]
+        if versions:
+            return max(versions, key=lambda pr: pr.version)
+    raise NightbenchError(f"unknown protocol '{text}' (available: {', '.join(protos) or 'none'}; "
+                          "or pass a path to a protocol .yaml file)", directory or protocol_dir())

@@ -1,0 +1,22 @@
+# md4all's evaluation (Gasperini et al., ICCV 2023) on nuscenes, metric variant.
+name: md4all-nuscenes-metric
+version: 1
+description: >-
+  md4all-style evaluation on nuscenes: valid GT in (0.1, 80) m, prediction upsampled bilinearly (on depth) to the GT,
+  no scaling (metric depth), then clip to [0.1, 80], metrics per image, mean over images.
+dataset_kind: nuscenes
+gt_crop: null
+resize: {method: bilinear, domain: depth}
+min_depth: 0.1
+max_depth: 80.0
+scaling: none
+clip_after_scaling: true
+aggregation: per_image_mean
+not_comparable_with: [rnw-nuscenes@1, md4all-nuscenes@1]
+citation: >-
+  S. Gasperini, N. Morbitzer, H. Jung, N. Navab, F. Tombari. Robust Monocular Depth Estimation under Challenging
+  Conditions. ICCV 2023.
+notes: >-
+  Different depth range (0.1 to 80 m) and interpolation from the RNW protocols, so numbers are not comparable
+  with them.
+  Metric variant: predictions are scored in metres as they are, so a scale-ambiguous model scores badly here by design.
