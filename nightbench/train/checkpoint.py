@@ -1,0 +1,101 @@
+"""Checkpoints: plain dicts of tensors, numbers and strings (``torch.load(path, weights_only=True)`` reads
+them without nightbench), and the predictor that turns a checkpoint into an RGB -> depth function.
+
+Keys: format, nightbench_version, mode ('day'|'rnw'), recipe, input ({crop, width, height}), step, epoch,
+batch_in_epoch, models {depth, pose[, disc]}, optimizers {g[, d]}, scaler, sbm, pool, rng, day_model.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from nightbench import __version__
+from nightbench.errors import NightbenchError
+from nightbench.io.atomic import atomic_path
+
+FORMAT = "nightbench-checkpoint"
+
+
+def save_checkpoint(path: str | Path, state: dict[str, Any]) -> None:
+    """Atomically write a checkpoint dict (temp file, then rename)."""
+    state = {"format": FORMAT, "nightbench_version": __version__, **state}
+    with atomic_path(path) as tmp:
+        torch.save(state, tmp)
+
+
+def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """Read a checkpoint written by :func:`save_checkpoint`; one-line errors for missing or foreign files."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "last.pt"
+    if not path.is_file():
+        raise NightbenchError("checkpoint file is missing", path)
+    try:
+        state = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as exc:
+        raise NightbenchError(f"cannot read checkpoint ({type(exc).__name__}: {str(exc).splitlines()[0]})",
+                              path) from None
+    if not isinstance(state, dict) or state.get("format") != FORMAT:
+        raise NightbenchError("not a nightbench checkpoint (no 'format': 'nightbench-checkpoint')", path)
+    return state
+
+
+def build_depth_net(recipe: dict[str, Any]):
+    from nightbench.models.depth_net import DepthNet
+
+    return DepthNet(int(recipe["encoder_layers"]), float(recipe["min_depth"]), float(recipe["max_depth"]))
+
+
+def build_pose_net(recipe: dict[str, Any]):
+    from nightbench.models.pose_net import PoseNet
+
+    return PoseNet(int(recipe["pose_layers"]), float(recipe["pose_scale"]))
+
+
+class CheckpointPredictor:
+    """RGB uint8 (H, W, 3) -> depth (height, width) float32 metres at the recipe's resolution.
+
+    The image is prepared as in training: the training crop is applied when the image has the size it was
+    taken from (``input.source_size``), then it is resized to the recipe's width x height.
+    """
+
+    def __init__(self, path: str | Path, device: str = "cpu"):
+        state = load_checkpoint(path)
+        self.path = Path(path)
+        self.recipe = state["recipe"]
+        self.input = state["input"]
+        self.width, self.height = int(self.input["width"]), int(self.input["height"])
+        self.crop = self.input.get("crop")
+        self.source_size = self.input.get("source_size")
+        self.device = torch.device(device)
+        self.net = build_depth_net(self.recipe)
+        self.net.load_state_dict(state["models"]["depth"])
+        self.net.to(self.device).eval()
+
+    def prepare(self, rgb: np.ndarray) -> np.ndarray:
+        from nightbench.train.data import prepare_image
+
+        if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+            raise NightbenchError(f"predictor expects an RGB uint8 (H, W, 3) image, got {rgb.dtype} {rgb.shape}",
+                                  self.path)
+        crop = self.crop
+        if crop is not None and self.source_size is not None and \
+                [rgb.shape[1], rgb.shape[0]] != [int(v) for v in self.source_size]:
+            crop = None  # the image is not the stored full frame (e.g. already cropped): resize only
+        image, _ = prepare_image(rgb, np.eye(3), crop, self.width, self.height)
+        return image
+
+    @torch.no_grad()
+    def __call__(self, rgb: np.ndarray) -> np.ndarray:
+        image = torch.from_numpy(self.prepare(rgb)).permute(2, 0, 1).float().div(255.0)[None].to(self.device)
+        disp = self.net(image)[0]
+        return self.net.depth(disp)[0, 0].float().cpu().numpy().astype(np.float32)
+
+
+def predictor_from_checkpoint(path: str | Path, device: str = "cpu") -> CheckpointPredictor:
+    """Callable RGB uint8 (H, W, 3) -> depth (h, w) float32 metres, h x w = the recipe's resolution."""
+    return CheckpointPredictor(path, device)

@@ -1,0 +1,154 @@
+"""Training data from a :class:`nightbench.datasets.Dataset` of either layout: triplets (t-1, t, t+1) inside
+continuous runs for self-supervised training, single frames for PBR's daytime references.
+
+Every image is cropped by ``Dataset.train_crop`` (when set), resized to the recipe's (width, height) with
+area interpolation, and optionally flipped horizontally; the 3x3 intrinsics follow each step with pixel centres
+at integer coordinates (crop: c -= offset; resize: f *= s, c = (c + 0.5) s - 0.5; flip: cx = W - 1 - cx).
+Augmentation draws come from (seed, epoch, index), so any worker count and a resumed run see the same data.
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import cv2
+import numpy as np
+import torch
+from torch.utils.data import Dataset as TorchDataset
+
+from nightbench.datasets.reader import Dataset, Frame, read_rgb
+from nightbench.errors import NightbenchError
+
+
+def prepare_image(rgb: np.ndarray, K: np.ndarray, crop: dict | None, width: int, height: int,
+                  path: object = None) -> tuple[np.ndarray, np.ndarray]:
+    """Crop (x, y, width, height of the stored image) then resize an RGB uint8 image; returns
+    (image (height, width, 3) uint8, K (3, 3) float64 of the result)."""
+    K = np.array(K, dtype=np.float64, copy=True)
+    if crop is not None:
+        x, y, cw, ch = int(crop["x"]), int(crop["y"]), int(crop["width"]), int(crop["height"])
+        if rgb.shape[0] < y + ch or rgb.shape[1] < x + cw:
+            raise NightbenchError(f"image is {rgb.shape[1]}x{rgb.shape[0]}, smaller than the training crop "
+                                  f"{cw}x{ch}+{x}+{y}", path)
+        rgb = rgb[y:y + ch, x:x + cw]
+        K[0, 2] -= x
+        K[1, 2] -= y
+    h0, w0 = rgb.shape[:2]
+    if (w0, h0) != (width, height):
+        rgb = cv2.resize(rgb, (width, height), interpolation=cv2.INTER_AREA)
+        sx, sy = width / w0, height / h0
+        K[0, 0] *= sx
+        K[1, 1] *= sy
+        K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
+        K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
+    return np.ascontiguousarray(rgb), K
+
+
+def flip_intrinsics(K: np.ndarray, width: int) -> np.ndarray:
+    """Intrinsics of the horizontally flipped image: cx -> W - 1 - cx (pixel centres at integers)."""
+    K = np.array(K, dtype=np.float64, copy=True)
+    K[0, 2] = width - 1 - K[0, 2]
+    return K
+
+
+def triplets(dataset: Dataset, split: str = "train") -> list[tuple[Frame, Frame, Frame]]:
+    """All (previous, current, next) frame triplets of the split's continuous runs; none crosses a run."""
+    out = []
+    for run in dataset.train_segments(split):
+        out += [(run[i - 1], run[i], run[i + 1]) for i in range(1, len(run) - 1)]
+    return out
+
+
+def draw(seed: int, *keys: int) -> float:
+    """A uniform number in [0, 1) fixed by (seed, keys): order- and worker-independent augmentation draws."""
+    digest = hashlib.sha256(repr((int(seed),) + tuple(int(k) for k in keys)).encode()).digest()
+    return int.from_bytes(digest[:8], "little") / 2 ** 64
+
+
+def _to_tensor(rgb: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy(rgb).permute(2, 0, 1).float().div_(255.0)
+
+
+class _Frames(TorchDataset):
+    def __init__(self, dataset: Dataset, width: int, height: int, flip: bool, seed: int):
+        self.dataset, self.width, self.height = dataset, int(width), int(height)
+        self.crop = dataset.train_crop
+        self.flip, self.seed, self.epoch = bool(flip), int(seed), 0
+        if self.width % 32 or self.height % 32:
+            raise NightbenchError(f"training resolution {width}x{height} must be a multiple of 32 in both axes")
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def _load(self, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
+        return prepare_image(read_rgb(frame.image_path), frame.K, self.crop, self.width, self.height,
+                             frame.image_path)
+
+
+class TripletDataset(_Frames):
+    """Item: ``images`` (3, 3, H, W) float in [0, 1] for frames (t-1, t, t+1), ``K`` (3, 3) float32 of the
+    network input, ``index``. All three frames share the flip draw."""
+
+    def __init__(self, dataset: Dataset, split: str, width: int, height: int, flip: bool = True, seed: int = 0):
+        super().__init__(dataset, width, height, flip, seed)
+        self.items = triplets(dataset, split)
+        if not self.items:
+            raise NightbenchError(f"split '{split}' has no training triplets (runs of at least 3 frames)",
+                                  dataset.root)
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, index: int) -> dict:
+        loaded = [self._load(f) for f in self.items[index]]
+        images = [im for im, _ in loaded]
+        K = loaded[1][1]
+        if self.flip and draw(self.seed, self.epoch, index) < 0.5:
+            images = [im[:, ::-1] for im in images]
+            K = flip_intrinsics(K, self.width)
+        return {"images": torch.stack([_to_tensor(np.ascontiguousarray(im)) for im in images]),
+                "K": torch.from_numpy(K).float(), "index": index}
+
+
+class FrameDataset(_Frames):
+    """Single frames (daytime references for PBR). Item: ``image`` (3, H, W) in [0, 1], ``index``."""
+
+    def __init__(self, dataset: Dataset, split: str, width: int, height: int, flip: bool = True, seed: int = 0):
+        super().__init__(dataset, width, height, flip, seed)
+        self.frames = dataset.frames(split)
+        if not self.frames:
+            raise NightbenchError(f"split '{split}' has no frames", dataset.root)
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def __getitem__(self, index: int) -> dict:
+        im, _ = self._load(self.frames[index])
+        if self.flip and draw(self.seed + 1, self.epoch, index) < 0.5:
+            im = im[:, ::-1]
+        return {"image": _to_tensor(np.ascontiguousarray(im)), "index": index}
+
+
+def epoch_batches(n: int, batch_size: int, epoch: int, seed: int, rank: int = 0, world: int = 1) -> list[list[int]]:
+    """This process's batches of one epoch: a seeded permutation of range(n), shared by all processes, cut
+    into world * batch_size chunks (incomplete chunks dropped) of which process ``rank`` takes its slice."""
+    g = torch.Generator().manual_seed(int(seed) * 100003 + int(epoch))
+    perm = torch.randperm(n, generator=g).tolist()
+    chunk = batch_size * world
+    return [perm[i + rank * batch_size: i + (rank + 1) * batch_size] for i in range(0, n - chunk + 1, chunk)]
+
+
+def reference_batch(n: int, batch_size: int, step: int, seed: int, rank: int = 0) -> list[int]:
+    """Indices of the daytime reference frames for one step (unpaired with the night batch), fixed by
+    (seed, step, rank) so a resumed run draws the same."""
+    g = torch.Generator().manual_seed(int(seed) * 7919 + int(step) * 31 + int(rank) + 17)
+    return torch.randint(0, n, (batch_size,), generator=g).tolist()
+
+
+def collate(items: list[dict]) -> dict:
+    """Stack tensor fields of dataset items into a batch."""
+    out = {}
+    for k in items[0]:
+        v = [it[k] for it in items]
+        out[k] = torch.stack(v) if isinstance(v[0], torch.Tensor) else torch.tensor(v)
+    return out

@@ -1,0 +1,397 @@
+"""The training loop of the RNW baseline (day model and RNW), single process or DDP under torchrun.
+
+One iteration: depth of frame t, poses (t->t-1, t->t+1), view synthesis of t from both sources at four scales,
+photometric loss (MCIE-enhanced when on) with minimum reprojection, auto-mask and SBM, edge-aware smoothness,
+and with PBR the LSGAN generator term; then one discriminator step on daytime references vs pooled maps.
+Outputs in RUN_DIR: recipe.yaml, scalars.csv, previews/step_<n>.png, last.pt (periodic), best.pt and run.json.
+``best.pt`` is the final model (self-supervised training has no ground truth to select on; the paper reports the
+model after the last epoch).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+import yaml
+from torch.utils.data import DataLoader
+from tqdm import tqdm
+
+from nightbench.datasets.reader import Dataset, open_dataset, read_rgb
+from nightbench.errors import NightbenchError
+from nightbench.io import atomic
+from nightbench.io.hashing import sha256_file
+from nightbench.models.depth_net import disp_to_depth
+from nightbench.models.discriminator import ImagePool, PatchDiscriminator
+from nightbench.models.losses import lsgan_d_loss, lsgan_g_loss, min_reprojection, photometric_error, smoothness
+from nightbench.models.mcie import apply_mapping, mcie_mapping
+from nightbench.models.pose_net import pose_matrix
+from nightbench.models.resnet import load_pretrained
+from nightbench.models.sbm import StatisticsBasedMask, frame_difference
+from nightbench.models.warping import warp_source
+from nightbench.provenance import provenance
+from nightbench.train import distributed as dist_
+from nightbench.train.checkpoint import build_depth_net, build_pose_net, load_checkpoint, save_checkpoint
+from nightbench.train.data import FrameDataset, TripletDataset, collate, epoch_batches, reference_batch
+
+SCALAR_COLUMNS = ["step", "epoch", "lr", "loss", "photometric", "smoothness", "g_loss", "d_loss",
+                  "sbm_threshold", "mask_share", "seconds"]
+RUN_CONTROL_KEYS = {"max_steps", "epochs", "log_every", "preview_every", "checkpoint_every", "num_workers"}
+
+
+def learning_rate(recipe: dict[str, Any], step: int, epoch: int) -> float:
+    """Linear warm-up from lr_start to lr over warmup_iters, times lr_decay per passed lr_decay_epochs."""
+    lr, warm = float(recipe["lr"]), int(recipe["warmup_iters"])
+    if warm > 0 and step < warm:
+        lr = float(recipe["lr_start"]) + (lr - float(recipe["lr_start"])) * step / warm
+    n_decay = sum(1 for e in recipe["lr_decay_epochs"] or [] if epoch >= int(e))
+    return lr * float(recipe["lr_decay"]) ** n_decay
+
+
+class Trainer:
+    """Holds networks, optimisers and running state; ``run()`` trains until epochs or max_steps are done."""
+
+    def __init__(self, recipe: dict[str, Any], dataset: Dataset, out: Path, ctx: dist_.Context,
+                 day_dataset: Dataset | None = None, day_model: str | Path | None = None, progress: bool = True):
+        self.recipe, self.dataset, self.out, self.ctx, self.progress = recipe, dataset, Path(out), ctx, progress
+        r = recipe
+        self.mode = r["mode"]
+        self.seed = int(r["seed"])
+        self.dev = ctx.device
+        self.amp = bool(r["amp"]) and self.dev.type == "cuda"
+        torch.manual_seed(self.seed)
+        self.width, self.height = int(r["width"]), int(r["height"])
+        self.data = TripletDataset(dataset, "train", self.width, self.height, bool(r["flip"]), self.seed)
+        depth, pose = build_depth_net(r), build_pose_net(r)
+        if r.get("pretrained"):
+            load_pretrained(depth.encoder, r["pretrained"])
+        if r.get("pose_pretrained"):
+            load_pretrained(pose.encoder, r["pose_pretrained"])
+        self.depth = dist_.wrap(depth.to(self.dev), ctx)
+        self.pose = dist_.wrap(pose.to(self.dev), ctx)
+        self.optim_g = torch.optim.Adam(list(self.depth.parameters()) + list(self.pose.parameters()),
+                                        lr=learning_rate(r, 0, 0))
+        self.scaler_g = torch.amp.GradScaler("cuda", enabled=self.amp)
+        self.sbm = StatisticsBasedMask(float(r["sbm_epsilon"]), float(r["sbm_beta"])) if r["sbm"] else None
+        self.noise = torch.Generator().manual_seed(self.seed + 4242)
+        self.pbr = bool(r["pbr"])
+        self.day_model_path = str(day_model) if day_model else None
+        if self.pbr:
+            if day_dataset is None or day_model is None:
+                raise NightbenchError("PBR needs --day-dataset and --day-model (or switch it off: --set pbr=false)")
+            self.day_data = FrameDataset(day_dataset, _train_split(day_dataset), self.width, self.height,
+                                         bool(r["flip"]), self.seed)
+            self.day_net = self._load_day_model(day_model)
+            self.disc = dist_.wrap(PatchDiscriminator(bool(r["pbr_coords"])).to(self.dev), ctx)
+            self.optim_d = torch.optim.Adam(self.disc.parameters(), lr=learning_rate(r, 0, 0))
+            self.scaler_d = torch.amp.GradScaler("cuda", enabled=self.amp)
+            self.pool = ImagePool(int(r["pool_size"]), self.seed + 99)
+        self.step = self.epoch = self.batch_in_epoch = 0
+        self.rows: list[dict[str, Any]] = []
+        self.input_spec = {"crop": dataset.train_crop, "width": self.width, "height": self.height,
+                           "source_size": _source_size(dataset)}
+
+    # --- state ---------------------------------------------------------------------------------
+    def _load_day_model(self, path: str | Path) -> torch.nn.Module:
+        state = load_checkpoint(path)
+        net = build_depth_net(state["recipe"])
+        net.load_state_dict(state["models"]["depth"])
+        net.to(self.dev).eval()
+        for p in net.parameters():
+            p.requires_grad_(False)
+        return net
+
+    def state_dict(self) -> dict[str, Any]:
+        u = dist_.unwrap
+        state: dict[str, Any] = {
+            "mode": self.mode, "recipe": self.recipe, "input": self.input_spec, "step": self.step,
+            "epoch": self.epoch, "batch_in_epoch": self.batch_in_epoch,
+            "dataset": {**self.dataset.identity()}, "day_model": self.day_model_path,
+            "day_dataset": str(self.day_data.dataset.root) if self.pbr else None,
+            "models": {"depth": u(self.depth).state_dict(), "pose": u(self.pose).state_dict()},
+            "optimizers": {"g": self.optim_g.state_dict()}, "scaler": {"g": self.scaler_g.state_dict()},
+            "sbm": self.sbm.state_dict() if self.sbm else None,
+            "rng": {"torch": torch.get_rng_state(), "noise": self.noise.get_state()},
+        }
+        if self.pbr:
+            state["models"]["disc"] = u(self.disc).state_dict()
+            state["optimizers"]["d"] = self.optim_d.state_dict()
+            state["scaler"]["d"] = self.scaler_d.state_dict()
+            state["pool"] = self.pool.state_dict()
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        u = dist_.unwrap
+        u(self.depth).load_state_dict(state["models"]["depth"])
+        u(self.pose).load_state_dict(state["models"]["pose"])
+        self.optim_g.load_state_dict(state["optimizers"]["g"])
+        self.scaler_g.load_state_dict(state["scaler"]["g"])
+        if self.sbm and state.get("sbm"):
+            self.sbm.load_state_dict(state["sbm"])
+        if self.pbr:
+            u(self.disc).load_state_dict(state["models"]["disc"])
+            self.optim_d.load_state_dict(state["optimizers"]["d"])
+            self.scaler_d.load_state_dict(state["scaler"]["d"])
+            self.pool.load_state_dict(state["pool"])
+        torch.set_rng_state(state["rng"]["torch"])
+        self.noise.set_state(state["rng"]["noise"])
+        self.step, self.epoch = int(state["step"]), int(state["epoch"])
+        self.batch_in_epoch = int(state["batch_in_epoch"])
+        csv_path = self.out / "scalars.csv"
+        if csv_path.is_file():
+            with open(csv_path, newline="") as fh:
+                self.rows = [r for r in csv.DictReader(fh) if int(r["step"]) <= self.step]
+
+    # --- one iteration -------------------------------------------------------------------------
+    def train_step(self, batch: dict[str, torch.Tensor]) -> dict[str, Any]:
+        r, dev = self.recipe, self.dev
+        lr = learning_rate(r, self.step, self.epoch)
+        for opt in [self.optim_g] + ([self.optim_d] if self.pbr else []):
+            for g in opt.param_groups:
+                g["lr"] = lr
+        self.depth.train()
+        self.pose.train()
+        imgs = batch["images"].to(dev, non_blocking=True)
+        K = batch["K"].to(dev)
+        prev, cur, nxt = imgs[:, 0], imgs[:, 1], imgs[:, 2]
+        b, _, h, w = cur.shape
+        with torch.autocast(device_type=dev.type, enabled=self.amp):
+            disps = self.depth(cur)
+            pairs = torch.cat([torch.cat([prev, cur], 1), torch.cat([cur, nxt], 1)], 0)
+            axisangle, translation = self.pose(pairs)
+        axisangle, translation = axisangle.float(), translation.float()
+        T_src_tgt = [pose_matrix(axisangle[:b], translation[:b], invert=True),
+                     pose_matrix(axisangle[b:], translation[b:], invert=False)]
+        sources = [prev, nxt]
+        if r["mcie"]:
+            gamma = mcie_mapping(cur, float(r["mcie_sigma"]))
+            cur_p, src_p = apply_mapping(cur, gamma), [apply_mapping(s, gamma) for s in sources]
+        else:
+            cur_p, src_p = cur, sources
+        identity = [photometric_error(s, cur_p) for s in src_p] if r["automask"] else None
+        masks, threshold = None, float("nan")
+        if self.sbm is not None:
+            diffs = [frame_difference(cur, s) for s in sources]
+            stat = dist_.mean_across(self.sbm.statistic(diffs), self.ctx)
+            threshold = self.sbm.update(float(stat))
+            masks = self.sbm.masks(diffs)
+            if identity is None:  # SBM without auto-mask: a removed pixel still needs a zero term to win
+                identity = [torch.full_like(m, 1e4) for m in masks]
+        photometric, smooth_total = 0.0, 0.0
+        won = None
+        for s in r["scales"]:
+            s = int(s)
+            disp = disps[s].float()
+            disp_full = disp if s == 0 else F.interpolate(disp, (h, w), mode="bilinear", align_corners=False)
+            depth = disp_to_depth(disp_full, float(r["min_depth"]), float(r["max_depth"]))
+            reps = [photometric_error(warp_source(sp, depth, T, K), cur_p) for sp, T in zip(src_p, T_src_tgt)]
+            noise = None
+            if identity is not None:
+                noise = 1e-5 * torch.randn((b, len(identity), h, w), generator=self.noise).to(dev)
+            loss_map, won_s = min_reprojection(reps, identity, masks, noise)
+            if s == 0:
+                won = won_s
+            color = cur if s == 0 else F.interpolate(cur, disp.shape[-2:], mode="area")
+            sm = smoothness(disp, color)
+            photometric = photometric + loss_map.mean() / len(r["scales"])
+            smooth_total = smooth_total + float(r["smoothness"]) * sm / 2 ** s / len(r["scales"])
+        loss = photometric + smooth_total
+        out = {"lr": lr, "photometric": float(photometric.detach()), "smoothness": float(smooth_total.detach()),
+               "sbm_threshold": threshold, "mask_share": float(1 - won.mean()), "g_loss": float("nan"),
+               "d_loss": float("nan")}
+        depth0 = disp_to_depth(disps[0].float(), float(r["min_depth"]), float(r["max_depth"]))
+        if self.pbr:
+            ref = self._reference_depth(b)
+            with torch.autocast(device_type=dev.type, enabled=self.amp):
+                g_loss = lsgan_g_loss(self.disc(depth0).float())
+            loss = loss + float(r["g_weight"]) * g_loss
+            out["g_loss"] = float(g_loss.detach())
+        self.optim_g.zero_grad(set_to_none=True)
+        self.scaler_g.scale(loss).backward()
+        self.scaler_g.step(self.optim_g)
+        self.scaler_g.update()
+        if self.pbr:
+            fake = self.pool.query(depth0.detach())
+            with torch.autocast(device_type=dev.type, enabled=self.amp):
+                scores = self.disc(torch.cat([ref, fake], 0)).float()
+            d_loss = lsgan_d_loss(scores[: ref.shape[0]], scores[ref.shape[0]:])
+            self.optim_d.zero_grad(set_to_none=True)
+            self.scaler_d.scale(float(r["d_weight"]) * d_loss).backward()
+            self.scaler_d.step(self.optim_d)
+            self.scaler_d.update()
+            out["d_loss"] = float(d_loss.detach())
+        out["loss"] = float(loss.detach())
+        out["_preview"] = (cur[0], cur_p[0], won[0], disps[0][0].detach())
+        return out
+
+    @torch.no_grad()
+    def _reference_depth(self, batch_size: int) -> torch.Tensor:
+        """PBR's D_r: the frozen day model's depth on unpaired daytime frames (B, 1, H, W) metres."""
+        idx = reference_batch(len(self.day_data), batch_size, self.step, self.seed, self.ctx.rank)
+        images = torch.stack([self.day_data[i]["image"] for i in idx]).to(self.dev)
+        return self.day_net.depth(self.day_net(images)[0].float())
+
+    # --- the loop ------------------------------------------------------------------------------
+    def run(self) -> Path:
+        r, ctx = self.recipe, self.ctx
+        bs, epochs = int(r["batch_size"]), int(r["epochs"])
+        per_epoch = len(epoch_batches(len(self.data), bs, 0, self.seed, ctx.rank, ctx.world))
+        if per_epoch == 0:
+            raise NightbenchError(f"{len(self.data)} training triplets cannot fill one batch of {bs} x "
+                                  f"{ctx.world} process(es); lower batch_size", self.dataset.root)
+        total = epochs * per_epoch
+        if r.get("max_steps") is not None:
+            total = min(total, int(r["max_steps"]))
+        bar = tqdm(total=total, initial=min(self.step, total), desc=f"train {self.mode}", unit="it",
+                   file=sys.stderr, disable=not (self.progress and ctx.is_main), dynamic_ncols=True)
+        t0 = time.perf_counter()
+        while self.epoch < epochs and self.step < total:
+            self.data.set_epoch(self.epoch)
+            if self.pbr:
+                self.day_data.set_epoch(self.epoch)
+            batches = epoch_batches(len(self.data), bs, self.epoch, self.seed, ctx.rank, ctx.world)
+            loader = DataLoader(self.data, batch_sampler=batches[self.batch_in_epoch:], collate_fn=collate,
+                                num_workers=int(r["num_workers"]), pin_memory=self.dev.type == "cuda",
+                                generator=torch.Generator().manual_seed(self.seed + self.epoch))
+            for batch in loader:
+                out = self.train_step(batch)
+                self.step += 1
+                self.batch_in_epoch += 1
+                bar.update(1)
+                bar.set_postfix(loss=f"{out['loss']:.4f}", pe=f"{out['photometric']:.4f}")
+                if self.step % int(r["log_every"]) == 0 or self.step == total:
+                    self._log(out, time.perf_counter() - t0)
+                if ctx.is_main and int(r["preview_every"]) > 0 and self.step % int(r["preview_every"]) == 0:
+                    self._preview(out["_preview"])
+                if int(r["checkpoint_every"]) > 0 and self.step % int(r["checkpoint_every"]) == 0:
+                    self._save("last.pt")
+                if self.step >= total:
+                    break
+            if self.batch_in_epoch >= len(batches):
+                self.epoch += 1
+                self.batch_in_epoch = 0
+                self._save("last.pt")
+        bar.close()
+        self._save("last.pt")
+        if ctx.is_main:
+            shutil.copyfile(self.out / "last.pt", self.out / ".best.pt.tmp")
+            (self.out / ".best.pt.tmp").replace(self.out / "best.pt")
+            atomic.write_json(self.out / "run.json", {
+                "format": "nightbench-run", "mode": self.mode,
+                "provenance": provenance(f"nightbench train {self.mode}", {"recipe": r}),
+                "dataset": self.dataset.identity(), "day_model": self.day_model_path,
+                "steps": self.step, "epochs_done": self.epoch, "world_size": ctx.world,
+                "best": {"path": "best.pt", "sha256": sha256_file(self.out / "best.pt"),
+                         "selection": "final model (last step)"}})
+        dist_.barrier(ctx)
+        return self.out
+
+    def _save(self, name: str) -> None:
+        if self.ctx.is_main:
+            save_checkpoint(self.out / name, self.state_dict())
+        dist_.barrier(self.ctx)
+
+    def _log(self, out: dict[str, Any], seconds: float) -> None:
+        row = {k: out.get(k, "") for k in SCALAR_COLUMNS}
+        row.update(step=self.step, epoch=self.epoch, seconds=round(seconds, 3))
+        self.rows.append(row)
+        if self.ctx.is_main:
+            buf = io.StringIO()
+            w = csv.DictWriter(buf, fieldnames=SCALAR_COLUMNS, lineterminator="\n")
+            w.writeheader()
+            for rr in self.rows:
+                w.writerow({k: (repr(float(v)) if isinstance(v, float) else v) for k, v in rr.items()})
+            atomic.write_text(self.out / "scalars.csv", buf.getvalue())
+
+    def _preview(self, parts: tuple[torch.Tensor, ...]) -> None:
+        atomic.write_image(self.out / "previews" / f"step_{self.step:07d}.png", preview_image(*parts))
+
+
+def preview_image(image: torch.Tensor, enhanced: torch.Tensor, mask: torch.Tensor, disp: torch.Tensor) -> np.ndarray:
+    """2x2 BGR mosaic uint8: input | enhanced input / loss mask (white = kept) | disparity (magma colours)."""
+    import cv2
+
+    def rgb(t: torch.Tensor) -> np.ndarray:
+        return (t.detach().float().clamp(0, 1).permute(1, 2, 0).cpu().numpy() * 255).round().astype(np.uint8)
+
+    h, w = image.shape[-2:]
+    m = (mask.detach().float().cpu().numpy()[0] * 255).astype(np.uint8)
+    d = disp.float().cpu().numpy()[0]
+    d = cv2.resize(d, (w, h), interpolation=cv2.INTER_LINEAR)
+    d = ((d - d.min()) / max(float(d.max() - d.min()), 1e-8) * 255).astype(np.uint8)
+    tiles = [cv2.cvtColor(rgb(image), cv2.COLOR_RGB2BGR), cv2.cvtColor(rgb(enhanced), cv2.COLOR_RGB2BGR),
+             cv2.cvtColor(m, cv2.COLOR_GRAY2BGR), cv2.applyColorMap(d, cv2.COLORMAP_MAGMA)]
+    return np.vstack([np.hstack(tiles[:2]), np.hstack(tiles[2:])])
+
+
+def _train_split(dataset: Dataset) -> str:
+    if "train" in dataset.split_names:
+        return "train"
+    names = [s for s in dataset.split_names if s.endswith("_train")]
+    if len(names) == 1:
+        return names[0]
+    raise NightbenchError(f"no unique training split (splits: {', '.join(dataset.split_names)})", dataset.root)
+
+
+def _source_size(dataset: Dataset) -> list[int]:
+    """(width, height) of the stored images the training crop refers to."""
+    f = dataset.frames(_train_split(dataset))[0]
+    if f.width and f.height:
+        return [int(f.width), int(f.height)]
+    im = read_rgb(f.image_path)
+    return [int(im.shape[1]), int(im.shape[0])]
+
+
+def train(mode: str, dataset: str | Path | None, out: str | Path, recipe: dict[str, Any] | None = None,
+          day_dataset: str | Path | None = None, day_model: str | Path | None = None, resume: bool = False,
+          overrides: list[str] | tuple[str, ...] = (), device: str | None = None, progress: bool = True) -> Path:
+    """Train the day model or RNW into ``out`` (RUN_DIR); with ``resume`` continue RUN_DIR/last.pt exactly.
+
+    ``recipe`` is a resolved recipe (``nightbench.train.recipes.resolve``); on resume it comes from the
+    checkpoint and ``overrides`` may change only run-control keys (max_steps, epochs, log_every, ...).
+    """
+    from nightbench.train.recipes import apply_overrides
+
+    out = Path(out)
+    ctx = dist_.setup(device)
+    try:
+        state = None
+        if resume:
+            state = load_checkpoint(out / "last.pt")
+            if state["mode"] != mode:
+                raise NightbenchError(f"this run trains '{state['mode']}', not '{mode}'", out / "last.pt")
+            bad = [o.split("=", 1)[0] for o in overrides if o.split("=", 1)[0] not in RUN_CONTROL_KEYS]
+            if bad:
+                keys = ", ".join(sorted(RUN_CONTROL_KEYS))
+                raise NightbenchError(f"on --resume only run-control keys can change ({keys}), not "
+                                      f"{', '.join(bad)}", out)
+            recipe = apply_overrides(state["recipe"], overrides)
+            dataset = dataset or state["dataset"]["root"]
+            day_dataset = day_dataset or state.get("day_dataset")
+            day_model = day_model or state.get("day_model")
+        else:
+            if recipe is None:
+                raise NightbenchError("no recipe given")
+            if (out / "last.pt").exists():
+                raise NightbenchError("a run is already here (last.pt); use --resume to continue it", out)
+        if dataset is None:
+            raise NightbenchError("no dataset given (--dataset)")
+        ds = open_dataset(dataset)
+        day_ds = open_dataset(day_dataset) if (recipe["pbr"] and day_dataset) else None
+        if ctx.is_main:
+            out.mkdir(parents=True, exist_ok=True)
+            atomic.write_text(out / "recipe.yaml", yaml.safe_dump(recipe, sort_keys=True))
+        trainer = Trainer(recipe, ds, out, ctx, day_ds, day_model if recipe["pbr"] else None, progress)
+        if state is not None:
+            trainer.load_state_dict(state)
+        return trainer.run()
+    finally:
+        dist_.teardown(ctx)
