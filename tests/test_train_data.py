@@ -1,0 +1,129 @@
+"""Training data: triplets inside runs, crop/resize/flip intrinsics, deterministic batches, recipes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from nightbench.datasets.reader import open_dataset
+from nightbench.datasets.writer import DatasetWriter
+from nightbench.errors import NightbenchError
+from nightbench.train.data import (
+    FrameDataset,
+    TripletDataset,
+    draw,
+    epoch_batches,
+    flip_intrinsics,
+    prepare_image,
+    reference_batch,
+    triplets,
+)
+from nightbench.train.recipes import ABLATIONS, apply_overrides, load_recipe, resolve
+
+
+def _two_run_dataset(root, crop=None, size=(96, 64)):
+    """Two runs (segments 0 and 1) of 4 and 3 frames with random images."""
+    w, h = size
+    wr = DatasetWriter(root)
+    rng = np.random.default_rng(0)
+    frames, ids = [], []
+    for k, seg in enumerate([0, 0, 0, 0, 1, 1, 1]):
+        fid = str(1000 + k)
+        wr.write_image(f"images/s/{fid}.png", rng.integers(0, 255, (h, w, 3), dtype=np.uint8))
+        frames.append({"id": fid, "sequence": "s", "timestamp": 1000 + k, "image": f"images/s/{fid}.png",
+                       "width": w, "height": h, "fx": 50.0, "fy": 50.0, "cx": 47.5, "cy": 31.5,
+                       "segment": seg, "split": "train", "gt": ""})
+        ids.append(fid)
+    wr.finalize(name="t", kind="robotcar", tool="test", parameters={}, frames=frames, splits={"train": ids},
+                extra={"train_crop": crop})
+    return open_dataset(root)
+
+
+def test_triplets_never_cross_runs(tmp_path):
+    ds = _two_run_dataset(tmp_path)
+    trip = triplets(ds)
+    assert [(a.id, b.id, c.id) for a, b, c in trip] == [("1000", "1001", "1002"), ("1001", "1002", "1003"),
+                                                      ("1004", "1005", "1006")]
+    item = TripletDataset(ds, "train", 64, 32, flip=False)[0]
+    assert item["images"].shape == (3, 3, 32, 64) and item["images"].dtype == torch.float32
+    assert float(item["images"].max()) <= 1.0
+
+
+def test_crop_resize_intrinsics_follow_the_pixels():
+    K = np.array([[100.0, 0, 60.0], [0, 100.0, 40.0], [0, 0, 1]])
+    rgb = np.zeros((90, 130, 3), np.uint8)
+    # a 3D point and its pixel in the original image
+    X = np.array([0.3, -0.1, 2.0])
+    u, v = (K @ X)[:2] / X[2]
+    rgb[int(round(v)) - 1:int(round(v)) + 2, int(round(u)) - 1:int(round(u)) + 2] = 255
+    crop = {"x": 10, "y": 5, "width": 120, "height": 80}
+    img, K2 = prepare_image(rgb, K, crop, 60, 40)
+    assert img.shape == (40, 60, 3)
+    u2, v2 = (K2 @ X)[:2] / X[2]
+    ys, xs = np.nonzero(img[..., 0])
+    wts = img[ys, xs, 0].astype(float)
+    assert np.average(xs, weights=wts) == pytest.approx(u2, abs=0.3)
+    assert np.average(ys, weights=wts) == pytest.approx(v2, abs=0.3)
+    # flip: the mirrored point (-X) projects to W - 1 - u under the flipped intrinsics
+    Kf = flip_intrinsics(K2, 60)
+    uf = (Kf @ (X * [-1, 1, 1]))[0] / X[2]
+    assert uf == pytest.approx(60 - 1 - u2)
+    with pytest.raises(NightbenchError, match="smaller than the training crop"):
+        prepare_image(rgb[:50], K, crop, 60, 40)
+
+
+def test_flip_is_consistent_and_deterministic(tmp_path):
+    ds = _two_run_dataset(tmp_path)
+    a = TripletDataset(ds, "train", 64, 32, flip=True, seed=3)
+    plain = TripletDataset(ds, "train", 64, 32, flip=False)
+    flips = []
+    for i in range(len(a)):
+        it, ref = a[i], plain[i]
+        flipped = not torch.equal(it["images"], ref["images"])
+        flips.append(flipped)
+        if flipped:
+            torch.testing.assert_close(it["images"], ref["images"].flip(-1))
+            assert float(it["K"][0, 2]) == pytest.approx(63 - float(ref["K"][0, 2]))
+        assert draw(3, 0, i) == draw(3, 0, i)
+    again = TripletDataset(ds, "train", 64, 32, flip=True, seed=3)
+    assert all(torch.equal(again[i]["images"], a[i]["images"]) for i in range(len(a)))
+    fr = FrameDataset(ds, "train", 64, 32, flip=False)
+    assert len(fr) == 7 and fr[0]["image"].shape == (3, 32, 64)
+    with pytest.raises(NightbenchError, match="multiple of 32"):
+        TripletDataset(ds, "train", 60, 32)
+
+
+def test_epoch_batches_deterministic_and_sharded():
+    b0 = epoch_batches(23, 4, epoch=2, seed=1)
+    assert b0 == epoch_batches(23, 4, epoch=2, seed=1) and b0 != epoch_batches(23, 4, epoch=3, seed=1)
+    assert len(b0) == 5 and all(len(b) == 4 for b in b0)
+    r0, r1 = epoch_batches(23, 2, 0, 0, rank=0, world=2), epoch_batches(23, 2, 0, 0, rank=1, world=2)
+    assert len(r0) == len(r1) == 5
+    flat0, flat1 = sum(r0, []), sum(r1, [])
+    assert not set(flat0) & set(flat1) and len(set(flat0 + flat1)) == 20
+    assert reference_batch(10, 4, 7, 0) == reference_batch(10, 4, 7, 0)
+
+
+def test_recipes_and_overrides():
+    rc, ns = load_recipe("rc"), load_recipe("ns")
+    keys = ["width", "height", "batch_size", "mcie_sigma", "sbm_epsilon"]
+    assert [rc[k] for k in keys] == [576, 320, 8, 0.008, 10]
+    assert [ns[k] for k in keys] == [768, 384, 4, 0.004, 20]
+    assert rc["g_weight"] == rc["d_weight"] == 2.5e-4 and ns["g_weight"] == 4e-4
+    assert (rc["lr_start"], rc["lr"], rc["warmup_iters"], rc["lr_decay_epochs"], rc["epochs"]) == (3e-5, 1e-4, 500,
+                                                                                                   [15], 20)
+    r = apply_overrides(rc, ["width=192", "epochs=1", "lr=1e-3", "flip=false", "max_steps=5"])
+    assert (r["width"], r["epochs"], r["lr"], r["flip"], r["max_steps"]) == (192, 1, 1e-3, False, 5)
+    for bad in ["nokey=1", "width=abc", "flip=3", "width"]:
+        with pytest.raises(NightbenchError):
+            apply_overrides(rc, [bad])
+    day = resolve("rc", ["mcie=true"], mode="day")
+    assert not (day["mcie"] or day["sbm"] or day["pbr"])
+    for name, switches in ABLATIONS.items():
+        r = resolve("ns", [], mode="rnw", ablation=name)
+        assert all(r[k] == v for k, v in switches.items())
+    with pytest.raises(NightbenchError):
+        resolve("nope")
+    with pytest.raises(NightbenchError):
+        resolve("rc", [], mode="day", ablation="full")
