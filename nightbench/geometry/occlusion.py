@@ -4,9 +4,10 @@ An accumulated LiDAR cloud holds surfaces the laser saw from elsewhere that the 
 (nearest point per pixel) does not remove them, because the points of the occluding surface are sparse and the
 hidden points fall into the gaps between them. The test used here works in image space: a point is hidden when
 nearer points (by more than ``rel_tol`` of its depth) lie on *two opposite sides* of it within a window (left and
-right, above and below, or in two opposite diagonal quadrants). Requiring opposite sides keeps surfaces whose depth
-simply changes across the image (a road seen at a grazing angle has nearer points only below each point, a facade
-along the street only on one side), which a plain "nearest in the neighbourhood" test would wrongly remove.
+right on its row, above and below in its column, or in two opposite diagonal quadrants). Requiring opposite sides
+keeps surfaces whose depth simply changes across the image (a road seen at a grazing angle has nearer points only
+below each point, a facade along the street only on one side), which a plain "nearest in the neighbourhood" test
+would wrongly remove.
 
 The window grows for near occluders, whose points are spread further apart in the image: an occluder at depth z
 covers ``clip(scale / z, radius, max_radius)`` pixels (``scale`` in pixel-metres, e.g. point spacing x fx).
@@ -18,15 +19,17 @@ import numpy as np
 
 from nightbench.geometry.projection import nearest_per_pixel
 
-# (rows, cols) offsets of the eight half-windows, as (r0, r1, c0, c1) in units of the radius R; each pair of
-# opposite entries is tested together. The centre row/column is excluded from the side windows.
+# The eight side windows as (r0, r1, c0, c1) pixel offsets for radius R: four quadrants that exclude the centre
+# row and column, and four one-pixel-wide arms along that row and column. Opposite entries are tested together.
+# (Full half-planes would not do: on a road every point has nearer points in the rows below, which a left and a
+# right half-plane both contain.)
 _PAIRS = (("left", "right"), ("up", "down"), ("up_left", "down_right"), ("up_right", "down_left"))
 
 
 def _windows(R: int) -> dict[str, tuple[int, int, int, int]]:
     return {
-        "left": (-R, R, -R, -1), "right": (-R, R, 1, R),
-        "up": (-R, -1, -R, R), "down": (1, R, -R, R),
+        "left": (0, 0, -R, -1), "right": (0, 0, 1, R),
+        "up": (-R, -1, 0, 0), "down": (1, R, 0, 0),
         "up_left": (-R, -1, -R, -1), "down_right": (1, R, 1, R),
         "up_right": (-R, -1, 1, R), "down_left": (1, R, -R, -1),
     }

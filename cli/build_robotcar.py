@@ -1,0 +1,68 @@
+"""``nightbench build robotcar``: a thin click layer over :func:`nightbench.builders.robotcar.build_robotcar`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+
+@click.command("robotcar")
+@click.option("--raw", "raw", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="ROOT holding the sequence folders as downloaded (stereo/, lms_front/, gps/, vo/, *.timestamps).")
+@click.option("--calib", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="CALIB holding the SDK's extrinsics/ and models/ (your own copy; nightbench never ships them).")
+@click.option("--preset", type=click.Choice(["rc-night", "rc-day"]), required=True,
+              help="rc-night: sequence 2014-12-16-18-44-24; rc-day: 2014-12-09-13-21-02 (PBR references).")
+@click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path), help="Output directory.")
+@click.option("--sequence", help="Sequence folder name, overriding the preset's.")
+@click.option("--pose", type=click.Choice(["ins", "vo"]), default="ins", show_default=True,
+              help="Pose source: gps/ins.csv or vo/vo.csv.")
+@click.option("--pose-interp", type=click.Choice(["exact", "sdk-legacy"]), default="exact", show_default=True,
+              help="exact: linear + slerp between bracketing samples; sdk-legacy: reproduce the official SDK "
+                   "(poses snap to the earlier sample, each scan takes the next scan's pose, last scan dropped).")
+@click.option("--window", type=click.FloatRange(min=0, min_open=True), default=4.0, show_default=True,
+              help="Accumulate front-LMS scans within +-SECONDS of each test image (the SDK's default is 10).")
+@click.option("--test-split", type=click.Path(dir_okay=False, path_type=Path),
+              help="Test timestamps (RNW's test_split.txt or one id per line) instead of nightbench's selection.")
+@click.option("--train-split", type=click.Path(dir_okay=False, path_type=Path),
+              help="Training frames (RNW's train_split.txt: runs separated by dash lines) instead of nightbench's.")
+@click.option("--layout", type=click.Choice(["nightbench", "rnw"]), default="nightbench", show_default=True,
+              help="nightbench's layout (dataset.json, frames.csv) or RNW's (OUT/<sequence>/rgb, depth, splits).")
+@click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True, help="Worker processes.")
+@click.option("--resume", is_flag=True, help="Continue an interrupted build (finished frames are kept).")
+@click.option("--force", is_flag=True, help="Empty OUT first, even if it holds a finished dataset.")
+@click.option("--skip-bad", is_flag=True, help="Report per-frame errors (skipped_frames.csv) instead of stopping.")
+@click.option("--min-speed", type=click.FloatRange(min=0), default=0.5, show_default=True,
+              help="Frames slower than this (m/s) are static and dropped from training.")
+@click.option("--test-fraction", type=click.FloatRange(min=0, max=1, min_open=True), default=0.2, show_default=True,
+              help="Own test selection: the last share of the sequence (by time) that test frames come from.")
+@click.option("--test-spacing", type=click.FloatRange(min=0), default=2.0, show_default=True,
+              help="Own test selection: metres between chosen test frames.")
+@click.option("--min-gt-points", type=click.IntRange(min=0), default=500, show_default=True,
+              help="Own test selection: reject frames with fewer GT pixels.")
+@click.option("--no-occlusion", is_flag=True, help="Skip the visibility filter (GT as the SDK makes it).")
+def build_robotcar(raw, calib, preset, out, sequence, pose, pose_interp, window, test_split, train_split, layout,
+                   workers, resume, force, skip_bad, min_speed, test_fraction, test_spacing, min_gt_points,
+                   no_occlusion) -> None:
+    """Build RC-Night / RC-Day from raw Oxford RobotCar logs with projected front-LMS ground truth."""
+    from dataclasses import replace
+
+    from nightbench.builders.robotcar import BuildOptions
+    from nightbench.builders.robotcar import build_robotcar as build
+    from nightbench.builders.robotcar_frames import SelectionParams
+    from nightbench.builders.robotcar_gt import GtParams
+
+    selection = replace(SelectionParams(), min_speed=min_speed, test_fraction=test_fraction, spacing=test_spacing,
+                        min_gt_points=min_gt_points, gap_s=window)
+    opts = BuildOptions(raw=raw, calib=calib, out=out, preset=preset, sequence=sequence, pose=pose, window=window,
+                        pose_interp=pose_interp, test_split=test_split, train_split=train_split, layout=layout,
+                        workers=workers, resume=resume, force=force, skip_bad=skip_bad, selection=selection,
+                        gt=GtParams(occlusion=not no_occlusion))
+    res = build(opts)
+    click.echo(f"{res['out']}: {res['name']} ({layout} layout), sequence {res['sequence']}: {res['train']} training "
+               f"frames in {res['segments']} segments ({res['static']} static frames removed), {res['test']} test "
+               f"frames ({res['rejected']} candidates rejected by GT checks); manifest {res['manifest_hash'][:12]}")
+    click.echo(res["summary"])
+    if res["errors"]:
+        click.echo(f"skipped {len(res['errors'])} bad frame(s), listed in skipped_frames.csv", err=True)

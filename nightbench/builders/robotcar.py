@@ -1,0 +1,357 @@
+"""``nightbench build robotcar``: raw Oxford RobotCar logs -> RC-Night / RC-Day with projected LiDAR GT.
+
+Pipeline (docs/builder_robotcar.md): load the sequence once (timestamps, pose log, calibration, undistortion
+maps) -> interpolate poses for every image -> drop static frames, cut training segments -> choose test frames
+(nightbench's own selection or RNW's split files) -> per frame, in a process pool: demosaic + undistort the
+image, accumulate scans into GT, check GT quality -> write nightbench's layout (``dataset.json`` last) or RNW's
+(``<sequence>/nightbench_provenance.json`` last). Interrupted builds resume from per-frame records.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from nightbench.builders.common import FrameRecords, depth_stats, parallel_map, summarize_report
+from nightbench.builders.robotcar_frames import (
+    SelectionParams,
+    cut_segments,
+    quality_status,
+    segments_from_runs,
+    spaced_indices,
+    speeds,
+    test_region_start,
+)
+from nightbench.builders.robotcar_gt import GtParams, frame_gt
+from nightbench.builders.robotcar_sequence import RobotCarSequence, load_sequence
+from nightbench.datasets.writer import DatasetWriter, prepare_output_dir
+from nightbench.errors import NightbenchError
+from nightbench.geometry.poses import INTERP_MODES
+from nightbench.io import atomic
+from nightbench.io.hashing import build_manifest, manifest_hash, sha256_file
+from nightbench.provenance import provenance
+from nightbench.readers.robotcar import read_image
+from nightbench.splits_io import format_rnw_test_split, format_rnw_train_split, read_robotcar_split
+
+TOOL = "nightbench build robotcar"
+PRESETS: dict[str, dict[str, str]] = {
+    "rc-night": {"sequence": "2014-12-16-18-44-24", "condition": "night"},
+    "rc-day": {"sequence": "2014-12-09-13-21-02", "condition": "day"},
+}
+TRAIN_CROP = {"x": 64, "y": 160, "width": 1152, "height": 640}
+LAYOUTS = ("nightbench", "rnw")
+RNW_MARKER = "nightbench_provenance.json"
+REPORT_COLUMNS = ["id", "timestamp", "status", "checks", "scans", "returns", "points_projected", "points_occluded",
+                  "share_occluded", "valid_pixels", "coverage", "valid_pixels_crop", "coverage_crop",
+                  "depth_min", "depth_median", "depth_max", "window_coverage"]
+
+
+@dataclass
+class BuildOptions:
+    """Everything ``nightbench build robotcar`` accepts (see the CLI help)."""
+
+    raw: Path
+    calib: Path
+    out: Path
+    preset: str = "rc-night"
+    sequence: str | None = None
+    pose: str = "ins"
+    window: float = 4.0
+    pose_interp: str = "exact"
+    test_split: Path | None = None
+    train_split: Path | None = None
+    layout: str = "nightbench"
+    workers: int = 1
+    resume: bool = False
+    force: bool = False
+    skip_bad: bool = False
+    selection: SelectionParams = field(default_factory=SelectionParams)
+    gt: GtParams = field(default_factory=GtParams)
+
+
+@dataclass
+class _Context:
+    """Read-only state handed to every worker (forked, not pickled)."""
+
+    seq: RobotCarSequence
+    gt: GtParams
+    selection: SelectionParams
+    out: Path
+    layout: str
+    explicit_test: bool
+
+
+_CTX: _Context | None = None
+
+
+def _init_worker(ctx: _Context) -> None:
+    global _CTX
+    _CTX = ctx
+
+
+def _paths(layout: str, sequence: str, t: int) -> tuple[str, str]:
+    """Image and GT paths relative to the dataset root (OUT, or OUT/<sequence> for RNW's layout)."""
+    if layout == "rnw":
+        return f"rgb/{t}.png", f"depth/{t}_depth.npy"
+    return f"images/{sequence}/{t}.png", f"gt/{t}.npy"
+
+
+def _process_frame(task: tuple[str, int]) -> dict[str, Any]:
+    """Worker: write one frame's image (and GT for test frames); return its record (also saved for resume)."""
+    kind, t = task
+    ctx = _CTX
+    assert ctx is not None
+    writer = DatasetWriter(ctx.out)
+    image_rel, gt_rel = _paths(ctx.layout, ctx.seq.name, t)
+    record: dict[str, Any] = {"id": str(t), "timestamp": t, "kind": kind, "status": "ok"}
+    if kind == "test":
+        gt, cloud_stats = frame_gt(ctx.seq, t, ctx.gt)
+        stats = {**cloud_stats, **depth_stats(gt, TRAIN_CROP)}
+        checks = quality_status(stats, ctx.selection)
+        record.update(stats, checks=checks)
+        if checks != "ok" and not ctx.explicit_test:
+            record["status"] = "rejected"
+        else:
+            writer.write_image(image_rel, read_image(ctx.seq.image_path(t), ctx.seq.camera))
+            writer.write_npy(gt_rel, gt)
+    else:
+        writer.write_image(image_rel, read_image(ctx.seq.image_path(t), ctx.seq.camera))
+    FrameRecords(ctx.out).save(str(t), record)
+    return record
+
+
+def _lookup(seq: RobotCarSequence, split_path: Path, timestamps: list[int]) -> np.ndarray:
+    """Indices of split timestamps in the sequence's stereo.timestamps; a clear error for ones that are absent."""
+    idx = np.searchsorted(seq.stereo_t, timestamps)
+    idx_c = np.clip(idx, 0, len(seq.stereo_t) - 1)
+    missing = seq.stereo_t[idx_c] != np.asarray(timestamps, dtype=np.int64)
+    if missing.any():
+        first = np.asarray(timestamps)[missing][0]
+        raise NightbenchError(f"{missing.sum()} of {len(timestamps)} timestamps are not images of sequence "
+                              f"{seq.name} (not in its stereo.timestamps; first {first}): is this the split "
+                              "file of another sequence?", split_path)
+    return idx_c
+
+
+def _plan(seq: RobotCarSequence, opts: BuildOptions, T_world: np.ndarray, usable: np.ndarray) -> dict[str, Any]:
+    """Choose training frames (with segments) and test candidates; returns indices into stereo_t."""
+    sel = opts.selection
+    t = seq.stereo_t
+    moving = usable & (speeds(t, T_world) >= sel.min_speed)
+    gap_us = sel.gap_s * 1e6
+    train_runs = None
+    if opts.test_split is not None:
+        split = read_robotcar_split(opts.test_split)
+        test_idx = _lookup(seq, opts.test_split, split.timestamps)
+    else:
+        start = test_region_start(t, sel.test_fraction)
+        cand = np.flatnonzero(moving & (t >= start))
+        test_idx = spaced_indices(cand, T_world, sel.spacing)
+    if opts.train_split is not None:
+        split = read_robotcar_split(opts.train_split)
+        train_idx = _lookup(seq, opts.train_split, split.timestamps)
+        order = np.argsort(train_idx, kind="stable")
+        train_idx = train_idx[order]
+        train_runs = segments_from_runs(split.runs)[order]
+        test_idx = np.setdiff1d(test_idx, train_idx) if opts.test_split is None else test_idx
+    else:
+        if opts.test_split is not None:
+            near_test = np.zeros(len(t), dtype=bool)
+            if len(test_idx):
+                tt = np.sort(t[test_idx])
+                j = np.clip(np.searchsorted(tt, t), 1, len(tt) - 1) if len(tt) > 1 else np.zeros(len(t), int)
+                d = np.minimum(np.abs(t - tt[j]), np.abs(t - tt[np.maximum(j - 1, 0)]))
+                near_test = d <= gap_us
+            region = ~near_test
+        else:
+            region = t < test_region_start(t, sel.test_fraction) - gap_us
+        train_idx = np.flatnonzero(moving & region)
+    return {"train_idx": train_idx, "train_runs": train_runs, "test_idx": np.unique(test_idx),
+            "static": int((usable & ~moving).sum())}
+
+
+def _source_files(seq: RobotCarSequence, raw: Path, calib: Path, t_images: np.ndarray, t_scans: np.ndarray) -> dict:
+    """Source file list with sizes (relative to RAW or CALIB); the small files also get their SHA-256."""
+    def rel(p: Path) -> str:
+        for base, tag in ((raw, "raw"), (calib, "calib")):
+            try:
+                return f"{tag}:{p.resolve().relative_to(base.resolve()).as_posix()}"
+            except ValueError:
+                continue
+        return str(p)
+
+    small = {rel(p): {"bytes": p.stat().st_size, "sha256": sha256_file(p)} for p in seq.source_files}
+    images = {rel(seq.image_path(t)): seq.image_path(t).stat().st_size for t in t_images
+              if seq.image_path(t).is_file()}
+    scans = {rel(seq.scan_path(t)): seq.scan_path(t).stat().st_size for t in t_scans if seq.scan_path(t).is_file()}
+    return {"logs_and_calibration": small, "images": images, "lidar_scans": scans}
+
+
+def build_robotcar(opts: BuildOptions) -> dict[str, Any]:
+    """Build one RobotCar dataset; returns a summary (counts, GT report rows, the terminal summary text)."""
+    if opts.preset not in PRESETS:
+        raise NightbenchError(f"unknown preset {opts.preset!r} (use one of {', '.join(PRESETS)})")
+    if opts.layout not in LAYOUTS:
+        raise NightbenchError(f"unknown layout {opts.layout!r} (use one of {', '.join(LAYOUTS)})")
+    if opts.pose_interp not in INTERP_MODES:
+        raise NightbenchError(f"unknown pose interpolation {opts.pose_interp!r} (use one of {INTERP_MODES})")
+    if opts.window <= 0:
+        raise NightbenchError(f"--window must be positive, got {opts.window}")
+    sequence = opts.sequence or PRESETS[opts.preset]["sequence"]
+    gt_params = GtParams(**{**opts.gt.as_dict(), "window_s": float(opts.window), "pose_interp": opts.pose_interp})
+    seq = load_sequence(opts.raw, opts.calib, sequence, opts.pose)
+    # RNW's layout keeps one folder per sequence under OUT, so rc-night and rc-day can share one data root.
+    if opts.layout == "rnw":
+        out = prepare_output_dir(Path(opts.out) / sequence, opts.resume, opts.force, marker=RNW_MARKER)
+    else:
+        out = prepare_output_dir(opts.out, opts.resume, opts.force)
+
+    usable = seq.poses.covers(seq.stereo_t)
+    if not usable.all() and not opts.skip_bad:
+        seq.poses.interpolate(seq.stereo_t[~usable][:1], what="image")  # raises, naming the pose log
+    T_world = np.tile(np.eye(4), (len(seq.stereo_t), 1, 1))
+    T_world[usable] = seq.poses.interpolate(seq.stereo_t[usable], "exact", what="image")
+    plan = _plan(seq, opts, T_world, usable)
+    t = seq.stereo_t
+    errors = {str(int(x)): f"{seq.poses.path}: pose log does not cover this image" for x in t[~usable]}
+
+    tasks = [("test", int(t[i])) for i in plan["test_idx"]]
+    test_set = {x for _, x in tasks}
+    tasks += [("train", int(t[i])) for i in plan["train_idx"] if int(t[i]) not in test_set]
+    records = FrameRecords(out)
+    done = {str(x): records.load(str(x)) for _, x in tasks} if opts.resume else {}
+    todo = [task for task in tasks if done.get(str(task[1])) is None]
+    ctx = _Context(seq, gt_params, opts.selection, out, opts.layout, opts.test_split is not None)
+    results, frame_errors = parallel_map(_process_frame, todo, [str(x) for _, x in todo], workers=opts.workers,
+                                         desc=f"{sequence} frames", skip_bad=opts.skip_bad,
+                                         initializer=_init_worker, initargs=(ctx,))
+    results.update({k: v for k, v in done.items() if v is not None})
+    errors.update(frame_errors)
+
+    # Assemble splits in time order; failed frames leave the train stream, which re-cuts segments around them.
+    test_rows = sorted((r for r in results.values() if r["kind"] == "test"), key=lambda r: r["timestamp"])
+    test_ids = [r["id"] for r in test_rows if r["status"] == "ok"]
+    train_pos = [i for i in plan["train_idx"] if str(int(t[i])) in results and results[str(int(t[i]))]["kind"]
+                 == "train"]
+    train_ok = np.zeros(len(t), dtype=bool)
+    train_ok[np.asarray(train_pos, dtype=np.int64)] = True
+    if plan["train_runs"] is not None:
+        run_of = np.full(len(t), -1, dtype=np.int64)
+        run_of[plan["train_idx"]] = plan["train_runs"]
+        # Runs of the split file, also cut where a listed frame failed; too-short runs are dropped.
+        boundary = np.ones(len(t), dtype=bool)
+        boundary[1:] = run_of[1:] != run_of[:-1]
+        seg = _cut_runs(train_ok, boundary, opts.selection.min_length)
+    else:
+        seg = cut_segments(t, train_ok, opts.selection.max_gap_factor, opts.selection.min_length)
+    train_idx = np.flatnonzero(seg >= 0)
+    train_ids = [str(int(t[i])) for i in train_idx]
+
+    report = [{**r, "id": r["id"]} for r in test_rows]
+    summary_text = summarize_report([r for r in report if r["status"] == "ok"])
+    if any(r["status"] != "ok" for r in report):
+        summary_text += f"\n  rejected by GT checks: {sum(r['status'] != 'ok' for r in report)}"
+    parameters = {
+        "raw": str(opts.raw), "calib": str(opts.calib), "preset": opts.preset, "sequence": sequence,
+        "pose": opts.pose, "window": float(opts.window), "pose_interp": opts.pose_interp,
+        "test_split": str(opts.test_split) if opts.test_split else None,
+        "train_split": str(opts.train_split) if opts.train_split else None,
+        "layout": opts.layout, "skip_bad": opts.skip_bad, "gt": gt_params.as_dict(),
+        "selection": opts.selection.as_dict(),
+    }
+    scans_used = np.unique(np.concatenate([_window_scans(seq, int(x), gt_params.window_s) for x in test_ids])) \
+        if test_ids else np.zeros(0, np.int64)
+    sources = _source_files(seq, Path(opts.raw), Path(opts.calib), t[np.concatenate(
+        [train_idx, _idx_of(t, test_ids)]).astype(np.int64)], scans_used)
+    writer = DatasetWriter(out)
+    writer.write_csv("gt_stats.csv", report, REPORT_COLUMNS)
+    if errors:
+        writer.write_csv("skipped_frames.csv", [{"id": k, "error": v} for k, v in sorted(errors.items())],
+                         ["id", "error"])
+    extra = {
+        "sequence": sequence, "condition": PRESETS[opts.preset]["condition"], "train_crop": TRAIN_CROP,
+        "sources": sources, "gt_method": {"lidar": "lms_front", "pose_source": opts.pose, **gt_params.as_dict()},
+        "gt_stats": report, "gt_summary": summary_text, "static_frames_removed": plan["static"],
+        "skipped_frames": dict(sorted(errors.items())),
+        "intrinsics": {"fx": seq.camera.fx, "fy": seq.camera.fy, "cx": seq.camera.cx, "cy": seq.camera.cy,
+                       "width": seq.camera.width, "height": seq.camera.height},
+    }
+    records.clear()
+    name = opts.preset if opts.sequence is None or opts.sequence == PRESETS[opts.preset]["sequence"] \
+        else f"{opts.preset}-{sequence}"
+    if opts.layout == "rnw":
+        meta = _finalize_rnw(out, seq, name, parameters, train_idx, seg, test_ids, extra)
+    else:
+        frames = _frame_rows(seq, train_idx, seg, test_ids)
+        meta = writer.finalize(name=name, kind="robotcar", tool=TOOL, parameters=parameters, frames=frames,
+                               splits={"train": train_ids, "test": test_ids}, extra=extra)
+    return {"out": out, "name": name, "sequence": sequence, "train": len(train_ids), "test": len(test_ids),
+            "segments": int(seg.max() + 1) if len(train_idx) else 0, "static": plan["static"],
+            "rejected": sum(r["status"] != "ok" for r in report), "errors": errors, "report": report,
+            "summary": summary_text, "manifest_hash": meta["manifest_hash"]}
+
+
+def _cut_runs(keep: np.ndarray, boundary: np.ndarray, min_length: int) -> np.ndarray:
+    n = len(keep)
+    start = boundary.copy()
+    start[1:] |= ~keep[:-1]
+    run = np.cumsum(start) - 1
+    seg = np.full(n, -1, dtype=np.int64)
+    if not keep.any():
+        return seg
+    run_len = np.bincount(run[keep], minlength=run.max() + 1)
+    good = keep & (run_len[run] >= min_length)
+    _, seg[good] = np.unique(run[good], return_inverse=True)
+    return seg
+
+
+def _window_scans(seq: RobotCarSequence, t_img: int, window_s: float) -> np.ndarray:
+    from nightbench.builders.robotcar_gt import scans_in_window
+
+    return scans_in_window(seq, t_img, window_s)
+
+
+def _idx_of(t: np.ndarray, ids: list[str]) -> np.ndarray:
+    return np.searchsorted(t, np.asarray([int(i) for i in ids], dtype=np.int64)) if ids else np.zeros(0, np.int64)
+
+
+def _frame_rows(seq: RobotCarSequence, train_idx: np.ndarray, seg: np.ndarray, test_ids: list[str]) -> list[dict]:
+    cam = seq.camera
+    rows = []
+    base = {"sequence": seq.name, "width": cam.width, "height": cam.height, "fx": cam.fx, "fy": cam.fy,
+            "cx": cam.cx, "cy": cam.cy}
+    for i in train_idx:
+        tt = int(seq.stereo_t[i])
+        rows.append({**base, "id": str(tt), "timestamp": tt, "image": _paths("nightbench", seq.name, tt)[0],
+                     "segment": int(seg[i]), "split": "train", "gt": ""})
+    for fid in test_ids:
+        img, gt = _paths("nightbench", seq.name, int(fid))
+        rows.append({**base, "id": fid, "timestamp": int(fid), "image": img, "segment": -1, "split": "test",
+                     "gt": gt})
+    rows.sort(key=lambda r: (r["timestamp"], r["split"]))
+    return rows
+
+
+def _finalize_rnw(out: Path, seq: RobotCarSequence, name: str, parameters: dict, train_idx: np.ndarray,
+                  seg: np.ndarray, test_ids: list[str], extra: dict) -> dict:
+    """RNW's layout: ``<sequence>/{rgb,depth}/``, ``intrinsic.npy`` (3x3 of the full 1280x960 undistorted image),
+    ``train_split.txt`` and ``test_split.txt``; ``nightbench_provenance.json`` (with the manifest) last."""
+    root = out
+    atomic.write_npy(root / "intrinsic.npy", seq.K.astype(np.float32))
+    runs: list[list[tuple[int, int]]] = []
+    for s in range(int(seg.max()) + 1 if len(train_idx) else 0):
+        idx = np.flatnonzero(seg == s)
+        runs.append([(int(seq.stereo_t[i]), int(seq.stereo_chunk[i])) for i in idx])
+    atomic.write_text(root / "train_split.txt", format_rnw_train_split(seq.name, runs))
+    atomic.write_text(root / "test_split.txt", format_rnw_test_split([int(i) for i in test_ids]))
+    files = [p for p in root.rglob("*") if p.is_file() and p.name != RNW_MARKER and not p.name.startswith(".")]
+    manifest = build_manifest(root, files)
+    meta = {"format": "nightbench-rnw-robotcar", "format_version": 1, "name": name, "kind": "robotcar",
+            "provenance": provenance(TOOL, parameters), "splits": {"train": int(len(train_idx)),
+                                                                   "test": len(test_ids)},
+            "manifest": manifest, "manifest_hash": manifest_hash(manifest), **extra}
+    atomic.write_json(root / RNW_MARKER, meta)
+    return meta
