@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nightbench.geometry.projection import depth_image, project_points
+from nightbench.geometry.projection import nearest_per_pixel, project_points
 from nightbench.geometry.transforms import transform_points
 
 
@@ -89,7 +89,10 @@ def project_sweeps(sweeps: list[tuple[np.ndarray, np.ndarray]], K: np.ndarray, w
     for i, (points, T) in enumerate(sweeps):
         pts = points if i == 0 else remove_close(points, close_radius)
         total += len(pts)
-        cam = transform_points(T, pts[:, :3])
+        xyz = np.asarray(pts[:, :3], dtype=np.float64)
+        T = np.asarray(T, dtype=np.float64)
+        front = xyz @ T[2, :3] + T[2, 3] > min_dist  # camera z first: most points are behind or beside the camera
+        cam = transform_points(T, xyz[front])
         c, r, d, _ = project_points(cam, K, width, height, min_depth=min_dist)
         cols.append(c)
         rows.append(r)
@@ -121,17 +124,24 @@ def gt_from_sweeps(sweeps: list[tuple[np.ndarray, np.ndarray]], K: np.ndarray, w
     proj = project_sweeps(sweeps, K, width, height, min_dist)
     use_occlusion = (len(sweeps) > 1) if occlusion is None else occlusion
     keep = visible(proj, width, height) if use_occlusion and len(proj.depth) else np.ones(len(proj.depth), bool)
-    depth = depth_image(proj.col[keep], proj.row[keep], proj.depth[keep], width, height)
+    col, row, z = proj.col[keep], proj.row[keep], proj.depth[keep]
+    nearest = nearest_per_pixel(col, row, z, width)
+    depth = np.zeros((height, width), dtype=np.float32)
+    depth[row[nearest], col[nearest]] = z[nearest]
     stats = {"sweeps": len(sweeps), "points": proj.points_total, "points_in_image": int(len(proj.depth)),
-             "points_occluded": int((~keep).sum()), **depth_stats(depth)}
+             "points_occluded": int((~keep).sum()), **value_stats(depth[row[nearest], col[nearest]], depth.size)}
     return depth, stats
 
 
 def depth_stats(depth: np.ndarray) -> dict:
     """Valid pixels, coverage (share of pixels with GT) and min/median/max depth (m) of a sparse depth map."""
-    valid = depth[depth > 0]
+    return value_stats(depth[depth > 0], depth.size)
+
+
+def value_stats(valid: np.ndarray, pixels: int) -> dict:
+    """:func:`depth_stats` from the valid depths (float32 values as stored) of an image of ``pixels`` pixels."""
     if valid.size == 0:
         return {"valid_pixels": 0, "coverage": 0.0, "depth_min": 0.0, "depth_median": 0.0, "depth_max": 0.0}
-    return {"valid_pixels": int(valid.size), "coverage": round(float(valid.size / depth.size), 6),
+    return {"valid_pixels": int(valid.size), "coverage": round(float(valid.size / pixels), 6),
             "depth_min": round(float(valid.min()), 4), "depth_median": round(float(np.median(valid)), 4),
             "depth_max": round(float(valid.max()), 4)}
