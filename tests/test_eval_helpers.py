@@ -86,3 +86,9 @@ def write_preds(pred_dir: Path, ids: list[str], preds: list[np.ndarray]) -> Path
     for fid, p in zip(ids, preds):
         np.save(pred_dir / f"{fid}.npy", p)
     return pred_dir
+
+
+def half_res_brightness_depth(rgb: np.ndarray) -> np.ndarray:
+    """A toy predictor entry point: half-resolution depth from the image brightness (for --model tests)."""
+    h, w = rgb.shape[:2]
+    return np.full((h // 2, w // 2), 1.0 + rgb.mean() / 10.0, np.float32)
