@@ -141,8 +141,11 @@ def test_duplicates_and_redefined_protocols_are_refused_and_board_untouched(tmp_
     (None, "does not exist"),
     ("{not json", "not valid JSON"),
     (json.dumps({"format": "something-else"}), "not a nightbench results file"),
-    (json.dumps({"format": "nightbench-results", "protocol": {"name": "p@1"},
-                 "dataset": {"name": "d", "manifest_hash": "h"}, "metrics": {"abs_rel": 0.1}}), "lacks metrics"),
+    (json.dumps({"format": "nightbench-results", "format_version": 1, "protocol": {"name": "p@1"}, "split": "test",
+                 "counts": {}, "dataset": {"name": "d", "manifest_hash": "h"}, "metrics": {"abs_rel": 0.1}}),
+     "lacks metrics"),
+    (json.dumps({"format": "nightbench-results", "format_version": 1, "protocol": {"name": "p@1"}, "split": "test",
+                 "counts": {}, "dataset": {"name": "d"}, "metrics": {"abs_rel": 0.1}}), "no dataset.manifest_hash"),
 ])
 def test_bad_results_files_are_one_line_errors(tmp_path, board, content, match):
     p = tmp_path / "results.json"

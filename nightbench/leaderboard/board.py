@@ -164,6 +164,11 @@ def select(df: pd.DataFrame, dataset: list[str] | str | None = None,
     return out
 
 
+# Definition fields that change the numbers (descriptions, citations and bin edges for breakdowns do not).
+SEMANTIC_FIELDS = ("dataset_kind", "gt_crop", "resize", "min_depth", "max_depth", "scaling", "clip_after_scaling",
+                   "aggregation", "version")
+
+
 def cross_protocol_reason(df: pd.DataFrame) -> str:
     """Why rows under different protocols cannot share one ranking: the definition fields that differ."""
     protocols = sorted(df["protocol"].unique())
@@ -176,10 +181,13 @@ def cross_protocol_reason(df: pd.DataFrame) -> str:
               f"{', '.join(protocols)}")
     if len(defs) >= 2:
         a, b = list(defs)[:2]
-        keys = sorted(k for k in set(defs[a]) | set(defs[b]) if k != "name" and defs[a].get(k) != defs[b].get(k))
+        keys = [k for k in SEMANTIC_FIELDS if defs[a].get(k) != defs[b].get(k)]
         if keys:
             diffs = "; ".join(f"{k}: {_short(defs[a].get(k))} vs {_short(defs[b].get(k))}" for k in keys[:4])
             reason += f" ({a} and {b} differ in {diffs})"
+        declared = [x for x in defs[a].get("not_comparable_with") or [] if x == b]
+        if declared:
+            reason += f"; {a} declares itself not comparable with {b}"
     return reason + ". Their numbers are not comparable; select one --protocol (or omit it to list each board apart)"
 
 

@@ -114,13 +114,16 @@ def render_md(df: pd.DataFrame, by: str = "abs_rel", single: bool = False, ci: b
     return "# nightbench leaderboard\n\n" + "\n\n".join(parts) + "\n"
 
 
-def html_tables(df: pd.DataFrame, by: str = "abs_rel", single: bool = False, ci: bool = False) -> str:
-    """HTML fragment (no page wrapper): one ``<table>`` per board; published rows carry class ``published``.
-    The report embeds this fragment; :func:`render_html` wraps it into a page."""
+def html_tables(df: pd.DataFrame, by: str = "abs_rel", single: bool = False, ci: bool = False,
+                highlight_sha256: str | None = None) -> str:
+    """HTML fragment (no page wrapper): one ``<table>`` per board; published rows carry class ``published`` and the
+    row of ``highlight_sha256`` (a results.json hash) class ``this``. The report embeds this fragment;
+    :func:`render_html` wraps it into a page."""
     parts = []
     for key, board in boards(df, by, single):
         frame = display_frame(board, ci)
-        body = _html_table(frame)
+        this = [bool(highlight_sha256) and r == highlight_sha256 for r in board["results_sha256"].fillna("")]
+        body = _html_table(frame, this)
         parts.append(f"<h3>{html.escape(_title(key))} <small>(ranked by {html.escape(by)})</small></h3>\n{body}")
     if not parts:
         return "<p>No leaderboard rows match.</p>"
@@ -129,12 +132,14 @@ def html_tables(df: pd.DataFrame, by: str = "abs_rel", single: bool = False, ci:
     return "\n".join(parts)
 
 
-def _html_table(frame: pd.DataFrame) -> str:
-    """A ``<table class="leaderboard">``; rows whose source is ``published`` get class ``published``."""
+def _html_table(frame: pd.DataFrame, this: list[bool] | None = None) -> str:
+    """A ``<table class="leaderboard">``; published rows get class ``published``, rows flagged in ``this`` ``this``."""
     head = "".join(f"<th>{html.escape(str(c))}</th>" for c in frame.columns)
     rows = []
-    for rec in frame.itertuples(index=False):
+    for k, rec in enumerate(frame.itertuples(index=False)):
         cls = ' class="published"' if rec.source == "published" else ""
+        if this is not None and this[k]:
+            cls = ' class="this"'
         cells = "".join(f"<td>{html.escape(str(v))}</td>" for v in rec)
         rows.append(f"<tr{cls}>{cells}</tr>")
     return f'<table class="leaderboard">\n<thead><tr>{head}</tr></thead>\n<tbody>\n' + "\n".join(rows) + \
@@ -148,6 +153,7 @@ table.leaderboard th,table.leaderboard td{padding:3px 8px;border-bottom:1px soli
 table.leaderboard td:nth-child(2),table.leaderboard td:nth-child(3),table.leaderboard td:last-child,
 table.leaderboard td:nth-last-child(2){text-align:left}
 table.leaderboard tr.published td{color:#666;font-style:italic;background:#f6f6f6}
+table.leaderboard tr.this td{font-weight:bold;background:#fff3c4}
 p.note{color:#555;font-size:12px;max-width:60em}
 """
 

@@ -6,7 +6,6 @@ naming the file, never a traceback deep inside pandas.
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -30,16 +29,12 @@ def results_file(path: str | Path) -> Path:
 
 
 def read_results(path: str | Path) -> dict:
-    """Load ``results.json`` (or a directory holding it) and check the fields nightbench relies on."""
+    """Load ``results.json`` (or a directory holding it) with the eval's reader (format, version, sections), then
+    check what the leaderboard relies on: protocol name, dataset identity, the seven paper metrics, finite values."""
+    from nightbench.metrics.results import read_results as _read_eval_results
+
     p = results_file(path)
-    if not p.is_file():
-        raise NightbenchError("results file does not exist", p)
-    try:
-        data = json.loads(p.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise NightbenchError(f"not valid JSON ({exc})", p) from None
-    if not isinstance(data, dict) or data.get("format") != "nightbench-results":
-        raise NightbenchError("not a nightbench results file (format must be 'nightbench-results')", p)
+    data = _read_eval_results(p)
     for key in ("protocol", "dataset", "metrics"):
         if not isinstance(data.get(key), dict):
             raise NightbenchError(f"results file has no '{key}' object", p)
