@@ -45,8 +45,8 @@ def test_triplets_never_cross_runs(tmp_path):
     trip = triplets(ds)
     assert [(a.id, b.id, c.id) for a, b, c in trip] == [("1000", "1001", "1002"), ("1001", "1002", "1003"),
                                                       ("1004", "1005", "1006")]
-    item = TripletDataset(ds, "train", 64, 32, flip=False)[0]
-    assert item["images"].shape == (3, 3, 32, 64) and item["images"].dtype == torch.float32
+    item = TripletDataset(ds, "train", 64, 64, flip=False)[0]
+    assert item["images"].shape == (3, 3, 64, 64) and item["images"].dtype == torch.float32
     assert float(item["images"].max()) <= 1.0
 
 
@@ -75,8 +75,8 @@ def test_crop_resize_intrinsics_follow_the_pixels():
 
 def test_flip_is_consistent_and_deterministic(tmp_path):
     ds = _two_run_dataset(tmp_path)
-    a = TripletDataset(ds, "train", 64, 32, flip=True, seed=3)
-    plain = TripletDataset(ds, "train", 64, 32, flip=False)
+    a = TripletDataset(ds, "train", 64, 64, flip=True, seed=3)
+    plain = TripletDataset(ds, "train", 64, 64, flip=False)
     flips = []
     for i in range(len(a)):
         it, ref = a[i], plain[i]
@@ -86,12 +86,12 @@ def test_flip_is_consistent_and_deterministic(tmp_path):
             torch.testing.assert_close(it["images"], ref["images"].flip(-1))
             assert float(it["K"][0, 2]) == pytest.approx(63 - float(ref["K"][0, 2]))
         assert draw(3, 0, i) == draw(3, 0, i)
-    again = TripletDataset(ds, "train", 64, 32, flip=True, seed=3)
+    again = TripletDataset(ds, "train", 64, 64, flip=True, seed=3)
     assert all(torch.equal(again[i]["images"], a[i]["images"]) for i in range(len(a)))
-    fr = FrameDataset(ds, "train", 64, 32, flip=False)
-    assert len(fr) == 7 and fr[0]["image"].shape == (3, 32, 64)
+    fr = FrameDataset(ds, "train", 64, 64, flip=False)
+    assert len(fr) == 7 and fr[0]["image"].shape == (3, 64, 64)
     with pytest.raises(NightbenchError, match="multiple of 32"):
-        TripletDataset(ds, "train", 60, 32)
+        TripletDataset(ds, "train", 64, 32)
 
 
 def test_epoch_batches_deterministic_and_sharded():

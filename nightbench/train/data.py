@@ -74,8 +74,9 @@ class _Frames(TorchDataset):
         self.dataset, self.width, self.height = dataset, int(width), int(height)
         self.crop = dataset.train_crop
         self.flip, self.seed, self.epoch = bool(flip), int(seed), 0
-        if self.width % 32 or self.height % 32:
-            raise NightbenchError(f"training resolution {width}x{height} must be a multiple of 32 in both axes")
+        if self.width % 32 or self.height % 32 or min(self.width, self.height) < 64:
+            raise NightbenchError(f"training resolution {width}x{height} must be a multiple of 32 in both axes "
+                                  "and at least 64")
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = int(epoch)

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import csv
 import io
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -127,6 +126,11 @@ class Trainer:
             state["scaler"]["d"] = self.scaler_d.state_dict()
             state["pool"] = self.pool.state_dict()
         return state
+
+    def model_state(self) -> dict[str, Any]:
+        """What prediction and the next stage need: networks, recipe and input spec (no optimiser state)."""
+        full = self.state_dict()
+        return {k: full[k] for k in ("mode", "recipe", "input", "step", "epoch", "dataset", "day_model", "models")}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         u = dist_.unwrap
@@ -278,12 +282,12 @@ class Trainer:
             if self.batch_in_epoch >= len(batches):
                 self.epoch += 1
                 self.batch_in_epoch = 0
-                self._save("last.pt")
+                if int(r["checkpoint_every"]) > 0:
+                    self._save("last.pt")
         bar.close()
         self._save("last.pt")
         if ctx.is_main:
-            shutil.copyfile(self.out / "last.pt", self.out / ".best.pt.tmp")
-            (self.out / ".best.pt.tmp").replace(self.out / "best.pt")
+            save_checkpoint(self.out / "best.pt", self.model_state())
             atomic.write_json(self.out / "run.json", {
                 "format": "nightbench-run", "mode": self.mode,
                 "provenance": provenance(f"nightbench train {self.mode}", {"recipe": r}),

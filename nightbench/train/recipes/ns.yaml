@@ -40,5 +40,5 @@ max_steps: null           # stop after this many iterations in total (quick runs
 num_workers: 2
 log_every: 10
 preview_every: 250
-checkpoint_every: 500
+checkpoint_every: 500      # iterations between last.pt saves (also saved at each epoch end); 0 = only at the end
 amp: true                 # mixed precision, used only on CUDA
