@@ -101,3 +101,17 @@ def test_rnw_nuscenes_layout(tmp_path):
     assert res["metrics"]["abs_rel"] > 0.5 and res["metrics"]["a1"] < 0.5
     rows = (tmp_path / "o2" / "per_image.csv").read_text().splitlines()[1:]
     assert [float(r.split(",")[11]) for r in rows] == [1.0, 1.0, 1.0]  # scale column
+
+
+def test_darkness_uses_the_image_inside_the_protocol_crop(tmp_path):
+    import cv2
+
+    root = tmp_path / "rc"
+    ids, gts = make_rnw_robotcar(root, n=1)
+    img = np.full((960, 1280, 3), 200, np.uint8)
+    img[160:800, 64:1216] = 12  # dark inside the crop, bright outside
+    cv2.imwrite(str(root / "rgb" / f"{ids[0]}.png"), img)
+    np.save(tmp_path / "predictions.npy", np.ones((1, 320, 576), np.float32))
+    run_eval(root, "rnw-robotcar", pred=tmp_path / "predictions.npy", out_dir=tmp_path / "o", progress=False)
+    row = (tmp_path / "o" / "per_image.csv").read_text().splitlines()[1].split(",")
+    assert float(row[-1]) == pytest.approx(12.0)

@@ -135,3 +135,23 @@ def test_bad_prediction_values_name_id_and_count(bad, what):
     pred[1, 2] = bad
     with pytest.raises(NightbenchError, match=f"'frame7' has {what} depth pixel\\(s\\) of 16"):
         align(np.ones((4, 4), np.float32), pred, custom(), "frame7")
+
+
+@pytest.mark.parametrize("src,dst", [((320, 576), (640, 1152)), ((333, 577), (768, 1536)), ((900, 1600), (768, 1536)),
+                                     ((7, 13), (640, 1152)), ((123, 457), (999, 1001))])
+def test_sparse_nearest_sampling_equals_cv2_resize(src, dst):
+    import cv2
+
+    from nightbench.metrics.align import resize_prediction, sample_prediction
+
+    rng = np.random.default_rng(0)
+    d = rng.uniform(0.5, 50, src).astype(np.float32)
+    rows = rng.integers(0, dst[0], 500)
+    cols = rng.integers(0, dst[1], 500)
+    ref = cv2.resize(d, (dst[1], dst[0]), interpolation=cv2.INTER_NEAREST)
+    for domain in ("depth", "disparity"):
+        p = custom(resize={"method": "nearest", "domain": domain})
+        got = sample_prediction(d, rows, cols, dst[1], dst[0], p)
+        assert np.array_equal(got, resize_prediction(d, dst[1], dst[0], p)[rows, cols])
+        if domain == "depth":
+            assert np.array_equal(got, ref[rows, cols])

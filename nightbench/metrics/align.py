@@ -66,6 +66,16 @@ def check_aspect(pred_hw: tuple[int, int], gt_hw: tuple[int, int], frame_id: str
                               path)
 
 
+def nearest_indices(src_len: int, dst_len: int) -> np.ndarray:
+    """Source index of each destination index under OpenCV's INTER_NEAREST: floor(i * (1 / (dst/src))), clamped.
+
+    Reproduces ``cv2.resize(..., interpolation=cv2.INTER_NEAREST)`` exactly (pinned by a test), so only the pixels
+    with GT need to be sampled.
+    """
+    inv = 1.0 / (dst_len / src_len)
+    return np.minimum(np.floor(np.arange(dst_len) * inv).astype(np.int64), src_len - 1)
+
+
 def resize_prediction(depth: np.ndarray, width: int, height: int, protocol: Protocol) -> np.ndarray:
     """Resize a depth map (h, w) to (height, width) by the protocol's rule (interpolation, on depth or disparity)."""
     import cv2
@@ -77,6 +87,18 @@ def resize_prediction(depth: np.ndarray, width: int, height: int, protocol: Prot
     if protocol.resize_domain == "disparity":
         return (1.0 / cv2.resize(1.0 / d, (width, height), interpolation=interp)).astype(np.float32)
     return cv2.resize(d, (width, height), interpolation=interp)
+
+
+def sample_prediction(depth: np.ndarray, rows: np.ndarray, cols: np.ndarray, width: int, height: int,
+                      protocol: Protocol) -> np.ndarray:
+    """The resized prediction at pixels (rows, cols) of the (height, width) GT, without resizing the whole map
+    when the rule is nearest-neighbour (sparse GT: a few thousand samples instead of a full-size map)."""
+    if protocol.resize_method != "nearest":
+        return resize_prediction(depth, width, height, protocol)[rows, cols]
+    d = np.asarray(depth, dtype=np.float32)
+    src = 1.0 / d if protocol.resize_domain == "disparity" else d
+    vals = src[nearest_indices(d.shape[0], height)[rows], nearest_indices(d.shape[1], width)[cols]]
+    return (1.0 / vals).astype(np.float32) if protocol.resize_domain == "disparity" else vals
 
 
 def align(gt_full: np.ndarray, pred: np.ndarray, protocol: Protocol, frame_id: str,
@@ -91,13 +113,16 @@ def align(gt_full: np.ndarray, pred: np.ndarray, protocol: Protocol, frame_id: s
     check_aspect(pred.shape, gt.shape, frame_id, pred_path, protocol)
     p = pred.astype(np.float32)
     depth = 1.0 / p if pred_type == "disparity" else p
-    depth = resize_prediction(depth, w, h, protocol)
+    flat = gt.ravel()
     with np.errstate(invalid="ignore"):
-        valid = (gt > protocol.min_depth) & (gt < protocol.max_depth)
-    if not valid.any():
+        idx = np.flatnonzero(flat > protocol.min_depth)
+        vals = flat[idx]
+        keep = vals < protocol.max_depth
+    idx, gt_v = idx[keep], vals[keep].astype(np.float32)
+    if idx.size == 0:
         return None
-    gt_v = gt[valid].astype(np.float32)
-    pred_v = depth[valid].astype(np.float32)
+    rows, cols = np.divmod(idx, w)
+    pred_v = sample_prediction(depth, rows, cols, w, h, protocol).astype(np.float32)
     scale = 1.0
     if protocol.scaling == "median":
         scale = float(np.median(gt_v)) / float(np.median(pred_v))

@@ -72,7 +72,9 @@ def mean_luminance(rgb: np.ndarray, crop: tuple[int, int, int, int], gt_shape: t
     region = rgb[int(round(y * sy)):int(round((y + h) * sy)), int(round(x * sx)):int(round((x + w) * sx))]
     if region.size == 0:
         region = rgb
-    return float(region.reshape(-1, 3).mean(axis=0) @ LUMA)
+    import cv2
+
+    return float(np.asarray(cv2.mean(region)[:3]) @ LUMA)
 
 
 def score_frame(task: tuple[str, str, str, Entry], protocol: Protocol, pred_type: str) -> ImageResult:
