@@ -29,6 +29,7 @@ from nightbench.report.frames import MCIE_SIGMA, FramePanels, frame_panels, sele
 from nightbench.report.plots import plot_abs_rel_distribution, plot_bins
 
 REPORT_NAME = "report.html"
+PANEL_CSS_WIDTH = 236  # px on the page (5 panels fit a 1280 px window); images are embedded at frames.DISPLAY_WIDTH
 
 CSS = LEADERBOARD_CSS + """
 h1{font-size:22px;margin-bottom:0.2em} h2{font-size:17px;margin-top:1.6em;border-bottom:2px solid #1f4e79}
@@ -40,13 +41,13 @@ table.metrics td:first-child{text-align:left}
 code{font-size:12px;word-break:break-all}
 div.frame{margin:0.8em 0 1.4em 0}
 div.panels{display:flex;gap:6px;flex-wrap:nowrap}
-figure{margin:0;flex:1 1 0;min-width:0} figure img{width:100%;display:block;image-rendering:auto}
+figure{margin:0;flex:none;width:PANELpx} figure img{width:PANELpx;display:block}
 figcaption{font-size:11px;color:#444;margin-top:2px}
 div.legend{display:flex;gap:2em;font-size:11px;color:#444;align-items:center;margin:0.3em 0}
 div.legend img{height:10px;width:200px;vertical-align:middle;margin:0 4px}
 div.plots{display:flex;gap:10px;flex-wrap:wrap} div.plots img{width:400px}
 p.warn{color:#a33;font-weight:bold}
-"""
+""".replace("PANEL", str(PANEL_CSS_WIDTH))
 
 
 def _b64(data: bytes, mime: str) -> str:
@@ -103,13 +104,14 @@ def _breakdown_table(bins: list[dict], first: str) -> str:
     return f'<table class="metrics">{head}{"".join(rows)}</table>'
 
 
-def _frame_html(p: FramePanels, kind: str) -> str:
+def _frame_html(p: FramePanels, kind: str, scaling: str) -> str:
     near, far = depth_range(kind)
     sigma = MCIE_SIGMA.get(kind, 0.008)
     figs = [
         (p.image, "input image (protocol crop)", ".jpg"),
         (p.enhanced, f"MCIE-enhanced (sigma={sigma:g})", ".jpg"),
-        (p.depth, f"prediction x{p.scale:.3f} (median-scaled), {DEPTH_CMAP} log depth {near:g}-{far:g} m", ".png"),
+        (p.depth, f"prediction x{p.scale:.3f} ({scaling} scaling), {DEPTH_CMAP} log depth {near:g}-{far:g} m",
+         ".png"),
         (p.gt_overlay, f"GT points over the image ({p.valid_pixels} valid pixels)", ".png"),
         (p.error, f"per-pixel AbsRel, {ERROR_CMAP} {ERROR_RANGE[0]:g}-{ERROR_RANGE[1]:g}", ".png"),
     ]
@@ -217,7 +219,8 @@ def _page(res, res_path, results_sha, dataset, pred_path, pred_type, per_image, 
     if excluded:
         warn = (f'<p class="warn">{len(excluded)} image(s) without a valid GT pixel were excluded from every mean: '
                 f"{_e(', '.join(excluded[:10]))}{' …' if len(excluded) > 10 else ''}</p>")
-    frames_html = "".join(_frame_html(p, kind) for p in panels) or "<p>No scored image to show.</p>"
+    scaling = str(proto.get("scaling", ""))
+    frames_html = "".join(_frame_html(p, kind, scaling) for p in panels) or "<p>No scored image to show.</p>"
     abs_rel = np.asarray(per_image["abs_rel"], dtype=np.float64)
     plots = [
         (plot_bins(res.get("by_depth_range") or [], "AbsRel by GT depth range", "GT depth"), "error by depth range"),
