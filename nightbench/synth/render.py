@@ -1,0 +1,106 @@
+"""One camera frame of the synthetic world: cast, shade, light (day / night / rain), sensor noise.
+
+Night frames get the two problems the RNW paper targets: low light with strong sensor noise, and brightness
+that changes from frame to frame (a per-frame exposure gain and per-lamp flicker), plus saturated light
+sources (lamp heads, oncoming headlights, the ego's own headlight spot) with bloom.
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from nightbench.synth.raycast import cast_camera
+from nightbench.synth.shading import Lighting, Shader, add_sensor_noise, bloom, mosaic_gbrg, to_uint8, tone
+from nightbench.synth.truth import WorldRecord
+
+# (per-frame gain sigma (log), per-lamp flicker sigma (log), shot noise, read noise) per lighting mode
+NOISE = {
+    "day": (0.02, 0.0, 0.0005, 0.002),
+    "rain": (0.03, 0.0, 0.0008, 0.003),
+    "night": (0.14, 0.12, 0.006, 0.010),
+}
+
+
+@dataclass
+class FrameLighting:
+    """The random per-frame factors of one frame, drawn from the frame's own random stream."""
+
+    gain: float
+    lamp_gain: np.ndarray
+    rng: np.random.Generator
+
+
+def frame_lighting(mode: str, n_lamps: int, seed_parts: list[int]) -> FrameLighting:
+    rng = np.random.default_rng(seed_parts)
+    g_sigma, l_sigma, _, _ = NOISE[mode]
+    gain = float(np.exp(g_sigma * rng.standard_normal()))
+    lamp_gain = np.exp(l_sigma * rng.standard_normal(n_lamps)) if l_sigma else np.ones(n_lamps)
+    return FrameLighting(gain, lamp_gain, rng)
+
+
+class FrameRenderer:
+    """Renders the stored camera images of one drive (raw Bayer for RobotCar, RGB for nuScenes)."""
+
+    def __init__(self, record: WorldRecord, mode: str, seed: int):
+        self.record = record
+        self.mode = mode
+        self.seed = int(seed)
+        self.shader = Shader(record.world)
+        # headlight: 2 m ahead of the base, 0.7 m up, aimed slightly down (in the base frame, FLU)
+        self.headlight_base = np.array([2.0, 0.0, 0.7])
+        self.headlight_dir_base = np.array([1.0, 0.0, -0.06]) / np.linalg.norm([1.0, 0.0, -0.06])
+
+    def radiance(self, t_us: int, frame_index: int, distorted: bool) -> tuple[np.ndarray, FrameLighting]:
+        rec = self.record
+        grid = rec.raw_grid if distorted else rec.pinhole_grid
+        T_S_cam = rec.T_S_camera(t_us)
+        boxes = rec.world.boxes_at(t_us)
+        cast = cast_camera(grid, T_S_cam, boxes)
+        key_id = zlib.crc32(rec.key.encode()) & 0xFFFF
+        fl = frame_lighting(self.mode, len(rec.world.lamps), [self.seed, 31, frame_index, key_id])
+        light = Lighting(self.mode, exposure=fl.gain, lamp_gain=fl.lamp_gain)
+        if self.mode == "night":
+            T_S_base = rec.trajectory.T_S_base([t_us])[0]
+            light.headlight_pos = T_S_base[:3, :3] @ self.headlight_base + T_S_base[:3, 3]
+            light.headlight_dir = T_S_base[:3, :3] @ self.headlight_dir_base
+        rad = self.shader.radiance(cast, grid.xn, grid.yn, T_S_cam, boxes, float(rec.K[0, 0]), light)
+        if self.mode == "night":
+            bloom(rad)
+        if self.mode == "rain":
+            rain_streaks(rad, fl.rng)
+        return rad, fl
+
+    def raw_bayer(self, t_us: int, frame_index: int) -> np.ndarray:
+        """The distorted GBRG Bayer mosaic (H, W) uint8 as stored in stereo/left/<t>.png."""
+        rad, fl = self.radiance(t_us, frame_index, distorted=True)
+        raw = mosaic_gbrg(rad)
+        _, _, shot, read = NOISE[self.mode]
+        raw = add_sensor_noise(raw, fl.rng, shot, read)
+        return to_uint8(tone(raw))
+
+    def rgb(self, t_us: int, frame_index: int, noise: bool = True) -> np.ndarray:
+        """The undistorted RGB image (H, W, 3) uint8."""
+        rad, fl = self.radiance(t_us, frame_index, distorted=False)
+        if noise:
+            _, _, shot, read = NOISE[self.mode]
+            rad = add_sensor_noise(rad, fl.rng, shot, read)
+        return to_uint8(tone(rad))
+
+
+def rain_streaks(rad: np.ndarray, rng: np.random.Generator, count: int = 260) -> None:
+    """Overlay faint slanted rain streaks and a slight veil (in place, linear radiance)."""
+    H, W = rad.shape[:2]
+    layer = np.zeros((H // 2, W // 2), np.float32)
+    x = rng.uniform(0, W // 2, count)
+    y = rng.uniform(0, H // 2, count)
+    length = rng.uniform(6, 22, count)
+    slant = rng.normal(0.15, 0.05)
+    for xi, yi, li in zip(x, y, length):
+        cv2.line(layer, (int(xi), int(yi)), (int(xi + slant * li), int(yi + li)), 1.0, 1, cv2.LINE_AA)
+    layer = cv2.resize(cv2.GaussianBlur(layer, (0, 0), 0.8), (W, H))
+    rad *= np.float32(0.85)
+    rad += np.float32(0.06) + 0.12 * layer[..., None]
