@@ -147,6 +147,19 @@ def test_report_refuses_other_predictions_and_other_data(scored, tmp_path):
         build_report(scored["results"], dataset_dir=changed, out=tmp_path / "x.html", progress=False)
 
 
+def test_report_with_stacked_predictions_and_an_image_without_valid_gt(tmp_path):
+    s = scored_scene(tmp_path, stacked=True, n=4, empty_gt=1)
+    assert s["res"]["counts"]["images_without_valid_gt"] == 1
+    out = build_report(s["results"], out=tmp_path / "r.html", board=tmp_path / "b.csv", progress=False)
+    text = out.read_text()
+    empty_id = s["scene"]["ids"][1]
+    assert "1 image(s) without a valid GT pixel were excluded" in text and empty_id in text
+    page = parse(out)
+    assert page.frames == ["best", "median", "worst"]
+    assert f"<code>{empty_id}</code> —" not in text  # never sampled as a frame
+    assert "per-image AbsRel" in text
+
+
 def test_report_cli_and_subprocess(scored, tmp_path):
     out = tmp_path / "cli.html"
     r = CliRunner().invoke(cli, ["report", str(scored["results"]), "--out", str(out), "--board",

@@ -59,7 +59,7 @@ def night_image(depth: np.ndarray, level: int, seed: int) -> np.ndarray:
 
 
 def make_scene_dataset(root: Path, n: int = 5, w: int = 256, h: int = 128, kind: str = "nuscenes",
-                       name: str = "ns-night", density: float = 0.08) -> dict:
+                       name: str = "ns-night", density: float = 0.08, empty_gt: int | None = None) -> dict:
     """A nightbench-layout test split of ``n`` frames; returns ids, analytic depths/labels, K, GT maps."""
     wr = DatasetWriter(prepare_output_dir(root, resume=False, force=False))
     fx, fy, cx, cy = intrinsics(w, h)
@@ -69,6 +69,8 @@ def make_scene_dataset(root: Path, n: int = 5, w: int = 256, h: int = 128, kind:
         depth, label = analytic_depth(w, h, box_col=w // 10 + k * w // 8)
         rng = np.random.default_rng(100 + k)
         gt = np.where((rng.random((h, w)) < density) & (depth > 0), depth, 0).astype(np.float32)
+        if k == empty_gt:
+            gt[:] = 0  # a frame whose GT has no valid pixel: eval must report it, the report must say so
         wr.write_image(f"images/seq/{fid}.png", night_image(depth, level=8 + 9 * k, seed=k))
         wr.write_npy(f"gt/{fid}.npy", gt)
         frames.append(dict(id=fid, sequence="seq", timestamp=k, image=f"images/seq/{fid}.png", width=w, height=h,
@@ -84,8 +86,8 @@ def make_scene_dataset(root: Path, n: int = 5, w: int = 256, h: int = 128, kind:
 
 
 def write_predictions(pred_dir: Path, scene: dict, factor: int = 2, scale: float = 0.5,
-                      crop: tuple[int, int, int, int] | None = None) -> list[np.ndarray]:
-    """Per-id .npy predictions at 1/``factor`` resolution: ``scale`` x analytic depth (sky = 80 m) x log-noise,
+                      crop: tuple[int, int, int, int] | None = None, stacked: bool = False) -> list[np.ndarray]:
+    """Per-id .npy predictions (``stacked``: one predictions.npy in split order) at 1/``factor`` resolution: ``scale`` x analytic depth (sky = 80 m) x log-noise,
     covering the protocol's GT ``crop`` (x, y, w, h) when given (as RNW's network sees the cropped image)."""
     pred_dir.mkdir(parents=True, exist_ok=True)
     preds = []
@@ -96,19 +98,22 @@ def write_predictions(pred_dir: Path, scene: dict, factor: int = 2, scale: float
             depth = depth[y:y + h, x:x + w]
         d = np.where(depth > 0, depth, 80.0)[::factor, ::factor]
         pred = (scale * d * np.exp(rng.normal(0, NOISE[k % len(NOISE)], d.shape))).astype(np.float32)
-        np.save(pred_dir / f"{fid}.npy", pred)
+        if not stacked:
+            np.save(pred_dir / f"{fid}.npy", pred)
         preds.append(pred)
+    if stacked:
+        np.save(pred_dir / "predictions.npy", np.stack(preds))
     return preds
 
 
-def scored_scene(tmp: Path, protocol: str = "rnw-nuscenes", **kw) -> dict:
+def scored_scene(tmp: Path, protocol: str = "rnw-nuscenes", stacked: bool = False, **kw) -> dict:
     """Dataset + predictions + real `nightbench eval` output in ``tmp``; returns paths and the scene."""
     from nightbench.metrics.run import run_eval
 
     scene = make_scene_dataset(tmp / "dataset", **kw)
     w, h = kw.get("w", 256), kw.get("h", 128)
     crop = ((w - 1152) // 2, (h - 640) // 2, 1152, 640) if protocol == "rnw-robotcar" else None
-    write_predictions(tmp / "pred", scene, crop=crop)
+    write_predictions(tmp / "pred", scene, crop=crop, stacked=stacked)
     results = run_eval(tmp / "dataset", protocol, pred=tmp / "pred", out_dir=tmp / "results", progress=False)
     return {"scene": scene, "dataset": tmp / "dataset", "pred": tmp / "pred", "results": tmp / "results",
             "res": results}
