@@ -115,3 +115,22 @@ def test_darkness_uses_the_image_inside_the_protocol_crop(tmp_path):
     run_eval(root, "rnw-robotcar", pred=tmp_path / "predictions.npy", out_dir=tmp_path / "o", progress=False)
     row = (tmp_path / "o" / "per_image.csv").read_text().splitlines()[1].split(",")
     assert float(row[-1]) == pytest.approx(12.0)
+
+
+def test_steps_protocol_scores_more_pixels_and_says_it_is_not_comparable(tmp_path):
+    root = tmp_path / "rc"
+    ids, gts = make_rnw_robotcar(root, n=2)
+    for fid, g in zip(ids, gts):
+        g[200:220, 100:300] = 50.0  # inside the crop, between 40 and 60 m
+        np.save(root / "depth" / f"{fid}_depth.npy", g)
+    np.save(tmp_path / "predictions.npy", np.full((2, 320, 576), 10.0, np.float32))
+    outs = {}
+    for proto in ("rnw-robotcar", "steps-robotcar"):
+        r = CliRunner().invoke(cli, ["eval", "--dataset", str(root), "--pred", str(tmp_path / "predictions.npy"),
+                                     "--protocol", proto, "--out", str(tmp_path / proto), "--quiet"])
+        assert r.exit_code == 0, r.output
+        outs[proto] = (r.output, json.loads((tmp_path / proto / "results.json").read_text()))
+    assert "results under steps-robotcar@1 are not comparable with rnw-robotcar@1" in outs["steps-robotcar"][0]
+    assert "not comparable with steps-robotcar@1" in outs["rnw-robotcar"][0]
+    assert outs["steps-robotcar"][1]["counts"]["valid_pixels"] > outs["rnw-robotcar"][1]["counts"]["valid_pixels"]
+    assert outs["steps-robotcar"][1]["protocol"]["max_depth"] == 60.0
