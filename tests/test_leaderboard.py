@@ -18,7 +18,7 @@ from cli.main import cli
 from nightbench.errors import NightbenchError
 from nightbench.leaderboard.board import add_result, all_rows, boards, load_board, rank, select
 from nightbench.leaderboard.published import published_rows
-from nightbench.leaderboard.render import render, render_text
+from nightbench.leaderboard.render import display_frame, render, render_text
 
 REPO = Path(__file__).resolve().parents[1]
 RC_PROTOCOL = {"name": "rnw-robotcar@1", "gt_crop": {"width": 1152, "height": 640}, "resize": "nearest",
@@ -255,3 +255,16 @@ def test_published_rows_are_complete_and_well_formed():
     assert protos == {"rc-night": "rnw-robotcar@1", "ns-night": "rnw-nuscenes@1"}
     assert ((pub[["a1", "a2", "a3"]] <= 1).all().all() and (pub["a1"] <= pub["a2"]).all()
             and (pub["a2"] <= pub["a3"]).all())
+
+
+def test_rows_repeated_verbatim_across_paper_tables_are_shown_once_with_their_printed_decimals(tmp_path):
+    pub = select(all_rows(tmp_path / "none.csv", published="all"), dataset="ns-night")
+    # 6 (Table 1) + 7 (ablation) + 7 (supp. reference scenes) + 5 (supp. mixed) rows, of which Table 1's five
+    # baselines reappear verbatim in the reference-scenes table and the ablation's MonoDepth2 in the mixed table
+    assert len(pub) == 25 - 5 - 1
+    fm = pub[(pub["method"] == "FM") & (pub["abs_rel"] == 1.1383)]
+    assert list(fm["table"]) == ["Table 1 + Supp. reference scenes"]
+    [(_, board_rows)] = boards(pub)
+    shown = display_frame(board_rows).set_index("reference")
+    assert shown.loc["Ablation as 'Full Method'", "AbsRel"] == "0.315"  # the ablation prints 3 decimals
+    assert shown.loc["Table 1 as 'Our'", "SqRel"] == "3.7926"

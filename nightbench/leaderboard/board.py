@@ -23,7 +23,7 @@ from nightbench.errors import NightbenchError
 from nightbench.io.atomic import write_text
 from nightbench.io.hashing import sha256_bytes, sha256_file
 from nightbench.leaderboard.published import REAL_BENCHMARKS, published_rows
-from nightbench.leaderboard.results import HIGHER_IS_BETTER, METRICS, read_results, results_file
+from nightbench.leaderboard.results import HIGHER_IS_BETTER, METRICS, PAPER_METRICS, read_results, results_file
 
 BOARD_ENV = "NIGHTBENCH_BOARD"
 DEFAULT_BOARD = "leaderboard.csv"
@@ -128,20 +128,30 @@ def add_result(results_path: str | Path, method: str, board_path: str | Path | N
 
 # --- selection and ranking -----------------------------------------------------------------------
 def all_rows(board_path: str | Path | None = None, published: str = "all") -> pd.DataFrame:
-    """User rows of the board file plus the published rows (``all`` tables, ``main`` = Table 1, or ``none``)."""
+    """User rows of the board file plus the published rows (``all`` tables, ``main`` = Table 1, or ``none``);
+    published rows repeated verbatim across paper tables appear once (see :func:`_merge_repeats`)."""
     if published not in PUBLISHED_CHOICES:
         raise NightbenchError(f"--published must be one of {', '.join(PUBLISHED_CHOICES)}, not '{published}'")
     user = load_board(board_path if board_path is not None else default_board_path())
     frames = [user]
     if published != "none":
-        pub = published_rows(["Table 1"] if published == "main" else None)
+        pub = _merge_repeats(published_rows(["Table 1"] if published == "main" else None))
         pub = pub.assign(manifest_hash="", dataset_kind=pub["dataset"].map(
             {"rc-night": "robotcar", "ns-night": "nuscenes"}).fillna(""))
-        frames.append(pub.reindex(columns=COLUMNS + ["label", "table_label"]))
+        frames.append(pub.reindex(columns=COLUMNS + ["label", "table_label", "digits"]))
     frames = [f for f in frames if len(f)]
     if not frames:
         return pd.DataFrame(columns=COLUMNS)
     return pd.concat(frames, ignore_index=True)
+
+
+def _merge_repeats(pub: pd.DataFrame) -> pd.DataFrame:
+    """One row per published (dataset, protocol, method, numbers): a row the paper repeats verbatim in another
+    table (e.g. Table 1's nuScenes rows in the supplementary) is shown once, naming every table it appears in."""
+    key = ["dataset", "protocol", "method", *PAPER_METRICS]
+    merged = pub.groupby(key, sort=False, dropna=False).agg(
+        {c: "first" for c in pub.columns if c not in key and c != "table"} | {"table": " + ".join}).reset_index()
+    return merged[pub.columns]
 
 
 def _matches(values: pd.Series, wanted: str) -> pd.Series:

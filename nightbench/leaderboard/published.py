@@ -57,6 +57,8 @@ def load_published_file(path: str | Path) -> list[dict]:
         flat = {k: v for k, v in row.items() if k != "metrics"}
         flat.update({m: float(row["metrics"][m]) for m in PAPER_METRICS})
         flat["table_label"] = doc.get("table_label", "")
+        flat["digits"] = int(doc.get("digits", 4))
+        flat["order"] = int(doc.get("order", 99))
         flat.setdefault("note", "")
         rows.append(flat)
     return rows
@@ -64,11 +66,10 @@ def load_published_file(path: str | Path) -> list[dict]:
 
 @lru_cache(maxsize=1)
 def _all_rows() -> tuple[dict, ...]:
-    files = sorted(PUBLISHED_DIR.glob("*.yaml"))
     rows: list[dict] = []
-    for f in files:
+    for f in sorted(PUBLISHED_DIR.glob("*.yaml")):
         rows.extend(load_published_file(f))
-    return tuple(rows)
+    return tuple(sorted(rows, key=lambda r: r["order"]))  # the paper's table order (stable within a table)
 
 
 def published_rows(tables: list[str] | None = None) -> pd.DataFrame:

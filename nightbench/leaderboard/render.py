@@ -31,7 +31,10 @@ def display_frame(board: pd.DataFrame, ci: bool = False, digits: int = 4) -> pd.
         cells = []
         for _, row in board.iterrows():
             v = row[m]
-            text = "" if pd.isna(v) else f"{v:.{digits}f}"
+            d = digits  # published rows keep the decimals the paper prints
+            if row["source"] == "published" and not pd.isna(row.get("digits", float("nan"))):
+                d = int(row["digits"])
+            text = "" if pd.isna(v) else f"{v:.{d}f}"
             if ci and text and row["source"] == "user":
                 lo_hi = _ci(row, m)
                 if lo_hi is not None:

@@ -4,6 +4,8 @@
 # enhancement, SBM = statistics-based mask, I_p = the coordinates image of PBR.
 table: Ablation
 table_label: tab.ablation
+order: 2
+digits: 3
 citation: &rnw "Wang, Zhang, Yan, Li, Xu, Li, Yang. Regularizing Nighttime Weirdness: Efficient Self-supervised Monocular Depth Estimation in the Dark. ICCV 2021"
 rows:
   # --- RobotCar-Night -----------------------------------------------------------------------------

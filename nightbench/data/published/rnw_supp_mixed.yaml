@@ -4,6 +4,8 @@
 # authors on the real nuScenes-Night test set.
 table: Supp. mixed data
 table_label: tab.mix
+order: 4
+digits: 3
 citation: &rnw "Wang, Zhang, Yan, Li, Xu, Li, Yang. Regularizing Nighttime Weirdness: Efficient Self-supervised Monocular Depth Estimation in the Dark. ICCV 2021"
 rows:
   - {dataset: ns-night, protocol: rnw-nuscenes@1, method: MonoDepth2, label: MonoDepth2, source: published, citation: *rnw, table: Supp. mixed data, note: "baseline",

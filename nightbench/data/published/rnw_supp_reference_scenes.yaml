@@ -3,6 +3,8 @@
 # ../shared/reference/rnw_paper.tex; obtained by the paper's authors on the real nuScenes-Night test set.
 table: Supp. reference scenes
 table_label: tab.compare_scenes
+order: 3
+digits: 4
 citation: &rnw "Wang, Zhang, Yan, Li, Xu, Li, Yang. Regularizing Nighttime Weirdness: Efficient Self-supervised Monocular Depth Estimation in the Dark. ICCV 2021"
 rows:
   - {dataset: ns-night, protocol: rnw-nuscenes@1, method: MonoDepth2, label: MonoDepth2, source: published, citation: *rnw, table: Supp. reference scenes,

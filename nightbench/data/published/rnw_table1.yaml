@@ -3,8 +3,11 @@
 # evaluation: RobotCar-Night GT capped at 40 m, nuScenes-Night at 60 m, per-image median scaling.
 # These rows were obtained by the paper's authors on the real RobotCar-Night / nuScenes-Night test sets;
 # nightbench does not recompute them. tests/test_leaderboard_published.py checks every number against the .tex.
+# order: the table's position among the paper's tables; digits: the decimals the paper prints (used for display).
 table: Table 1
 table_label: tab.compare
+order: 1
+digits: 4
 citation: &rnw "Wang, Zhang, Yan, Li, Xu, Li, Yang. Regularizing Nighttime Weirdness: Efficient Self-supervised Monocular Depth Estimation in the Dark. ICCV 2021"
 rows:
   # --- RobotCar-Night -----------------------------------------------------------------------------
