@@ -268,3 +268,19 @@ def test_rows_repeated_verbatim_across_paper_tables_are_shown_once_with_their_pr
     shown = display_frame(board_rows).set_index("reference")
     assert shown.loc["Ablation as 'Full Method'", "AbsRel"] == "0.315"  # the ablation prints 3 decimals
     assert shown.loc["Table 1 as 'Our'", "SqRel"] == "3.7926"
+
+
+def test_real_eval_output_goes_on_the_board_beside_the_papers_rows(tmp_path, board):
+    from test_report_helpers import scored_scene
+
+    s = scored_scene(tmp_path / "scene")
+    res = s["res"]
+    row = add_result(s["results"], "analytic", board)
+    assert row["protocol"] == "rnw-nuscenes@1" and row["dataset"] == "ns-night"
+    assert row["manifest_hash"] == res["dataset"]["manifest_hash"]
+    assert row["predictions_sha256"] == res["predictions"]["sha256"] and row["images"] == "5"
+    assert row["abs_rel"] == pytest.approx(res["metrics"]["abs_rel"], rel=1e-12)
+    assert json.loads(row["ci95"])["rmse"] == pytest.approx(res["ci95"]["rmse"])
+    [(key, b)] = boards(select(all_rows(board, published="main"), dataset="ns-night"))
+    assert key == ("ns-night", "rnw-nuscenes@1")
+    assert list(b.loc[b["source"] == "user", "method"]) == ["analytic"] and (b["source"] == "published").sum() == 6
