@@ -19,10 +19,6 @@ from nightbench.metrics.results import read_per_image, read_results
 from nightbench.provenance import provenance
 
 
-def _strip(d: dict) -> dict:
-    return {k: v for k, v in d.items() if not k.startswith("_")}
-
-
 def check_comparable(a: dict[str, Any], b: dict[str, Any]) -> None:
     """Refuse results under different protocols, datasets or splits, naming the difference."""
     pa, pb = a["protocol"], b["protocol"]
@@ -82,7 +78,7 @@ def compare_results(path_a: str | Path, path_b: str | Path, n_boot: int = PAIRED
                                                         "resamples": n_boot, "seed": seed}),
         "a": {"path": a["_path"], "predictions_sha256": a.get("predictions", {}).get("sha256")},
         "b": {"path": b["_path"], "predictions_sha256": b.get("predictions", {}).get("sha256")},
-        "protocol": _strip(a["protocol"])["name"], "dataset": a["dataset"], "split": a["split"],
+        "protocol": a["protocol"]["name"], "dataset": a["dataset"], "split": a["split"],
         "images": len(ids), "method": {"kind": "paired percentile bootstrap over images", "resamples": n_boot,
                                        "seed": seed, "level": 0.95,
                                        "improvement": "mean(A - B) for errors, mean(B - A) for a1-a3; > 0 = B better",
