@@ -129,3 +129,14 @@ def test_cli_runner_and_subprocess(scene, tmp_path):
                         str(tmp_path / "c.png")], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     assert np.array_equal(_read_rgb(tmp_path / "c.png"), _read_rgb(tmp_path / "a.png"))
+
+
+def test_point_and_image_splats_agree_including_ties():
+    from nightbench.report.overlay import _splat_image, _splat_points
+
+    rng = np.random.default_rng(3)
+    for radius in (0, 1, 2):
+        mask = rng.random((40, 60)) < 0.1
+        prio = np.round(rng.uniform(-5, 0, (40, 60)))  # few distinct values: many ties
+        a, b = _splat_points(mask, prio, radius), _splat_image(mask, prio, radius)
+        assert all(np.array_equal(x, y) for x, y in zip(a, b))

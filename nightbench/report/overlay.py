@@ -2,7 +2,8 @@
 
 Points are enlarged to squares of ``2 * radius + 1`` pixels so a sparse LiDAR-like map is visible; where two
 enlarged points overlap, the one with the higher priority (the nearer point, as in a z-buffer) wins. The
-enlargement loops over the (2r+1)^2 offsets, each a whole-image numpy operation (no per-point loop).
+enlargement is vectorized: all (point, offset) candidates sorted at once for sparse maps, or one whole-image
+operation per offset for dense ones (no per-point Python loop).
 """
 
 from __future__ import annotations
@@ -13,20 +14,61 @@ from nightbench.report.colorize import colorize_depth, colorize_error
 
 
 def splat(mask: np.ndarray, priority: np.ndarray, radius: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Grow each ``mask`` pixel to a square of side 2r+1; each covered pixel takes the highest-priority source.
+    """Grow each ``mask`` pixel to a square of side 2r+1; each covered pixel takes the highest-priority source
+    (ties: the source at the smaller offset, in the order of :func:`_offsets`).
 
     Returns ``(covered (H, W) bool, src_row, src_col)``: the source pixel of each covered pixel (-1 elsewhere).
+    Sparse masks (LiDAR-like GT) go point by point, dense ones image by image; both give the same result.
     """
+    n = int(np.count_nonzero(mask))
+    if n * (2 * radius + 1) ** 2 <= 2 * mask.size:
+        return _splat_points(mask, priority, radius)
+    return _splat_image(mask, priority, radius)
+
+
+def _offsets(radius: int) -> list[tuple[int, int]]:
+    """(dy, dx) offsets of a (2r+1)^2 square, (0, 0) first, then by city-block distance, then lexicographically;
+    a target pixel (y, x) receives the source (y - dy, x - dx)."""
+    return sorted(((dy, dx) for dy in range(-radius, radius + 1) for dx in range(-radius, radius + 1)),
+                  key=lambda o: (abs(o[0]) + abs(o[1]), o))
+
+
+def _splat_points(mask: np.ndarray, priority: np.ndarray, radius: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every (point, offset) candidate at once; a stable sort per target pixel keeps the winner."""
+    H, W = mask.shape
+    r, c = np.nonzero(mask)
+    prio = priority[r, c].astype(np.float64)
+    offs = np.array(_offsets(radius), dtype=np.int64)
+    dy, dx = offs[:, 0], offs[:, 1]
+    tr = (r[None, :] + dy[:, None]).ravel()
+    tc = (c[None, :] + dx[:, None]).ravel()
+    src = np.tile(np.arange(len(r)), len(dy))
+    d = np.repeat(np.arange(len(dy)), len(r))  # offset rank: the tie-breaker
+    inside = (tr >= 0) & (tr < H) & (tc >= 0) & (tc < W)
+    tr, tc, src, d = tr[inside], tc[inside], src[inside], d[inside]
+    target = tr * W + tc
+    order = np.lexsort((d, -prio[src], target))
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = target[order][1:] != target[order][:-1]
+    win = order[first]
+    covered = np.zeros((H, W), dtype=bool)
+    src_r = np.full((H, W), -1, np.int64)
+    src_c = np.full((H, W), -1, np.int64)
+    covered[tr[win], tc[win]] = True
+    src_r[tr[win], tc[win]] = r[src[win]]
+    src_c[tr[win], tc[win]] = c[src[win]]
+    return covered, src_r, src_c
+
+
+def _splat_image(mask: np.ndarray, priority: np.ndarray, radius: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One whole-image pass per offset (smallest offsets first; a later candidate must be strictly better)."""
     H, W = mask.shape
     best = np.full((H, W), -np.inf)
     src_r = np.full((H, W), -1, np.int64)
     src_c = np.full((H, W), -1, np.int64)
     prio = np.where(mask, priority, -np.inf).astype(np.float64)
     rows, cols = np.indices((H, W))
-    # offset (0, 0) first so that a point always keeps its own colour on ties
-    offsets = sorted(((dy, dx) for dy in range(-radius, radius + 1) for dx in range(-radius, radius + 1)),
-                     key=lambda o: (abs(o[0]) + abs(o[1]), o))
-    for dy, dx in offsets:
+    for dy, dx in _offsets(radius):  # (0, 0) first: a point keeps its own colour on ties
         # target (y, x) takes source (y - dy, x - dx)
         ys, yd = (slice(0, H - dy), slice(dy, H)) if dy >= 0 else (slice(-dy, H), slice(0, H + dy))
         xs, xd = (slice(0, W - dx), slice(dx, W)) if dx >= 0 else (slice(-dx, W), slice(0, W + dx))
