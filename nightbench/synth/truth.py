@@ -214,7 +214,7 @@ def load_truth(root: str | Path) -> SynthTruth:
     if (root / ROBOTCAR_METADATA).is_file():
         files.append(root / ROBOTCAR_METADATA)
     files += sorted(root.glob(f"*/{ROBOTCAR_METADATA}"))
-    files += sorted((root / NUSCENES_METADATA_DIR).glob("*.json"))
+    files += sorted(f for f in (root / NUSCENES_METADATA_DIR).glob("*.json") if f.name != "provenance.json")
     if not files:
         raise NightbenchError("no synthetic-world metadata found (written by `nightbench synth`)", root)
     records = {}
