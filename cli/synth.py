@@ -1,0 +1,54 @@
+"""``nightbench synth robotcar|nuscenes``: render the synthetic world into raw dataset logs (thin click layer)."""
+
+from __future__ import annotations
+
+import click
+
+
+@click.group()
+def synth() -> None:
+    """Render the synthetic world into raw RobotCar / nuScenes logs (day, night, rain) with analytic truth."""
+
+
+@synth.command("robotcar")
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="RobotCar ROOT to write into.")
+@click.option("--night", is_flag=True, help="Night sequence 2014-12-16-18-44-24 (day: 2014-12-09-13-21-02).")
+@click.option("--frames", default=64, show_default=True, type=click.IntRange(2), help="Stereo frames (~16 Hz).")
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(0), help="World seed.")
+@click.option("--sequence", default=None, help="Sequence folder name (YYYY-MM-DD-HH-MM-SS).")
+@click.option("--moving-car", is_flag=True, help="Add an oncoming car (truth follows it per timestamp).")
+@click.option("--resume", is_flag=True, help="Continue an interrupted run, keeping written frames.")
+@click.option("--force", is_flag=True, help="Rewrite an existing synthetic sequence.")
+def synth_robotcar(out, night, frames, seed, sequence, moving_car, resume, force) -> None:
+    """Write ROOT/<sequence>/ (stereo/left, lms_front, gps/ins.csv, vo/vo.csv) plus extrinsics/ and models/."""
+    from nightbench.synth.robotcar import write_robotcar_logs
+
+    root = write_robotcar_logs(out, night=night, frames=frames, seed=seed, sequence=sequence,
+                               moving_car=moving_car, resume=resume, force=force)
+    click.echo(str(root))
+
+
+@synth.command("nuscenes")
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="nuScenes DATAROOT to write.")
+@click.option("--night", is_flag=True, help="Write only night scenes (default: day, night and one rain scene).")
+@click.option("--frames", default=9, show_default=True, type=click.IntRange(2),
+              help="Key frames (samples, 2 Hz) per scene: a scene lasts (frames - 1) / 2 seconds.")
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(0), help="World seed.")
+@click.option("--version", "version", default="v1.0-mini", show_default=True, help="Table folder name.")
+@click.option("--day-scenes", default=2, show_default=True, type=click.IntRange(0))
+@click.option("--night-scenes", default=2, show_default=True, type=click.IntRange(0))
+@click.option("--rain-scenes", default=1, show_default=True, type=click.IntRange(0))
+@click.option("--moving-car", is_flag=True, help="Add an oncoming car in every scene.")
+@click.option("--resume", is_flag=True, help="Continue an interrupted run, keeping written files.")
+@click.option("--force", is_flag=True, help="Rewrite an existing synthetic dataroot.")
+def synth_nuscenes(out, night, frames, seed, version, day_scenes, night_scenes, rain_scenes, moving_car, resume,
+                   force) -> None:
+    """Write DATAROOT/<version>/ (13 tables), samples/, sweeps/ and maps/ for CAM_FRONT and LIDAR_TOP."""
+    from nightbench.synth.nuscenes import write_nuscenes_logs
+
+    if night:
+        day_scenes, rain_scenes = 0, 0
+    root = write_nuscenes_logs(out, version=version, day_scenes=day_scenes, night_scenes=night_scenes,
+                               rain_scenes=rain_scenes, seconds_per_scene=(frames - 1) / 2.0, seed=seed,
+                               moving_car=moving_car, resume=resume, force=force)
+    click.echo(str(root))
