@@ -147,8 +147,8 @@ def test_report_refuses_other_predictions_and_other_data(scored, tmp_path):
         build_report(scored["results"], dataset_dir=changed, out=tmp_path / "x.html", progress=False)
 
 
-def test_report_with_stacked_predictions_and_an_image_without_valid_gt(tmp_path):
-    s = scored_scene(tmp_path, stacked=True, n=4, empty_gt=1)
+def test_report_with_stacked_disparity_predictions_and_an_image_without_valid_gt(tmp_path):
+    s = scored_scene(tmp_path, stacked=True, n=4, empty_gt=1, pred_type="disparity", protocol="md4all-nuscenes")
     assert s["res"]["counts"]["images_without_valid_gt"] == 1
     out = build_report(s["results"], out=tmp_path / "r.html", board=tmp_path / "b.csv", progress=False)
     text = out.read_text()

@@ -86,7 +86,8 @@ def make_scene_dataset(root: Path, n: int = 5, w: int = 256, h: int = 128, kind:
 
 
 def write_predictions(pred_dir: Path, scene: dict, factor: int = 2, scale: float = 0.5,
-                      crop: tuple[int, int, int, int] | None = None, stacked: bool = False) -> list[np.ndarray]:
+                      crop: tuple[int, int, int, int] | None = None, stacked: bool = False,
+                      disparity: bool = False) -> list[np.ndarray]:
     """Per-id .npy predictions (``stacked``: one predictions.npy in split order) at 1/``factor`` resolution: ``scale`` x analytic depth (sky = 80 m) x log-noise,
     covering the protocol's GT ``crop`` (x, y, w, h) when given (as RNW's network sees the cropped image)."""
     pred_dir.mkdir(parents=True, exist_ok=True)
@@ -98,6 +99,8 @@ def write_predictions(pred_dir: Path, scene: dict, factor: int = 2, scale: float
             depth = depth[y:y + h, x:x + w]
         d = np.where(depth > 0, depth, 80.0)[::factor, ::factor]
         pred = (scale * d * np.exp(rng.normal(0, NOISE[k % len(NOISE)], d.shape))).astype(np.float32)
+        if disparity:
+            pred = (1.0 / pred).astype(np.float32)
         if not stacked:
             np.save(pred_dir / f"{fid}.npy", pred)
         preds.append(pred)
@@ -106,14 +109,16 @@ def write_predictions(pred_dir: Path, scene: dict, factor: int = 2, scale: float
     return preds
 
 
-def scored_scene(tmp: Path, protocol: str = "rnw-nuscenes", stacked: bool = False, **kw) -> dict:
+def scored_scene(tmp: Path, protocol: str = "rnw-nuscenes", stacked: bool = False, pred_type: str = "depth",
+                 **kw) -> dict:
     """Dataset + predictions + real `nightbench eval` output in ``tmp``; returns paths and the scene."""
     from nightbench.metrics.run import run_eval
 
     scene = make_scene_dataset(tmp / "dataset", **kw)
     w, h = kw.get("w", 256), kw.get("h", 128)
     crop = ((w - 1152) // 2, (h - 640) // 2, 1152, 640) if protocol == "rnw-robotcar" else None
-    write_predictions(tmp / "pred", scene, crop=crop, stacked=stacked)
-    results = run_eval(tmp / "dataset", protocol, pred=tmp / "pred", out_dir=tmp / "results", progress=False)
+    write_predictions(tmp / "pred", scene, crop=crop, stacked=stacked, disparity=pred_type == "disparity")
+    results = run_eval(tmp / "dataset", protocol, pred=tmp / "pred", out_dir=tmp / "results", progress=False,
+                       pred_type=pred_type)
     return {"scene": scene, "dataset": tmp / "dataset", "pred": tmp / "pred", "results": tmp / "results",
             "res": results}
