@@ -14,15 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
-from nightbench.datasets.reader import Dataset, load_depth_npy, read_rgb
+from nightbench.datasets.reader import Dataset, load_depth_npy
 from nightbench.errors import NightbenchError
 from nightbench.metrics.align import align
 from nightbench.metrics.core import METRIC_NAMES, binned_metrics
 from nightbench.predictors.files import Entry, PredictionSet, load_entry, open_predictions, predictions_hash
 from nightbench.protocols import Protocol
-
-# Rec.601 luma weights for the mean luminance (0-255) of an RGB image.
-LUMA = np.array([0.299, 0.587, 0.114])
 
 
 @dataclass
@@ -60,21 +57,34 @@ class Evaluation:
         return [r.id for r in self.images if r.metrics is None]
 
 
-def mean_luminance(rgb: np.ndarray, crop: tuple[int, int, int, int], gt_shape: tuple[int, int]) -> float:
-    """Mean Rec.601 luminance (0-255) of the image region matching the protocol's GT crop.
+def mean_luminance(grey: np.ndarray, crop: tuple[int, int, int, int], gt_shape: tuple[int, int]) -> float:
+    """Mean luminance (0-255) of an 8-bit greyscale image (H, W) over the region matching the protocol's GT crop.
 
     The crop box is given in GT pixels; it is rescaled when the image is stored at another size than the GT.
     """
-    H, W = gt_shape
-    h_img, w_img = rgb.shape[:2]
-    x, y, w, h = crop
-    sx, sy = w_img / W, h_img / H
-    region = rgb[int(round(y * sy)):int(round((y + h) * sy)), int(round(x * sx)):int(round((x + w) * sx))]
-    if region.size == 0:
-        region = rgb
     import cv2
 
-    return float(np.asarray(cv2.mean(region)[:3]) @ LUMA)
+    H, W = gt_shape
+    h_img, w_img = grey.shape[:2]
+    x, y, w, h = crop
+    sx, sy = w_img / W, h_img / H
+    region = grey[int(round(y * sy)):int(round((y + h) * sy)), int(round(x * sx)):int(round((x + w) * sx))]
+    if region.size == 0:
+        region = grey
+    return float(cv2.mean(region)[0])
+
+
+def read_luma(path: Path) -> np.ndarray:
+    """The test image decoded as 8-bit greyscale: Rec.601 luma Y = 0.299 R + 0.587 G + 0.114 B (a JPEG's own Y
+    channel, decoded without colour conversion; other formats converted by OpenCV with the same weights)."""
+    import cv2
+
+    if not path.is_file():
+        raise NightbenchError("image file is missing", path)
+    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise NightbenchError("image file cannot be decoded (truncated or not an image)", path)
+    return img
 
 
 def score_frame(task: tuple[str, str, str, Entry], protocol: Protocol, pred_type: str) -> ImageResult:
@@ -84,7 +94,7 @@ def score_frame(task: tuple[str, str, str, Entry], protocol: Protocol, pred_type
     pred, sha = load_entry(entry)
     aligned = align(gt, pred, protocol, frame_id, pred_type, gt_path=gt_path, pred_path=entry.path)
     crop = aligned.crop if aligned is not None else protocol.crop_box(gt.shape[1], gt.shape[0], gt_path)
-    lum = mean_luminance(read_rgb(Path(image_path)), crop, gt.shape)
+    lum = mean_luminance(read_luma(Path(image_path)), crop, gt.shape)
     if aligned is None:
         return ImageResult(frame_id, None, 0, None, lum, pred_sha256=sha)
     edges = np.asarray(protocol.depth_bins)
