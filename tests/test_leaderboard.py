@@ -280,7 +280,20 @@ def test_real_eval_output_goes_on_the_board_beside_the_papers_rows(tmp_path, boa
     assert row["manifest_hash"] == res["dataset"]["manifest_hash"]
     assert row["predictions_sha256"] == res["predictions"]["sha256"] and row["images"] == "5"
     assert row["abs_rel"] == pytest.approx(res["metrics"]["abs_rel"], rel=1e-12)
+    assert load_board(board).iloc[0]["abs_rel"] == res["metrics"]["abs_rel"]  # stored at full precision
     assert json.loads(row["ci95"])["rmse"] == pytest.approx(res["ci95"]["rmse"])
     [(key, b)] = boards(select(all_rows(board, published="main"), dataset="ns-night"))
     assert key == ("ns-night", "rnw-nuscenes@1")
     assert list(b.loc[b["source"] == "user", "method"]) == ["analytic"] and (b["source"] == "published").sum() == 6
+
+
+def test_corrupt_board_files_are_one_line_errors(tmp_path):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("a,b\n1,2\n")
+    with pytest.raises(NightbenchError, match="not a nightbench leaderboard"):
+        load_board(bad)
+    bad.write_text("dataset,protocol,method,abs_rel\nrc-night,rnw-robotcar@1,M,oops\n")
+    with pytest.raises(NightbenchError, match="abs_rel holds a non-number"):
+        load_board(bad)
+    r = CliRunner().invoke(cli, ["leaderboard", "show", "--board", str(bad)])
+    assert r.exit_code == 2 and r.output.startswith(f"error: {bad}: column abs_rel")

@@ -60,13 +60,22 @@ def load_board(path: str | Path) -> pd.DataFrame:
         if c not in df.columns:
             df[c] = ""
     for m in METRICS:
-        df[m] = pd.to_numeric(df[m].replace("", float("nan")), errors="coerce")
+        df[m] = df[m].map(lambda t, m=m: _float(t, m, path)).astype(float)  # Python's float(): exact round trip
     return df[COLUMNS]
+
+
+def _float(text: str, metric: str, path: Path) -> float:
+    if text in ("", "nan", "NaN"):
+        return float("nan")
+    try:
+        return float(text)
+    except ValueError:
+        raise NightbenchError(f"column {metric} holds a non-number ({text!r})", path) from None
 
 
 def save_board(df: pd.DataFrame, path: str | Path) -> None:
     """Write the user rows atomically (temp file then rename), columns in the documented order."""
-    write_text(path, df[COLUMNS].to_csv(index=False, float_format="%.6g", lineterminator="\n"))
+    write_text(path, df[COLUMNS].to_csv(index=False, lineterminator="\n"))  # full float precision
 
 
 def row_from_results(results_path: str | Path, method: str) -> dict:

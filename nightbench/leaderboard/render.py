@@ -96,7 +96,7 @@ def render_csv(df: pd.DataFrame, by: str = "abs_rel", single: bool = False) -> s
     cols = ["dataset", "protocol", "rank", "method", "source", *METRICS, "data", "manifest_hash", "ci95", "images",
             "split", "nightbench_version", "results_path", "results_sha256", "predictions_sha256", "citation",
             "table", "note"]
-    return out.reindex(columns=cols).to_csv(index=False, float_format="%.6g", lineterminator="\n")
+    return out.reindex(columns=cols).to_csv(index=False, lineterminator="\n")
 
 
 def _md_table(frame: pd.DataFrame) -> str:
