@@ -19,15 +19,18 @@ def _board_option(f):
 
 
 def _filters(f):
-    f = click.option("--dataset", "datasets", multiple=True, help="Dataset name (e.g. rc-night); repeatable.")(f)
+    # click lists options in decorator order, so they are applied last-shown first
+    f = click.option("--ci", is_flag=True, help="Show 95% bootstrap intervals of user rows.")(f)
+    f = click.option("--published", default="all", show_default=True, type=click.Choice(PUBLISHED_CHOICES),
+                     help="Reference rows from the RNW paper: every table, only Table 1 ('main'), or none.")(f)
+    f = click.option("--by", default="abs_rel", show_default=True, type=click.Choice(METRICS),
+                     help="Metric to rank by (lower is better except a1/a2/a3).")(f)
     f = click.option("--protocol", "protocols", multiple=True,
                      help="Protocol name, e.g. rnw-robotcar@1 (an unversioned name matches every version). "
                           "Giving several asks for one ranking across them, which is refused.")(f)
-    f = click.option("--by", default="abs_rel", show_default=True, type=click.Choice(METRICS),
-                     help="Metric to rank by (lower is better except a1/a2/a3).")(f)
-    f = click.option("--published", default="all", show_default=True, type=click.Choice(PUBLISHED_CHOICES),
-                     help="Reference rows from the RNW paper: every table, only Table 1 ('main'), or none.")(f)
-    f = click.option("--ci", is_flag=True, help="Show 95% bootstrap intervals of user rows.")(f)
+    f = click.option("--dataset", "datasets", multiple=True,
+                     help="Dataset name, e.g. rc-night. Giving several asks for one ranking across them, "
+                          "which is refused.")(f)
     return f
 
 
