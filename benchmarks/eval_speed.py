@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import shutil
 import subprocess
@@ -135,6 +136,8 @@ def main() -> None:
         worst = max(abs(r["metrics"][k] - base["metrics"][k]) / max(abs(base["metrics"][k]), 1e-12)
                     for _, r in rows[1:] for k in base["metrics"])
         print(f"metrics agree with the naive loop: max relative difference {worst:.2e}")
+        print(f"machine: {os.cpu_count()} CPU(s), load average {os.getloadavg()[0]:.1f} at the end (other work on "
+              "the machine slows every method)")
         print("ratios are method / naive (time: < 1 is faster; memory: peak RSS of the main process). nightbench eval"
               " also decodes every test image, hashes every prediction file, computes breakdowns and bootstrap CIs.")
     finally:
