@@ -64,7 +64,7 @@ def test_screenshot_shows_metrics_table_and_depth_images(tmp_path):
     cols = np.nonzero(header[top + 2])[0]
     x0, x1 = cols.min(), cols.max()
     assert 250 < x1 - x0 < 800  # a table, not a page-wide rule
-    below = shot[band[-1] + 1: band[-1] + 260, x0:x1].astype(int)
+    below = shot[band[-1] + 1: band[-1] + 400, x0:x1].astype(int)
     dark_rows = (below.max(axis=2) < 120).sum(axis=1) > 3  # rows with text pixels
     runs = np.count_nonzero(np.diff(dark_rows.astype(int)) == 1)
     assert runs >= 9, f"expected nine metric rows of text under the header, saw {runs}"

@@ -88,8 +88,9 @@ def make_scene_dataset(root: Path, n: int = 5, w: int = 256, h: int = 128, kind:
 def write_predictions(pred_dir: Path, scene: dict, factor: int = 2, scale: float = 0.5,
                       crop: tuple[int, int, int, int] | None = None, stacked: bool = False,
                       disparity: bool = False) -> list[np.ndarray]:
-    """Per-id .npy predictions (``stacked``: one predictions.npy in split order) at 1/``factor`` resolution: ``scale`` x analytic depth (sky = 80 m) x log-noise,
-    covering the protocol's GT ``crop`` (x, y, w, h) when given (as RNW's network sees the cropped image)."""
+    """Per-id .npy predictions (``stacked``: one predictions.npy in split order; ``disparity``: 1 / depth) at
+    1/``factor`` resolution: ``scale`` x analytic depth (sky = 80 m) x log-noise, covering the protocol's GT
+    ``crop`` (x, y, w, h) when given (as RNW's network sees the cropped image)."""
     pred_dir.mkdir(parents=True, exist_ok=True)
     preds = []
     for k, (fid, depth) in enumerate(zip(scene["ids"], scene["depths"])):
