@@ -39,12 +39,15 @@ import click
               help="Own test selection: the last share of the sequence (by time) that test frames come from.")
 @click.option("--test-spacing", type=click.FloatRange(min=0), default=2.0, show_default=True,
               help="Own test selection: metres between chosen test frames.")
+@click.option("--test-gap", type=click.FloatRange(min=0),
+              help="Own test selection: seconds between the last training frame and the test region "
+                   "[default: --window].")
 @click.option("--min-gt-points", type=click.IntRange(min=0), default=500, show_default=True,
               help="Own test selection: reject frames with fewer GT pixels.")
 @click.option("--no-occlusion", is_flag=True, help="Skip the visibility filter (GT as the SDK makes it).")
 def build_robotcar(raw, calib, preset, out, sequence, pose, pose_interp, window, test_split, train_split, layout,
-                   workers, resume, force, skip_bad, min_speed, test_fraction, test_spacing, min_gt_points,
-                   no_occlusion) -> None:
+                   workers, resume, force, skip_bad, min_speed, test_fraction, test_spacing, test_gap,
+                   min_gt_points, no_occlusion) -> None:
     """Build RC-Night / RC-Day from raw Oxford RobotCar logs with projected front-LMS ground truth."""
     from dataclasses import replace
 
@@ -54,7 +57,7 @@ def build_robotcar(raw, calib, preset, out, sequence, pose, pose_interp, window,
     from nightbench.builders.robotcar_gt import GtParams
 
     selection = replace(SelectionParams(), min_speed=min_speed, test_fraction=test_fraction, spacing=test_spacing,
-                        min_gt_points=min_gt_points, gap_s=window)
+                        min_gt_points=min_gt_points, gap_s=window if test_gap is None else test_gap)
     opts = BuildOptions(raw=raw, calib=calib, out=out, preset=preset, sequence=sequence, pose=pose, window=window,
                         pose_interp=pose_interp, test_split=test_split, train_split=train_split, layout=layout,
                         workers=workers, resume=resume, force=force, skip_bad=skip_bad, selection=selection,

@@ -148,7 +148,12 @@ def _plan(seq: RobotCarSequence, opts: BuildOptions, T_world: np.ndarray, usable
         test_idx = _lookup(seq, opts.test_split, split.timestamps)
     else:
         start = test_region_start(t, sel.test_fraction)
-        cand = np.flatnonzero(moving & (t >= start))
+        # Own candidates need a pose log covering their LiDAR window (an explicit split gets an error instead).
+        w = int(round(opts.window * 1e6))
+        lo = np.maximum(t - w, seq.lms_t[0])
+        hi = np.minimum(t + w, seq.lms_t[-1])
+        covered = seq.poses.covers(lo) & seq.poses.covers(hi)
+        cand = np.flatnonzero(moving & (t >= start) & covered)
         test_idx = spaced_indices(cand, T_world, sel.spacing)
     if opts.train_split is not None:
         split = read_robotcar_split(opts.train_split)
@@ -168,7 +173,7 @@ def _plan(seq: RobotCarSequence, opts: BuildOptions, T_world: np.ndarray, usable
             region = ~near_test
         else:
             region = t < test_region_start(t, sel.test_fraction) - gap_us
-        train_idx = np.flatnonzero(moving & region)
+        train_idx = np.flatnonzero(cut_segments(t, moving & region, sel.max_gap_factor, sel.min_length) >= 0)
     return {"train_idx": train_idx, "train_runs": train_runs, "test_idx": np.unique(test_idx),
             "static": int((usable & ~moving).sum())}
 

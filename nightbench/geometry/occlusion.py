@@ -52,6 +52,22 @@ def window_min(image: np.ndarray, r0: int, r1: int, c0: int, c1: int) -> np.ndar
     return np.ascontiguousarray(eroded[pad + r0:pad + r0 + H, pad + c0:pad + c0 + W])
 
 
+def _pad(image: np.ndarray, pad: int) -> np.ndarray:
+    import cv2
+
+    return cv2.copyMakeBorder(image, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=np.inf)
+
+
+def _sample_window_min(padded: np.ndarray, pad: int, r0: int, r1: int, c0: int, c1: int, row: np.ndarray,
+                       col: np.ndarray) -> np.ndarray:
+    """:func:`window_min` of an image padded by ``pad`` (>= every offset), sampled at pixels (row, col)."""
+    import cv2
+
+    eroded = cv2.erode(padded, np.ones((r1 - r0 + 1, c1 - c0 + 1), np.uint8), anchor=(0, 0),
+                       borderType=cv2.BORDER_CONSTANT, borderValue=np.inf)
+    return eroded[row + pad + r0, col + pad + c0]
+
+
 def _radius_bins(depth_buf: np.ndarray, radius: int, max_radius: int, scale: float) -> list[tuple[int, np.ndarray]]:
     """Split the z-buffer into images of occluders that share one window radius."""
     finite = np.isfinite(depth_buf)
@@ -94,8 +110,9 @@ def visible_mask(col: np.ndarray, row: np.ndarray, depth: np.ndarray, width: int
     hidden = zbuf[row, col] < threshold
     side_min = {name: np.full(n, np.inf, dtype=np.float32) for pair in _PAIRS for name in pair}
     for r, occluders in _radius_bins(zbuf, radius, max_radius or radius, scale):
+        padded = _pad(occluders, r)
         for name, (r0, r1, c0, c1) in _windows(r).items():
-            side_min[name] = np.minimum(side_min[name], window_min(occluders, r0, r1, c0, c1)[row, col])
+            side_min[name] = np.minimum(side_min[name], _sample_window_min(padded, r, r0, r1, c0, c1, row, col))
     for a, b in _PAIRS:
         hidden |= (side_min[a] < threshold) & (side_min[b] < threshold)
     return ~hidden
