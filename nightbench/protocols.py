@@ -31,11 +31,14 @@ DEFAULT_LUMINANCE_BINS = [0.0, 10.0, 20.0, 30.0, 40.0, 60.0, 80.0, 120.0, 256.0]
 
 
 def protocol_dir() -> Path:
-    """Directory of the shipped protocol files: ``$NIGHTBENCH_PROTOCOL_DIR`` or ``<repo>/splits/protocols``."""
+    """Directory of the shipped protocol files: ``$NIGHTBENCH_PROTOCOL_DIR``, else ``<source tree>/splits/protocols``,
+    else ``nightbench/data/protocols`` (where a wheel build can place them as package data)."""
     env = os.environ.get(PROTOCOL_DIR_ENV)
     if env:
         return Path(env)
-    return Path(__file__).resolve().parents[1] / "splits" / "protocols"
+    here = Path(__file__).resolve().parent
+    candidates = [here.parent / "splits" / "protocols", here / "data" / "protocols"]
+    return next((c for c in candidates if c.is_dir()), candidates[0])
 
 
 def default_depth_bins(min_depth: float, max_depth: float) -> list[float]:
@@ -201,6 +204,8 @@ def load_protocol_file(path: str | Path) -> Protocol:
 def available_protocols(directory: str | Path | None = None) -> dict[str, Protocol]:
     """All shipped protocols, keyed by versioned name, sorted."""
     directory = Path(directory) if directory is not None else protocol_dir()
+    if not directory.is_dir():
+        raise NightbenchError(f"protocol directory does not exist (set ${PROTOCOL_DIR_ENV})", directory)
     found: dict[str, Protocol] = {}
     for p in sorted(directory.glob("*.yaml")) + sorted(directory.glob("*.yml")):
         proto = load_protocol_file(p)
