@@ -162,6 +162,7 @@ def open_dataset(path: str | Path) -> Dataset:
     root = Path(path)
     if not root.is_dir():
         raise NightbenchError("dataset directory does not exist", root)
+    root = root.resolve()  # results record the root; an absolute path stays valid from any directory
     if (root / "dataset.json").is_file():
         return _open_nightbench(root)
     if (root / "test_split.txt").is_file() and (root / "depth").is_dir():
