@@ -89,3 +89,10 @@ def test_neither_layout_and_corrupt_gt(tmp_path):
     (tmp_path / "ds" / "gt" / "1003.npy").write_bytes(b"\x93NUMPY garbage")
     with pytest.raises(NightbenchError, match="cannot read depth map"):
         open_dataset(tmp_path / "ds").load_gt("1003")
+
+
+def test_relative_output_dir(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    meta = _write_tiny("rel")
+    assert "frames.csv" in meta["manifest"]
+    assert open_dataset("rel").manifest_hash == meta["manifest_hash"]

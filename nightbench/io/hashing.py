@@ -26,10 +26,17 @@ def sha256_bytes(data: bytes) -> str:
 
 def build_manifest(root: str | Path, files: Iterable[str | Path]) -> dict[str, str]:
     """Map each file (relative to ``root``, POSIX separators) to its SHA-256, sorted by path."""
-    root = Path(root)
-    rel = sorted({Path(f).relative_to(root).as_posix() if Path(f).is_absolute() else Path(f).as_posix()
-                  for f in files})
+    root = Path(root).resolve()
+    rel = sorted({_relative(Path(f), root) for f in files})
     return {r: sha256_file(root / r) for r in rel}
+
+
+def _relative(path: Path, root: Path) -> str:
+    """``path`` relative to ``root``: paths under ``root`` (absolute or not) are made relative, others kept."""
+    resolved = path.resolve()
+    if resolved.is_relative_to(root):
+        return resolved.relative_to(root).as_posix()
+    return path.as_posix()
 
 
 def manifest_hash(manifest: dict[str, str]) -> str:
