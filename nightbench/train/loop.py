@@ -77,7 +77,7 @@ class Trainer:
         self.depth = dist_.wrap(depth.to(self.dev), ctx)
         self.pose = dist_.wrap(pose.to(self.dev), ctx)
         self.optim_g = torch.optim.Adam(list(self.depth.parameters()) + list(self.pose.parameters()),
-                                        lr=learning_rate(r, 0, 0))
+                                        lr=learning_rate(r, 0, 0), foreach=True)
         self.scaler_g = torch.amp.GradScaler("cuda", enabled=self.amp)
         self.sbm = StatisticsBasedMask(float(r["sbm_epsilon"]), float(r["sbm_beta"])) if r["sbm"] else None
         self.noise = torch.Generator().manual_seed(self.seed + 4242)
@@ -90,7 +90,7 @@ class Trainer:
                                          bool(r["flip"]), self.seed)
             self.day_net = self._load_day_model(day_model)
             self.disc = dist_.wrap(PatchDiscriminator(bool(r["pbr_coords"])).to(self.dev), ctx)
-            self.optim_d = torch.optim.Adam(self.disc.parameters(), lr=learning_rate(r, 0, 0))
+            self.optim_d = torch.optim.Adam(self.disc.parameters(), lr=learning_rate(r, 0, 0), foreach=True)
             self.scaler_d = torch.amp.GradScaler("cuda", enabled=self.amp)
             self.pool = ImagePool(int(r["pool_size"]), self.seed + 99)
         self.step = self.epoch = self.batch_in_epoch = 0

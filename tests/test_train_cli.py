@@ -1,0 +1,104 @@
+"""`nightbench train day|rnw` and `nightbench predict` end to end on tiny toy datasets (CliRunner and a real
+subprocess): every RNW component on, each ablation flag, predictions in the format eval reads."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+
+from cli.main import cli
+from nightbench.datasets.reader import open_dataset
+from nightbench.train.checkpoint import load_checkpoint, predictor_from_checkpoint
+from nightbench.train.toy import write_toy_dataset
+
+TINY = ["--set", "width=64", "--set", "height=64", "--set", "batch_size=2", "--set", "encoder_layers=18",
+        "--set", "num_workers=0", "--set", "log_every=1", "--set", "checkpoint_every=0", "--set", "max_steps=2",
+        "--set", "pool_size=2", "--no-progress"]
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    torch.set_num_threads(2)
+    root = tmp_path_factory.mktemp("cli")
+    day = write_toy_dataset(root / "day", 8, 64, 64, n_test=2)
+    night = write_toy_dataset(root / "night", 8, 64, 64, night=True, n_test=2)
+    res = CliRunner().invoke(cli, ["train", "day", "--dataset", str(day), "--out", str(root / "day_run"),
+                                   "--set", "preview_every=1", *TINY])
+    assert res.exit_code == 0, res.output
+    return {"root": root, "day": day, "night": night, "day_model": root / "day_run" / "best.pt"}
+
+
+def _scalars(run: Path) -> list[dict]:
+    with open(run / "scalars.csv", newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_train_day_outputs(runs):
+    run = runs["root"] / "day_run"
+    for name in ["best.pt", "last.pt", "run.json", "recipe.yaml", "scalars.csv"]:
+        assert (run / name).is_file(), name
+    assert sorted(p.name for p in (run / "previews").glob("*.png")) == ["step_0000001.png", "step_0000002.png"]
+    rows = _scalars(run)
+    assert [r["step"] for r in rows] == ["1", "2"] and all(float(r["loss"]) > 0 for r in rows)
+    assert all(r["g_loss"] == "nan" and r["sbm_threshold"] == "nan" for r in rows)
+    state = load_checkpoint(run / "best.pt")
+    assert state["mode"] == "day" and not state["recipe"]["mcie"] and "optimizers" not in state
+
+
+@pytest.mark.parametrize("ablation", [None, "pbr-only", "mcie-only", "sbm-only", "pbr+mcie", "no-coords"])
+def test_train_rnw_every_component_and_each_ablation(runs, ablation):
+    out = runs["root"] / f"rnw_{ablation or 'full'}"
+    args = ["train", "rnw", "--dataset", str(runs["night"]), "--day-dataset", str(runs["day"]),
+            "--day-model", str(runs["day_model"]), "--out", str(out), *TINY]
+    if ablation:
+        args += ["--ablation", ablation]
+    res = CliRunner().invoke(cli, args)
+    assert res.exit_code == 0, res.output
+    rows = _scalars(out)
+    assert len(rows) == 2
+    recipe = load_checkpoint(out / "last.pt")["recipe"]
+    pbr, sbm = recipe["pbr"], recipe["sbm"]
+    assert (ablation is None) == (recipe["pbr"] and recipe["mcie"] and recipe["sbm"] and recipe["pbr_coords"])
+    assert all((r["g_loss"] != "nan") == pbr and (r["d_loss"] != "nan") == pbr for r in rows)
+    assert all((r["sbm_threshold"] != "nan") == sbm for r in rows)
+    if pbr:
+        disc = load_checkpoint(out / "best.pt")["models"]["disc"]
+        assert disc["net.0.weight"].shape[1] == (1 if ablation == "no-coords" else 3)
+
+
+def test_predict_command_and_predictor(runs):
+    out = runs["root"] / "pred"
+    model = runs["day_model"]
+    res = CliRunner().invoke(cli, ["predict", "--model", str(model), "--dataset", str(runs["day"]),
+                                   "--split", "test", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    ds = open_dataset(runs["day"])
+    pred = predictor_from_checkpoint(model)
+    for fid in ds.split_ids("test"):
+        arr = np.load(out / f"{fid}.npy")
+        assert arr.shape == (64, 64) and arr.dtype == np.float32
+        assert 0.1 <= float(arr.min()) and float(arr.max()) <= 100
+        np.testing.assert_allclose(arr, pred(ds.load_image(fid)), rtol=1e-5)
+    # a bigger input is resized to the recipe's resolution
+    assert pred(np.zeros((100, 130, 3), np.uint8)).shape == (64, 64)
+
+
+def test_cli_errors_are_one_line(runs, tmp_path):
+    res = CliRunner().invoke(cli, ["train", "rnw", "--dataset", str(runs["night"]), "--out", str(tmp_path / "r"),
+                                   *TINY])
+    assert res.exit_code == 2 and "day-dataset" in res.output
+    res = CliRunner().invoke(cli, ["train", "day", "--dataset", str(runs["day"]), "--out", str(tmp_path / "r"),
+                                   "--set", "nokey=1"])
+    assert res.exit_code == 2 and "unknown recipe key 'nokey'" in res.output
+    proc = subprocess.run([sys.executable, "-m", "cli.main", "train", "day", "--dataset", str(tmp_path / "none"),
+                           "--out", str(tmp_path / "r2")], capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [f"error: {tmp_path / 'none'}: dataset directory does not exist"]
