@@ -17,7 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
-from nightbench.builders.nuscenes_gt import RNW_CROP, Crop, crop_intrinsics, gt_from_sweeps, scale_intrinsics
+from nightbench.builders.nuscenes_gt import (
+    OCCLUSION,
+    RNW_CROP,
+    Crop,
+    crop_intrinsics,
+    gt_from_sweeps,
+    scale_intrinsics,
+)
 from nightbench.builders.nuscenes_plan import BuildPlan, PlannedFrame, plan_build
 from nightbench.datasets.writer import DatasetWriter, prepare_output_dir
 from nightbench.errors import NightbenchError
@@ -186,7 +193,8 @@ def build_nuscenes(dataroot: str | Path, version: str, preset: str, out: str | P
     parameters = {"dataroot": str(Path(dataroot).resolve()), "version": version, "preset": preset,
                   "train_scenes": _file_hash(train_scenes), "test_split": _file_hash(test_split),
                   "lidar_sweeps": lidar_sweeps, "min_dist": min_dist, "layout": layout, "scale": scale,
-                  "crop": crop.as_dict(), "jpeg_quality": JPEG_QUALITY}
+                  "crop": crop.as_dict(), "jpeg_quality": JPEG_QUALITY,
+                  "occlusion": OCCLUSION.as_dict() if lidar_sweeps > 1 else None}
     extra = {"train_crop": None, "crop": crop.as_dict(), "sources": _sources(nusc),
              "gt": {"method": "LIDAR_TOP sweep(s) nearest in time, devkit map_pointcloud_to_image chain fused in "
                               "float64, depth > min_dist, nearest point per pixel"

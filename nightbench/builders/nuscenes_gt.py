@@ -9,7 +9,7 @@ through the global frame) and an occlusion test drops background points seen pas
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -105,16 +105,42 @@ def project_sweeps(sweeps: list[tuple[np.ndarray, np.ndarray]], K: np.ndarray, w
                            np.concatenate(ids), total)
 
 
-def visible(proj: ProjectedSweeps, width: int, height: int) -> np.ndarray:
+@dataclass(frozen=True)
+class OcclusionParams:
+    """Parameters of the shared occlusion test (:func:`nightbench.geometry.occlusion.visible_mask`) for LIDAR_TOP
+    in the 1536x768 crop: window half-size ``radius`` px, growing to ``clip(scale / z, radius, max_radius)`` for
+    near occluders, and ``rel_tol`` (a neighbour occludes when nearer than ``depth / (1 + rel_tol)``).
+
+    Chosen on the synthetic world with 9 sweeps (docs/builder_nuscenes.md): the test removes about 83 % of the
+    points hidden from the camera and keeps 99.8 % of the visible ones; the default window (3 px) alone keeps most
+    hidden points because LIDAR_TOP's rings are far apart in the image.
+    """
+
+    radius: int = 3
+    max_radius: int = 24
+    scale: float = 150.0
+    rel_tol: float = 0.1
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+OCCLUSION = OcclusionParams()
+
+
+def visible(proj: ProjectedSweeps, width: int, height: int, params: OcclusionParams = OCCLUSION) -> np.ndarray:
     """Boolean mask of the projected points that pass the shared occlusion test (nightbench.geometry.occlusion),
     which drops background points seen past foreground edges from another viewpoint."""
     from nightbench.geometry.occlusion import visible_mask
 
-    return np.asarray(visible_mask(proj.col, proj.row, proj.depth, width, height), dtype=bool)
+    return np.asarray(visible_mask(proj.col, proj.row, proj.depth, width, height, radius=params.radius,
+                                   rel_tol=params.rel_tol, max_radius=params.max_radius, scale=params.scale),
+                      dtype=bool)
 
 
 def gt_from_sweeps(sweeps: list[tuple[np.ndarray, np.ndarray]], K: np.ndarray, width: int, height: int,
-                   min_dist: float = 1.0, occlusion: bool | None = None) -> tuple[np.ndarray, dict]:
+                   min_dist: float = 1.0, occlusion: bool | None = None,
+                   occlusion_params: OcclusionParams = OCCLUSION) -> tuple[np.ndarray, dict]:
     """Sparse GT depth (height, width) float32 metres (0 = none) and statistics for one frame.
 
     ``occlusion`` defaults to on for several sweeps and off for one (the paper's single-frame GT is the devkit's
@@ -123,7 +149,8 @@ def gt_from_sweeps(sweeps: list[tuple[np.ndarray, np.ndarray]], K: np.ndarray, w
     """
     proj = project_sweeps(sweeps, K, width, height, min_dist)
     use_occlusion = (len(sweeps) > 1) if occlusion is None else occlusion
-    keep = visible(proj, width, height) if use_occlusion and len(proj.depth) else np.ones(len(proj.depth), bool)
+    keep = (visible(proj, width, height, occlusion_params) if use_occlusion and len(proj.depth)
+            else np.ones(len(proj.depth), bool))
     col, row, z = proj.col[keep], proj.row[keep], proj.depth[keep]
     nearest = nearest_per_pixel(col, row, z, width)
     depth = np.zeros((height, width), dtype=np.float32)
