@@ -118,6 +118,11 @@ def test_workers_give_byte_identical_output(tiny):
     run_eval(tmp / "ds", "rnw-nuscenes", pred=tmp / "pred", out_dir=tmp / "o2", progress=False, workers=2)
     for name in ("results.json", "per_image.csv"):
         assert (tmp / "o1" / name).read_bytes() == (tmp / "o2" / name).read_bytes()
+    # a memory-mapped stacked file read by worker processes gives the same metrics
+    np.save(tmp / "stk.npy", np.stack([np.load(tmp / "pred" / f"f{k:03d}.npy") for k in range(5)]))
+    r1 = run_eval(tmp / "ds", "rnw-nuscenes", pred=tmp / "stk.npy", out_dir=tmp / "s1", progress=False, workers=1)
+    r2 = run_eval(tmp / "ds", "rnw-nuscenes", pred=tmp / "stk.npy", out_dir=tmp / "s2", progress=False, workers=2)
+    assert r1["metrics"] == r2["metrics"] == json.loads((tmp / "o1" / "results.json").read_text())["metrics"]
 
 
 def test_prediction_formats_agree(tiny):

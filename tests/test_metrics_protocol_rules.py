@@ -155,3 +155,16 @@ def test_sparse_nearest_sampling_equals_cv2_resize(src, dst):
         assert np.array_equal(got, resize_prediction(d, dst[1], dst[0], p)[rows, cols])
         if domain == "depth":
             assert np.array_equal(got, ref[rows, cols])
+
+
+def test_bilinear_resize_matches_torch_interpolate_align_corners_false():
+    """md4all-style bilinear upsampling: OpenCV's INTER_LINEAR equals torch's bilinear (align_corners=False)."""
+    torch = pytest.importorskip("torch")
+    rng = np.random.default_rng(4)
+    d = rng.uniform(1, 50, (48, 96)).astype(np.float32)
+    gt = np.full((192, 384), 5.0, np.float32)
+    p = custom(resize={"method": "bilinear", "domain": "depth"})
+    got = align(gt, d, p, "x").pred.reshape(192, 384)
+    ref = torch.nn.functional.interpolate(torch.from_numpy(d)[None, None], size=(192, 384), mode="bilinear",
+                                          align_corners=False)[0, 0].numpy()
+    np.testing.assert_allclose(got, ref, rtol=1e-5)
