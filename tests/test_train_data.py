@@ -17,6 +17,8 @@ from nightbench.train.data import (
     flip_intrinsics,
     prepare_image,
     reference_batch,
+    train_split_name,
+    training_crop,
     triplets,
 )
 from nightbench.train.recipes import ABLATIONS, apply_overrides, load_recipe, resolve
@@ -127,3 +129,55 @@ def test_recipes_and_overrides():
         resolve("nope")
     with pytest.raises(NightbenchError):
         resolve("rc", [], mode="day", ablation="full")
+
+
+def _png(path, h, w, seed):
+    import cv2
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    cv2.imwrite(str(path), cv2.resize(rng.integers(0, 255, (h // 16, w // 16, 3), dtype=np.uint8), (w, h)))
+
+
+def test_rnw_robotcar_layout_runs_and_crop(tmp_path):
+    root = tmp_path / "rc"
+    ids = [str(1000 + k) for k in range(6)]
+    for k, i in enumerate(ids):
+        _png(root / "rgb" / f"{i}.png", 960, 1280, k)
+    (root / "depth").mkdir()
+    np.save(root / "depth" / f"{ids[-1]}_depth.npy", np.ones((640, 1152), np.float32))
+    (root / "test_split.txt").write_text(f"{ids[-1]}\n")
+    (root / "train_split.txt").write_text("\n".join(ids[:3] + ["-----"] + ids[3:5]) + "\n")
+    K = np.array([[983.0, 0, 643.0], [0, 983.0, 493.0], [0, 0, 1]])
+    np.save(root / "intrinsic.npy", K)
+    ds = open_dataset(root)
+    assert train_split_name(ds, "night") == "train"
+    assert training_crop(ds) == {"x": 64, "y": 160, "width": 1152, "height": 640}
+    data = TripletDataset(ds, "train", 576, 320, flip=False)
+    assert len(data) == 1  # runs [1000 1001 1002] and [1003 1004]: one triplet, none across the dash line
+    item = data[0]
+    assert item["images"].shape == (3, 3, 320, 576)
+    # crop then halve: fx 983 -> 491.5, cx (643 - 64 + 0.5) * 0.5 - 0.5
+    np.testing.assert_allclose(item["K"].numpy()[0], [491.5, 0, (643 - 64 + 0.5) * 0.5 - 0.5], rtol=1e-6)
+
+
+def test_rnw_nuscenes_layout_picks_the_stage_split(tmp_path):
+    root = tmp_path / "ns"
+    (root / "splits").mkdir(parents=True)
+    for cond in ["day", "night"]:
+        tok = f"scene_{cond}"
+        names = [f"n008__CAM_FRONT__{1000 + k}.jpg" for k in range(4)]
+        for k, n in enumerate(names):
+            _png(root / "sequences" / tok / n, 64, 128, k)
+        (root / "sequences" / tok / "file_list.txt").write_text("\n".join(names) + "\n")
+        np.save(root / "sequences" / tok / "intrinsic.npy", np.array([[60.0, 0, 63.5], [0, 60.0, 31.5], [0, 0, 1]]))
+        (root / "splits" / f"{cond}_train_split.txt").write_text(tok + "\n")
+        (root / "splits" / f"{cond}_test_split.txt").write_text("")
+    (root / "test" / "gt").mkdir(parents=True)
+    ds = open_dataset(root)
+    assert train_split_name(ds, "night") == "night_train" and train_split_name(ds, "day") == "day_train"
+    with pytest.raises(NightbenchError, match="no unique training split"):
+        train_split_name(ds)
+    assert training_crop(ds) is None
+    data = TripletDataset(ds, "night_train", 128, 64, flip=False)
+    assert len(data) == 2 and data[0]["images"].shape == (3, 3, 64, 128)

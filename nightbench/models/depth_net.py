@@ -70,10 +70,13 @@ class DepthDecoder(nn.Module):
 class DepthNet(nn.Module):
     """Image (B, 3, H, W) in [0, 1], H and W multiples of 32 -> {scale: disparity (B, 1, H/2^s, W/2^s)}."""
 
-    def __init__(self, num_layers: int = 50, min_depth: float = MIN_DEPTH, max_depth: float = MAX_DEPTH):
+    def __init__(self, num_layers: int = 50, min_depth: float = MIN_DEPTH, max_depth: float = MAX_DEPTH,
+                 scales: tuple[int, ...] = (0, 1, 2, 3)):
         super().__init__()
+        if 0 not in scales:
+            raise ValueError("the depth net needs scale 0 (full resolution) among its output scales")
         self.encoder = ResNetEncoder(num_layers, 3)
-        self.decoder = DepthDecoder(self.encoder.num_ch_enc)
+        self.decoder = DepthDecoder(self.encoder.num_ch_enc, tuple(sorted(scales)))
         self.min_depth, self.max_depth = float(min_depth), float(max_depth)
 
     def forward(self, image: torch.Tensor) -> dict[int, torch.Tensor]:

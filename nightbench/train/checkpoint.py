@@ -47,7 +47,9 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
 def build_depth_net(recipe: dict[str, Any]):
     from nightbench.models.depth_net import DepthNet
 
-    return DepthNet(int(recipe["encoder_layers"]), float(recipe["min_depth"]), float(recipe["max_depth"]))
+    scales = tuple(int(s) for s in recipe.get("scales", (0, 1, 2, 3)))
+    return DepthNet(int(recipe["encoder_layers"]), float(recipe["min_depth"]), float(recipe["max_depth"]),
+                    scales=scales)
 
 
 def build_pose_net(recipe: dict[str, Any]):

@@ -51,6 +51,36 @@ def flip_intrinsics(K: np.ndarray, width: int) -> np.ndarray:
     return K
 
 
+ROBOTCAR_CROP = {"x": 64, "y": 160, "width": 1152, "height": 640}
+
+
+def training_crop(dataset: Dataset) -> dict | None:
+    """The crop training applies: ``Dataset.train_crop``; for RobotCar in RNW's layout (no dataset.json to
+    carry it) RNW's 1152x640 crop when the stored images are the full 1280x960 frames."""
+    if dataset.train_crop is not None or dataset.kind != "robotcar" or not dataset.layout.startswith("rnw"):
+        return dataset.train_crop
+    frames = dataset.frames()
+    if frames and frames[0].image_path.is_file():
+        h, w = read_rgb(frames[0].image_path).shape[:2]
+        if (w, h) == (1280, 960):
+            return dict(ROBOTCAR_CROP)
+    return None
+
+
+def train_split_name(dataset: Dataset, prefer: str = "") -> str:
+    """The training split: ``train``; else the only ``*_train`` split; else (RNW's nuScenes layout holds
+    ``day_train`` and ``night_train``) ``<prefer>_train``."""
+    names = dataset.split_names
+    if "train" in names:
+        return "train"
+    cands = [s for s in names if s.endswith("_train")]
+    if len(cands) == 1:
+        return cands[0]
+    if f"{prefer}_train" in cands:
+        return f"{prefer}_train"
+    raise NightbenchError(f"no unique training split (splits: {', '.join(names) or 'none'})", dataset.root)
+
+
 def triplets(dataset: Dataset, split: str = "train") -> list[tuple[Frame, Frame, Frame]]:
     """All (previous, current, next) frame triplets of the split's continuous runs; none crosses a run."""
     out = []
@@ -72,7 +102,7 @@ def _to_tensor(rgb: np.ndarray) -> torch.Tensor:
 class _Frames(TorchDataset):
     def __init__(self, dataset: Dataset, width: int, height: int, flip: bool, seed: int):
         self.dataset, self.width, self.height = dataset, int(width), int(height)
-        self.crop = dataset.train_crop
+        self.crop = training_crop(dataset)
         self.flip, self.seed, self.epoch = bool(flip), int(seed), 0
         if self.width % 32 or self.height % 32 or min(self.width, self.height) < 64:
             raise NightbenchError(f"training resolution {width}x{height} must be a multiple of 32 in both axes "

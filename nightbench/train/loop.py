@@ -39,7 +39,14 @@ from nightbench.models.warping import warp_source
 from nightbench.provenance import provenance
 from nightbench.train import distributed as dist_
 from nightbench.train.checkpoint import build_depth_net, build_pose_net, load_checkpoint, save_checkpoint
-from nightbench.train.data import FrameDataset, TripletDataset, collate, epoch_batches, reference_batch
+from nightbench.train.data import (
+    FrameDataset,
+    TripletDataset,
+    collate,
+    epoch_batches,
+    reference_batch,
+    train_split_name,
+)
 
 SCALAR_COLUMNS = ["step", "epoch", "lr", "loss", "photometric", "smoothness", "g_loss", "d_loss",
                   "sbm_threshold", "mask_share", "seconds"]
@@ -68,7 +75,9 @@ class Trainer:
         self.amp = bool(r["amp"]) and self.dev.type == "cuda"
         torch.manual_seed(self.seed)
         self.width, self.height = int(r["width"]), int(r["height"])
-        self.data = TripletDataset(dataset, "train", self.width, self.height, bool(r["flip"]), self.seed)
+        night = "night" if self.mode == "rnw" else "day"
+        self.data = TripletDataset(dataset, train_split_name(dataset, night), self.width, self.height,
+                                   bool(r["flip"]), self.seed)
         depth, pose = build_depth_net(r), build_pose_net(r)
         if r.get("pretrained"):
             load_pretrained(depth.encoder, r["pretrained"])
@@ -86,7 +95,7 @@ class Trainer:
         if self.pbr:
             if day_dataset is None or day_model is None:
                 raise NightbenchError("PBR needs --day-dataset and --day-model (or switch it off: --set pbr=false)")
-            self.day_data = FrameDataset(day_dataset, _train_split(day_dataset), self.width, self.height,
+            self.day_data = FrameDataset(day_dataset, train_split_name(day_dataset, "day"), self.width, self.height,
                                          bool(r["flip"]), self.seed)
             self.day_net = self._load_day_model(day_model)
             self.disc = dist_.wrap(PatchDiscriminator(bool(r["pbr_coords"])).to(self.dev), ctx)
@@ -95,8 +104,8 @@ class Trainer:
             self.pool = ImagePool(int(r["pool_size"]), self.seed + 99)
         self.step = self.epoch = self.batch_in_epoch = 0
         self.rows: list[dict[str, Any]] = []
-        self.input_spec = {"crop": dataset.train_crop, "width": self.width, "height": self.height,
-                           "source_size": _source_size(dataset)}
+        self.input_spec = {"crop": self.data.crop, "width": self.width, "height": self.height,
+                           "source_size": _source_size(dataset, self.data.items[0][1])}
 
     # --- state ---------------------------------------------------------------------------------
     def _load_day_model(self, path: str | Path) -> torch.nn.Module:
@@ -336,21 +345,11 @@ def preview_image(image: torch.Tensor, enhanced: torch.Tensor, mask: torch.Tenso
     return np.vstack([np.hstack(tiles[:2]), np.hstack(tiles[2:])])
 
 
-def _train_split(dataset: Dataset) -> str:
-    if "train" in dataset.split_names:
-        return "train"
-    names = [s for s in dataset.split_names if s.endswith("_train")]
-    if len(names) == 1:
-        return names[0]
-    raise NightbenchError(f"no unique training split (splits: {', '.join(dataset.split_names)})", dataset.root)
-
-
-def _source_size(dataset: Dataset) -> list[int]:
+def _source_size(dataset: Dataset, frame) -> list[int]:
     """(width, height) of the stored images the training crop refers to."""
-    f = dataset.frames(_train_split(dataset))[0]
-    if f.width and f.height:
-        return [int(f.width), int(f.height)]
-    im = read_rgb(f.image_path)
+    if frame.width and frame.height:
+        return [int(frame.width), int(frame.height)]
+    im = read_rgb(frame.image_path)
     return [int(im.shape[1]), int(im.shape[0])]
 
 
