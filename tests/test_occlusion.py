@@ -38,21 +38,23 @@ def test_background_behind_sparse_foreground_is_removed():
     bc, br, bd = grid(0, W, 0, H, 1, 30.0)  # dense wall at 30 m
     fc, fr, fd = grid(80, 120, 40, 100, 3, 10.0)  # sparse box face at 10 m (points every 3 px)
     col, row, depth = np.concatenate([bc, fc]), np.concatenate([br, fr]), np.concatenate([bd, fd])
-    vis = visible_mask(col, row, depth, W, H, radius=3)
+    vis = visible_mask(col, row, depth, W, H, radii=(1, 2))
     is_bg = np.arange(len(depth)) < len(bd)
-    inside = (bc >= 81) & (bc <= 116) & (br >= 41) & (br <= 96)
-    assert not vis[:len(bd)][inside].any()  # every hidden wall point inside the face removed
-    far_from_face = (bc < 75) | (bc > 125) | (br < 35) | (br > 105)
-    assert vis[:len(bd)][far_from_face].all()  # wall points away from the face kept
+    inside = (bc >= 80) & (bc <= 117) & (br >= 40) & (br <= 97)
+    assert not vis[:len(bd)][inside].any()  # every hidden wall point behind the face removed
+    far_from_face = (bc < 78) | (bc > 121) | (br < 38) | (br > 99)
+    assert vis[:len(bd)][far_from_face].all()  # wall points away from the face kept (edge loss <= radius)
     assert vis[~is_bg].all()  # the face itself is visible
 
 
 def test_ground_plane_with_depth_gradient_is_kept():
-    # A road: depth grows towards the horizon (row 20) as z = f*h/(row - 20); nearer points lie only below.
+    # A road seen from 1.5 m with f = 100 px: depth z = f*h/(row - 20) grows towards the horizon (row 20), so
+    # every point has nearer points in the rows below it, up to 20 % nearer one row down at row 25.
     c, r = np.meshgrid(np.arange(0, W, 2), np.arange(25, H, 1))
     z = 100.0 * 1.5 / (r.ravel() - 20.0)
-    vis = visible_mask(c.ravel(), r.ravel(), z, W, H, radius=4, rel_tol=0.02)
-    assert vis.all()
+    assert visible_mask(c.ravel(), r.ravel(), z, W, H, surface_slope=0.9 * 100 * 1.5, rel_tol=0.0).all()
+    # Without the slope allowance the same road would be eaten away.
+    assert not visible_mask(c.ravel(), r.ravel(), z, W, H, surface_slope=1e9, rel_tol=0.05).all()
 
 
 def test_thin_pole_hides_what_is_behind_it():
@@ -62,22 +64,22 @@ def test_thin_pole_hides_what_is_behind_it():
     pr = np.concatenate([pr, pr])
     col, row = np.concatenate([bc, pc]), np.concatenate([br, pr])
     depth = np.concatenate([bd, np.full(len(pr), 5.0)])
-    vis = visible_mask(col, row, depth, W, H, radius=3)
+    vis = visible_mask(col, row, depth, W, H, radii=(1, 2))
     behind = (bc >= 100) & (bc <= 101) & (br >= 12) & (br <= 136)
     assert behind.any() and not vis[:len(bd)][behind].any()
-    assert vis[:len(bd)][np.abs(bc - 100) > 6].all()
+    assert vis[:len(bd)][np.abs(bc - 100) > 3].all()
 
 
-def test_adaptive_radius_reaches_wide_gaps_of_near_occluders():
+def test_large_radii_reach_wide_gaps_of_near_occluders():
     bc, br, bd = grid(0, W, 0, H, 1, 30.0)
     fc, fr, fd = grid(60, 140, 30, 120, 10, 3.0)  # a very near surface, points 10 px apart
     col, row, depth = np.concatenate([bc, fc]), np.concatenate([br, fr]), np.concatenate([bd, fd])
     inside = (bc > 60) & (bc < 130) & (br > 30) & (br < 110)
-    fixed = visible_mask(col, row, depth, W, H, radius=3)
-    adaptive = visible_mask(col, row, depth, W, H, radius=3, max_radius=12, scale=30.0)  # 30/3 m = 10 px
-    assert fixed[:len(bd)][inside].mean() > 0.5  # a fixed small window misses most hidden points
-    assert not adaptive[:len(bd)][inside].any()
-    assert adaptive[:len(bd)][(bc < 45) | (bc > 155)].all()
+    small = visible_mask(col, row, depth, W, H, radii=(1, 2))
+    large = visible_mask(col, row, depth, W, H, radii=(1, 2, 4, 8))
+    assert small[:len(bd)][inside].mean() > 0.5  # small windows miss most hidden points
+    assert not large[:len(bd)][inside].any()
+    assert large[:len(bd)][(bc < 50) | (bc > 150) | (br < 20) | (br > 130)].all()
 
 
 def test_same_pixel_farther_point_hidden_and_empty_input():

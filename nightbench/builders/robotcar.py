@@ -9,7 +9,7 @@ image, accumulate scans into GT, check GT quality -> write nightbench's layout (
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -206,7 +206,7 @@ def build_robotcar(opts: BuildOptions) -> dict[str, Any]:
     if opts.window <= 0:
         raise NightbenchError(f"--window must be positive, got {opts.window}")
     sequence = opts.sequence or PRESETS[opts.preset]["sequence"]
-    gt_params = GtParams(**{**opts.gt.as_dict(), "window_s": float(opts.window), "pose_interp": opts.pose_interp})
+    gt_params = replace(opts.gt, window_s=float(opts.window), pose_interp=opts.pose_interp)
     seq = load_sequence(opts.raw, opts.calib, sequence, opts.pose)
     # RNW's layout keeps one folder per sequence under OUT, so rc-night and rc-day can share one data root.
     if opts.layout == "rnw":

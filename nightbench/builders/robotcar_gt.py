@@ -3,7 +3,8 @@
 Every scan within +-window seconds of the image is moved into the camera at the image time,
 ``T_img_scan = T_img_vehicle @ inv(T_world_vehicle[t_img]) @ T_world_vehicle[t_scan] @ T_vehicle_laser``,
 projected with the undistorted pinhole model, filtered for visibility
-(:func:`nightbench.geometry.occlusion.visible_mask`) and reduced to the nearest point per pixel.
+(:func:`nightbench.geometry.occlusion.visible_mask`) and reduced to one point per pixel, the one projecting
+closest to the pixel centre.
 """
 
 from __future__ import annotations
@@ -14,8 +15,8 @@ import numpy as np
 
 from nightbench.builders.robotcar_sequence import RobotCarSequence
 from nightbench.errors import NightbenchError
-from nightbench.geometry.occlusion import visible_mask
-from nightbench.geometry.projection import nearest_per_pixel, project_points
+from nightbench.geometry.occlusion import DEFAULT_RADII, visible_mask
+from nightbench.geometry.projection import project_points
 from nightbench.geometry.transforms import inv_se3
 from nightbench.readers.robotcar import read_lms_scan
 
@@ -26,7 +27,9 @@ class GtParams:
 
     ``window_s``: half-width of the scan window (s); ``pose_interp``: ``exact`` | ``sdk-legacy``;
     ``min_depth``: points nearer than this (m) are dropped; ``min_range``: LMS returns with a range below this (m)
-    are non-returns; ``occlusion``: apply the visibility filter; ``occ_*``: its parameters.
+    are non-returns; ``occlusion``: apply the visibility filter; ``occ_*``: its parameters
+    (:func:`nightbench.geometry.occlusion.visible_mask`; the slope, in pixel-metres, is about 2/3 of fx times the
+    camera height, so that the road is never taken for an occluder).
     """
 
     window_s: float = 4.0
@@ -34,23 +37,29 @@ class GtParams:
     min_depth: float = 0.1
     min_range: float = 0.05
     occlusion: bool = True
-    occ_radius: int = 3
-    occ_max_radius: int = 12
-    occ_scale: float = 40.0
-    occ_rel_tol: float = 0.05
+    occ_radii: tuple[int, ...] = DEFAULT_RADII
+    occ_rel_tol: float = 0.1
+    occ_surface_slope: float = 1000.0
 
     def as_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        d["occ_radii"] = list(self.occ_radii)
+        return d
 
 
 @dataclass
 class FrameCloud:
-    """Projected points of one frame before/after the visibility filter (for GT and for its evaluation)."""
+    """Projected points of one frame before/after the visibility filter (for GT and for its evaluation).
+
+    ``col``/``row``: integer pixels (M,); ``u``/``v``: the exact sub-pixel projections (M,); ``depth`` (M,) metres.
+    """
 
     col: np.ndarray
     row: np.ndarray
     depth: np.ndarray
     visible: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
     n_scans: int
     n_returns: int
     window_coverage: float
@@ -92,8 +101,8 @@ def frame_cloud(seq: RobotCarSequence, t_img: int, params: GtParams) -> FrameClo
     scans = [read_lms_scan(seq.scan_path(t)) for t in t_scans[kept]]
     W, H = seq.camera.width, seq.camera.height
     if not scans:
-        e = np.zeros(0, dtype=np.int64)
-        return FrameCloud(e, e, np.zeros(0), np.zeros(0, bool), 0, 0, 0.0)
+        e, f = np.zeros(0, dtype=np.int64), np.zeros(0)
+        return FrameCloud(e, e, f, np.zeros(0, bool), f, f, 0, 0, 0.0)
     counts = np.array([len(s) for s in scans])
     xyr = np.concatenate(scans)
     scan_of = np.repeat(np.arange(len(scans)), counts)
@@ -102,20 +111,38 @@ def frame_cloud(seq: RobotCarSequence, t_img: int, params: GtParams) -> FrameClo
     T = T_img_scans[scan_of[ok]]
     # Laser points have z = 0: p_img = R[:, :, :2] @ (x, y) + t.
     p_img = np.einsum("nij,nj->ni", T[:, :3, :2], pts) + T[:, :3, 3]
-    col, row, depth, _ = project_points(p_img, seq.K, W, H, min_depth=params.min_depth)
+    col, row, depth, idx = project_points(p_img, seq.K, W, H, min_depth=params.min_depth)
+    K = seq.K
+    u = K[0, 0] * p_img[idx, 0] / depth + K[0, 1] * p_img[idx, 1] / depth + K[0, 2]
+    v = K[1, 1] * p_img[idx, 1] / depth + K[1, 2]
     if params.occlusion:
-        visible = visible_mask(col, row, depth, W, H, radius=params.occ_radius, rel_tol=params.occ_rel_tol,
-                               max_radius=params.occ_max_radius, scale=params.occ_scale)
+        visible = visible_mask(col, row, depth, W, H, radii=tuple(params.occ_radii), rel_tol=params.occ_rel_tol,
+                               surface_slope=params.occ_surface_slope)
     else:
         visible = np.ones(len(depth), dtype=bool)
-    return FrameCloud(col, row, depth, visible, len(scans), int(ok.sum()),
+    return FrameCloud(col, row, depth, visible, u, v, len(scans), int(ok.sum()),
                       window_coverage(seq, t_scans, t_img, params.window_s))
 
 
+def central_per_pixel(col: np.ndarray, row: np.ndarray, u: np.ndarray, v: np.ndarray, depth: np.ndarray,
+                      width: int) -> np.ndarray:
+    """Indices of one point per occupied pixel: the one projecting closest to the pixel centre (ties: nearer,
+    then first listed). Used after the visibility filter, when all points left in a pixel lie on its visible
+    surface: the central one best represents the depth at the pixel centre (on a road the depth changes by up
+    to ~1 % across one pixel, so "nearest point" would bias GT towards the near side)."""
+    pixel = row.astype(np.int64) * width + col.astype(np.int64)
+    off = (u - col) ** 2 + (v - row) ** 2
+    order = np.lexsort((np.arange(len(depth)), depth, off, pixel))
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = pixel[order][1:] != pixel[order][:-1]
+    return order[first]
+
+
 def depth_from_cloud(cloud: FrameCloud, width: int, height: int) -> np.ndarray:
-    """Sparse GT (height, width) float32 metres from the visible points, nearest per pixel, 0 = none."""
+    """Sparse GT (height, width) float32 metres from the visible points, 0 = none: per pixel the visible point
+    projecting closest to the pixel centre (:func:`central_per_pixel`)."""
     v = np.flatnonzero(cloud.visible)
-    keep = v[nearest_per_pixel(cloud.col[v], cloud.row[v], cloud.depth[v], width)]
+    keep = v[central_per_pixel(cloud.col[v], cloud.row[v], cloud.u[v], cloud.v[v], cloud.depth[v], width)]
     gt = np.zeros((height, width), dtype=np.float32)
     gt[cloud.row[keep], cloud.col[keep]] = cloud.depth[keep]
     return gt
