@@ -32,7 +32,7 @@ from nightbench.geometry.transforms import euler_to_matrix, matrix_to_quat
 from nightbench.io import atomic
 from nightbench.io.hashing import build_manifest, manifest_hash
 from nightbench.provenance import provenance
-from nightbench.synth.render import FrameRenderer
+from nightbench.synth.render import FrameRenderer, encode_image, write_data_file
 from nightbench.synth.trajectory import Trajectory, random_profile
 from nightbench.synth.truth import METADATA_FORMAT, NUSCENES_METADATA_DIR, WorldRecord
 from nightbench.synth.world import MovingCar, car_parts, generate_world
@@ -296,12 +296,12 @@ def write_nuscenes_logs(out_dir: str | Path, version: str = "v1.0-mini", day_sce
         if resume and path.is_file():
             continue
         if channel == "LIDAR_TOP":
-            atomic.write_bytes(path, lidar_file_points(rec, row["timestamp"]).tobytes())
+            write_data_file(path, lidar_file_points(rec, row["timestamp"]).tobytes())
         else:
             if rec.key not in renderers:
                 renderers[rec.key] = FrameRenderer(rec, cond, seed)
             rgb = renderers[rec.key].rgb(row["timestamp"], i)
-            atomic.write_image(path, np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, 92])
+            write_data_file(path, encode_image(".jpg", rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 92]))
     files = [root / r["filename"] for r in T["sample_data"]] + [root / version / f"{n}.json" for n in T]
     files += [root / T["map"][0]["filename"]] + [meta_dir / f"{r.key}.json" for r in records]
     manifest = build_manifest(root, [f.relative_to(root) for f in files])

@@ -20,31 +20,44 @@ _EDGES = np.array([(a, b) for a in range(8) for b in range(8) if a < b and bin(a
 
 
 def _slab(o_rel: np.ndarray, c: float, s: float, half: np.ndarray, dx: np.ndarray, dy: np.ndarray,
-          dz_inv: np.ndarray) -> np.ndarray:
+          dz_inv: np.ndarray, with_near: bool = False):
     """Entry distance t (inf = miss) of rays ``o + t d`` into one box; ``o_rel`` = o - centre in S.
 
-    ``c, s`` = cos/sin of the box yaw; ``dx, dy`` = ray direction in S; ``dz_inv`` = 1 / d_z.
+    ``c, s`` = cos/sin of the box yaw; ``dx, dy`` = ray direction in S; ``dz_inv`` = 1 / d_z. With
+    ``with_near`` also returns the per-axis entry distances and local x/y directions (to find the entry face).
     """
     lx = c * o_rel[0] + s * o_rel[1]
     ly = -s * o_rel[0] + c * o_rel[1]
     lz = o_rel[2]
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        ix = 1.0 / (c * dx + s * dy)
-        iy = 1.0 / (c * dy - s * dx)
+        dlx = c * dx + s * dy
+        dly = c * dy - s * dx
+        ix = 1.0 / dlx
+        iy = 1.0 / dly
         t1 = (-half[0] - lx) * ix
         t2 = (half[0] - lx) * ix
-        tnear = np.minimum(t1, t2)
+        nx = np.minimum(t1, t2)
         tfar = np.maximum(t1, t2)
         t1 = (-half[1] - ly) * iy
         t2 = (half[1] - ly) * iy
-        np.maximum(tnear, np.minimum(t1, t2), out=tnear)
+        ny = np.minimum(t1, t2)
         np.minimum(tfar, np.maximum(t1, t2), out=tfar)
         t1 = (-half[2] - lz) * dz_inv
         t2 = (half[2] - lz) * dz_inv
-        np.maximum(tnear, np.minimum(t1, t2), out=tnear)
+        nz = np.minimum(t1, t2)
         np.minimum(tfar, np.maximum(t1, t2), out=tfar)
+        tnear = np.maximum(np.maximum(nx, ny), nz)
     hit = (tnear <= tfar) & (tnear > _EPS)
-    return np.where(hit, tnear, np.inf)
+    t = np.where(hit, tnear, np.inf)
+    if with_near:
+        return t, (nx, ny, nz, dlx, dly)
+    return t
+
+
+def _entry_face(nx, ny, nz, dlx, dly, dz_inv) -> np.ndarray:
+    """Face id of the entry face: 0/1 = +x/-x, 2/3 = +y/-y, 4/5 = +z/-z (box-local outward normals)."""
+    return np.where((nx >= ny) & (nx >= nz), np.where(dlx > 0, 1, 0),
+                    np.where(ny >= nz, np.where(dly > 0, 3, 2), np.where(dz_inv > 0, 5, 4))).astype(np.int8)
 
 
 def _ground(o: np.ndarray, dz: np.ndarray) -> np.ndarray:
@@ -56,10 +69,12 @@ def _ground(o: np.ndarray, dz: np.ndarray) -> np.ndarray:
 
 @dataclass
 class CastResult:
-    """Ray parameter t (inf = nothing hit) and primitive id (-1 none, 0 ground, k + 1 = box k) per ray."""
+    """Ray parameter t (inf = nothing hit), primitive id (-1 none, 0 ground, k + 1 = box k) per ray, and for
+    cameras the entry face (see :func:`_entry_face`; the ground is face 4, +z; -1 = none)."""
 
     t: np.ndarray
     prim: np.ndarray
+    face: np.ndarray | None = None
 
 
 class CameraGrid:
@@ -187,6 +202,7 @@ def cast_camera(grid: CameraGrid, T_S_cam: np.ndarray, boxes: Boxes, max_distanc
     dz = R[2, 0] * xn + R[2, 1] * yn + R[2, 2]
     t = _ground(o, dz)
     prim = np.where(np.isfinite(t), 0, -1).astype(np.int32)
+    face = np.where(prim == 0, 4, -1).astype(np.int8)
     with np.errstate(divide="ignore"):
         dz_inv = 1.0 / dz
     # cull boxes far away, then by their projected rectangle
@@ -206,13 +222,18 @@ def cast_camera(grid: CameraGrid, T_S_cam: np.ndarray, boxes: Boxes, max_distanc
                 continue
             r0, r1, c0, c1 = rr
             c, s = np.cos(boxes.yaw[k]), np.sin(boxes.yaw[k])
-            tb = _slab(o - boxes.center[k], c, s, boxes.half[k], dx[r0:r1, c0:c1], dy[r0:r1, c0:c1],
-                       dz_inv[r0:r1, c0:c1])
+            dzi = dz_inv[r0:r1, c0:c1]
+            tb, (nx, ny, nz, dlx, dly) = _slab(o - boxes.center[k], c, s, boxes.half[k], dx[r0:r1, c0:c1],
+                                               dy[r0:r1, c0:c1], dzi, with_near=True)
             tv = t[r0:r1, c0:c1]
             closer = tb < tv
+            if not closer.any():
+                continue
             tv[closer] = tb[closer]
             prim[r0:r1, c0:c1][closer] = k + 1
-    return CastResult(t, prim)
+            face[r0:r1, c0:c1][closer] = _entry_face(nx[closer], ny[closer], nz[closer], dlx[closer], dly[closer],
+                                                     dzi[closer])
+    return CastResult(t, prim, face)
 
 
 def cast_rays(o: np.ndarray, d: np.ndarray, boxes: Boxes, max_distance: float = np.inf,

@@ -13,8 +13,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from nightbench.io import atomic
 from nightbench.synth.raycast import cast_camera
-from nightbench.synth.shading import Lighting, Shader, add_sensor_noise, bloom, mosaic_gbrg, to_uint8, tone
+from nightbench.synth.shading import Lighting, NoiseBank, Shader, add_sensor_noise, bloom, mosaic_gbrg, tone_uint8
 from nightbench.synth.truth import WorldRecord
 
 # (per-frame gain sigma (log), per-lamp flicker sigma (log), shot noise, read noise) per lighting mode
@@ -50,6 +51,7 @@ class FrameRenderer:
         self.mode = mode
         self.seed = int(seed)
         self.shader = Shader(record.world)
+        self.noise = NoiseBank(seed)
         # headlight: 2 m ahead of the base, 0.7 m up, aimed slightly down (in the base frame, FLU)
         self.headlight_base = np.array([2.0, 0.0, 0.7])
         self.headlight_dir_base = np.array([1.0, 0.0, -0.06]) / np.linalg.norm([1.0, 0.0, -0.06])
@@ -74,21 +76,22 @@ class FrameRenderer:
             rain_streaks(rad, fl.rng)
         return rad, fl
 
-    def raw_bayer(self, t_us: int, frame_index: int) -> np.ndarray:
+    def raw_bayer(self, t_us: int, frame_index: int, noise: bool = True) -> np.ndarray:
         """The distorted GBRG Bayer mosaic (H, W) uint8 as stored in stereo/left/<t>.png."""
         rad, fl = self.radiance(t_us, frame_index, distorted=True)
         raw = mosaic_gbrg(rad)
-        _, _, shot, read = NOISE[self.mode]
-        raw = add_sensor_noise(raw, fl.rng, shot, read)
-        return to_uint8(tone(raw))
+        if noise:
+            _, _, shot, read = NOISE[self.mode]
+            raw = add_sensor_noise(raw, self.noise.draw(fl.rng, raw.shape), shot, read)
+        return tone_uint8(raw)
 
     def rgb(self, t_us: int, frame_index: int, noise: bool = True) -> np.ndarray:
         """The undistorted RGB image (H, W, 3) uint8."""
         rad, fl = self.radiance(t_us, frame_index, distorted=False)
         if noise:
             _, _, shot, read = NOISE[self.mode]
-            rad = add_sensor_noise(rad, fl.rng, shot, read)
-        return to_uint8(tone(rad))
+            rad = add_sensor_noise(rad, self.noise.draw(fl.rng, rad.shape), shot, read)
+        return tone_uint8(rad)
 
 
 def rain_streaks(rad: np.ndarray, rng: np.random.Generator, count: int = 260) -> None:
@@ -104,3 +107,22 @@ def rain_streaks(rad: np.ndarray, rng: np.random.Generator, count: int = 260) ->
     layer = cv2.resize(cv2.GaussianBlur(layer, (0, 0), 0.8), (W, H))
     rad *= np.float32(0.85)
     rad += np.float32(0.06) + 0.12 * layer[..., None]
+
+
+def encode_image(suffix: str, image: np.ndarray, params: list[int] | None = None) -> bytes:
+    """Encode an image (uint8; colour images in OpenCV's BGR order) to PNG / JPEG bytes."""
+    ok, enc = cv2.imencode(suffix, np.ascontiguousarray(image), params or [])
+    if not ok:
+        raise OSError(f"OpenCV could not encode a {suffix} image")
+    return enc.tobytes()
+
+
+def write_data_file(path, data: bytes) -> None:
+    """Write one of the many per-frame files: temp file + rename (never half-written), without the fsync.
+
+    Thousands of small scans per sequence made fsync the dominant cost; a crash can lose the last files but
+    never leaves a partial one under the final name, and ``--resume`` rewrites whatever is missing.
+    """
+    with atomic.atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            f.write(data)

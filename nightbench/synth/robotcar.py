@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import calendar
 import io
+import json
+import shutil
 import sys
 import time
 from datetime import datetime
@@ -31,7 +33,7 @@ from nightbench.io import atomic
 from nightbench.io.hashing import build_manifest, manifest_hash
 from nightbench.provenance import provenance
 from nightbench.synth.raycast import distort_normalized
-from nightbench.synth.render import FrameRenderer
+from nightbench.synth.render import FrameRenderer, encode_image, write_data_file
 from nightbench.synth.trajectory import Trajectory, random_profile
 from nightbench.synth.truth import METADATA_FORMAT, ROBOTCAR_METADATA, WorldRecord
 from nightbench.synth.world import MovingCar, car_parts, generate_world
@@ -192,8 +194,12 @@ def ins_rows(record: WorldRecord, t: np.ndarray) -> str:
 
 def vo_rows(record: WorldRecord, t: np.ndarray) -> str:
     """vo/vo.csv: pose of each frame (source, later) in the previous frame (destination), exact."""
-    T = record.T_world_vehicle(t)
-    rel = np.linalg.inv(T[:-1]) @ T[1:]
+    T = record.T_S_vehicle(t)  # relative poses are frame-independent; the scene frame avoids UTM round-off
+    rel = np.zeros((len(t) - 1, 4, 4))
+    R0t = np.swapaxes(T[:-1, :3, :3], 1, 2)
+    rel[:, :3, :3] = R0t @ T[1:, :3, :3]
+    rel[:, :3, 3] = np.einsum("nij,nj->ni", R0t, T[1:, :3, 3] - T[:-1, :3, 3])  # exactly 0 when standing still
+    rel[:, 3, 3] = 1.0
     v = xyzrpy_from_se3(rel)
     out = io.StringIO()
     out.write("source_timestamp,destination_timestamp,x,y,z,roll,pitch,yaw\n")
@@ -213,31 +219,62 @@ def lms_scan_bytes(record: WorldRecord, t_us: int) -> bytes:
     return np.stack([pts[:, 0], pts[:, 1], refl], axis=1).astype("<f8").tobytes()
 
 
+_OWNED = ("stereo", "lms_front", "gps", "vo", "stereo.timestamps", "lms_front.timestamps", ROBOTCAR_METADATA)
+
+
+def _prepare_sequence_dir(seq_dir: Path, meta_path: Path, params: dict, resume: bool, force: bool) -> bool:
+    """Apply the overwrite rules; True when a finished sequence is to be kept as it is (``resume``)."""
+    if seq_dir.exists() and not seq_dir.is_dir():
+        raise NightbenchError("exists and is not a directory", seq_dir)
+    if not meta_path.exists():
+        if seq_dir.is_dir() and any(seq_dir.iterdir()):
+            raise NightbenchError(f"folder is not empty and holds no {ROBOTCAR_METADATA}: not written by "
+                                  "nightbench synth, refusing to touch it", seq_dir)
+        return False
+    try:
+        old = json.loads(meta_path.read_text())
+    except (OSError, ValueError):
+        old = {}
+    same = old.get("provenance", {}).get("parameters") == params
+    if force:
+        for name in _OWNED:
+            p = seq_dir / name
+            if p.is_dir():
+                shutil.rmtree(p)
+            elif p.exists():
+                p.unlink()
+        return False
+    if old.get("complete"):
+        if resume and same:
+            return True
+        raise NightbenchError("a finished synthetic sequence is already here"
+                              + ("" if same or not resume else " (written with other parameters)")
+                              + "; use --force to rewrite it", seq_dir)
+    if resume and same:
+        return False
+    raise NightbenchError("an unfinished synthetic sequence is here; use --resume (same parameters) to continue "
+                          "it or --force to rewrite it", seq_dir)
+
+
 def write_robotcar_logs(out_dir: str | Path, night: bool = False, frames: int = 64, seed: int = 0,
                         sequence: str | None = None, *, moving_car: bool = False, resume: bool = False,
                         force: bool = False, progress: bool = True) -> Path:
     """Render one synthetic RobotCar sequence into ``out_dir`` (the RobotCar ROOT) and return ``out_dir``.
 
     ``frames`` stereo frames at ~16 Hz; INS and LiDAR logs extend 6.5 s beyond both ends; the car stops in the
-    middle of the image span. A finished sequence (metadata present) is refused unless ``force`` (rewrite)
-    or ``resume`` (return it as is); an unfinished one needs ``resume`` (keep written frames) or ``force``.
+    middle of the image span. ``<sequence>/synth_world.json`` is written first (``"complete": false``) and
+    rewritten last with the file manifest (``"complete": true``). An existing sequence is refused unless
+    ``force`` (rewrite) or ``resume`` with the same parameters (finished: kept as is; unfinished: continued,
+    keeping written files). A non-empty folder without the metadata file is never touched.
     """
     root = Path(out_dir)
     sequence = sequence or (NIGHT_SEQUENCE if night else DAY_SEQUENCE)
     seq_dir = root / sequence
     meta_path = seq_dir / ROBOTCAR_METADATA
-    if seq_dir.exists() and not seq_dir.is_dir():
-        raise NightbenchError("exists and is not a directory", seq_dir)
     params = {"night": bool(night), "frames": int(frames), "seed": int(seed), "sequence": sequence,
               "moving_car": bool(moving_car)}
-    if meta_path.exists() and not force:
-        if resume:
-            return root
-        raise NightbenchError("a finished synthetic sequence is already here; use --force to rewrite it "
-                              "or --resume to keep it", seq_dir)
-    if seq_dir.is_dir() and any(seq_dir.iterdir()) and not (resume or force):
-        raise NightbenchError("an unfinished synthetic sequence is here; use --resume to continue it or "
-                              "--force to rewrite it", seq_dir)
+    if _prepare_sequence_dir(seq_dir, meta_path, params, resume, force):
+        return root
     started = time.perf_counter()
     record = robotcar_record(night, frames, seed, sequence, moving_car)
     t0 = record.trajectory.t0_us
@@ -249,6 +286,10 @@ def write_robotcar_logs(out_dir: str | Path, night: bool = False, frames: int = 
     t_ins = _timestamps(rng, t0, t_end, INS_PERIOD_US, 40)
     t_ins[0], t_ins[-1] = t0, t_end  # the INS log spans the whole trajectory
 
+    meta = dict(record.meta)
+    meta["provenance"] = provenance("nightbench synth robotcar", params)
+    meta["complete"] = False
+    atomic.write_json(meta_path, meta)  # truth is usable (and the folder marked as ours) from here on
     write_calibration(root)
     atomic.write_text(seq_dir / "stereo.timestamps", _timestamps_text(t_img, t0))
     atomic.write_text(seq_dir / "lms_front.timestamps", _timestamps_text(t_lms, t0))
@@ -261,7 +302,7 @@ def write_robotcar_logs(out_dir: str | Path, night: bool = False, frames: int = 
         p = lms_dir / f"{t}.bin"
         if resume and p.is_file():
             continue
-        atomic.write_bytes(p, lms_scan_bytes(record, t))
+        write_data_file(p, lms_scan_bytes(record, t))
     renderer = FrameRenderer(record, "night" if night else "day", seed)
     img_dir = seq_dir / "stereo" / "left"
     for k, t in enumerate(tqdm(t_img.tolist(), desc=f"synth {sequence} stereo", unit="frame", file=sys.stderr,
@@ -269,13 +310,12 @@ def write_robotcar_logs(out_dir: str | Path, night: bool = False, frames: int = 
         p = img_dir / f"{t}.png"
         if resume and p.is_file():
             continue
-        atomic.write_image(p, renderer.raw_bayer(t, k))
+        write_data_file(p, encode_image(".png", renderer.raw_bayer(t, k)))
 
     files = [f for f in seq_dir.rglob("*") if f.is_file() and f.name != ROBOTCAR_METADATA
              and not f.name.startswith(".")]
     manifest = build_manifest(seq_dir, [f.relative_to(seq_dir) for f in files])
-    meta = dict(record.meta)
-    meta["provenance"] = provenance("nightbench synth robotcar", params)
+    meta["complete"] = True
     meta["timestamps"] = {
         "stereo": {"first": int(t_img[0]), "last": int(t_img[-1]), "count": int(len(t_img))},
         "lms_front": {"first": int(t_lms[0]), "last": int(t_lms[-1]), "count": int(len(t_lms))},
