@@ -92,7 +92,8 @@ def frame_gt(frame: PlannedFrame, crop: Crop, min_dist: float) -> tuple[np.ndarr
     sweeps = [(nsr.read_lidar_points(s.path), s.T_cam_lidar) for s in frame.sweeps]
     if not sweeps:
         raise NightbenchError(f"frame '{frame.id}' (scene {frame.scene_name}) has no LIDAR_TOP sweep")
-    depth, stats = gt_from_sweeps(sweeps, crop_intrinsics(frame.K, crop), crop.width, crop.height, min_dist)
+    depth, stats = gt_from_sweeps(sweeps, crop_intrinsics(frame.K, crop), crop.width, crop.height, min_dist,
+                                  camera_height=frame.camera_height)
     ref = frame.sweeps[0]
     stats.update({"id": frame.id, "scene": frame.scene_name, "scene_token": frame.scene_token,
                   "timestamp": frame.timestamp, "key_frame": int(frame.is_key_frame), "lidar_token": ref.token,

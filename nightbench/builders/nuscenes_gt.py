@@ -107,50 +107,56 @@ def project_sweeps(sweeps: list[tuple[np.ndarray, np.ndarray]], K: np.ndarray, w
 
 @dataclass(frozen=True)
 class OcclusionParams:
-    """Parameters of the shared occlusion test (:func:`nightbench.geometry.occlusion.visible_mask`) for LIDAR_TOP
-    in the 1536x768 crop: window half-size ``radius`` px, growing to ``clip(scale / z, radius, max_radius)`` for
-    near occluders, and ``rel_tol`` (a neighbour occludes when nearer than ``depth / (1 + rel_tol)``).
+    """Parameters of the shared occlusion test (:func:`nightbench.geometry.occlusion.visible_mask`, the RobotCar
+    builder's): window radii (px), ``rel_tol`` and ``slope_factor``; the test's ``surface_slope`` (pixel-metres, the
+    steepest depth gradient of a visible surface, the road) is ``slope_factor * fx * camera height`` of each frame,
+    the rule the RobotCar builder uses (2/3 of f*h), so nothing here is tuned to one camera.
 
-    Chosen on the synthetic world with 9 sweeps (docs/builder_nuscenes.md): the test removes about 83 % of the
-    points hidden from the camera and keeps 99.8 % of the visible ones; the default window (3 px) alone keeps most
-    hidden points because LIDAR_TOP's rings are far apart in the image.
+    On the synthetic world with 9 sweeps (docs/builder_nuscenes.md) this removes about 97 % of the points hidden from
+    the camera and keeps about 97.6 % of the visible ones.
     """
 
-    radius: int = 3
-    max_radius: int = 24
-    scale: float = 150.0
+    radii: tuple[int, ...] = (1, 2, 4, 8, 12, 16)
     rel_tol: float = 0.1
+    slope_factor: float = 2.0 / 3.0
 
     def as_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        d["radii"] = list(self.radii)
+        return d
+
+    def surface_slope(self, fx: float, camera_height: float) -> float:
+        return float(self.slope_factor * fx * camera_height)
 
 
 OCCLUSION = OcclusionParams()
 
 
-def visible(proj: ProjectedSweeps, width: int, height: int, params: OcclusionParams = OCCLUSION) -> np.ndarray:
+def visible(proj: ProjectedSweeps, width: int, height: int, surface_slope: float,
+            params: OcclusionParams = OCCLUSION) -> np.ndarray:
     """Boolean mask of the projected points that pass the shared occlusion test (nightbench.geometry.occlusion),
     which drops background points seen past foreground edges from another viewpoint."""
     from nightbench.geometry.occlusion import visible_mask
 
-    return np.asarray(visible_mask(proj.col, proj.row, proj.depth, width, height, radius=params.radius,
-                                   rel_tol=params.rel_tol, max_radius=params.max_radius, scale=params.scale),
-                      dtype=bool)
+    return np.asarray(visible_mask(proj.col, proj.row, proj.depth, width, height, radii=tuple(params.radii),
+                                   rel_tol=params.rel_tol, surface_slope=surface_slope), dtype=bool)
 
 
 def gt_from_sweeps(sweeps: list[tuple[np.ndarray, np.ndarray]], K: np.ndarray, width: int, height: int,
-                   min_dist: float = 1.0, occlusion: bool | None = None,
+                   min_dist: float = 1.0, occlusion: bool | None = None, camera_height: float = 1.5,
                    occlusion_params: OcclusionParams = OCCLUSION) -> tuple[np.ndarray, dict]:
     """Sparse GT depth (height, width) float32 metres (0 = none) and statistics for one frame.
 
     ``occlusion`` defaults to on for several sweeps and off for one (the paper's single-frame GT is the devkit's
-    projection as is). Statistics: points read, points projected into the image, points removed by the occlusion
-    test, valid pixels, coverage and depth range.
+    projection as is); ``camera_height`` (m above the ground) sets the test's road slope. Statistics: points read,
+    points projected into the image, points removed by the occlusion test, valid pixels, coverage, depth range.
     """
     proj = project_sweeps(sweeps, K, width, height, min_dist)
     use_occlusion = (len(sweeps) > 1) if occlusion is None else occlusion
-    keep = (visible(proj, width, height, occlusion_params) if use_occlusion and len(proj.depth)
-            else np.ones(len(proj.depth), bool))
+    if use_occlusion and len(proj.depth):
+        keep = visible(proj, width, height, occlusion_params.surface_slope(K[0, 0], camera_height), occlusion_params)
+    else:
+        keep = np.ones(len(proj.depth), bool)
     col, row, z = proj.col[keep], proj.row[keep], proj.depth[keep]
     nearest = nearest_per_pixel(col, row, z, width)
     depth = np.zeros((height, width), dtype=np.float32)

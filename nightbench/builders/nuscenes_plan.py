@@ -32,7 +32,8 @@ class SweepRef:
 
 @dataclass(frozen=True)
 class PlannedFrame:
-    """One CAM_FRONT frame to write: id (file basename), scene, time (us), source image, full-size 3x3 K."""
+    """One CAM_FRONT frame to write: id (file basename), scene, time (us), source image, full-size 3x3 K, the
+    LiDAR sweeps of its GT (test frames) and the camera's height above the ground (the ego frame's z = 0)."""
 
     id: str
     token: str
@@ -45,6 +46,7 @@ class PlannedFrame:
     width: int
     height: int
     sweeps: tuple[SweepRef, ...] = ()
+    camera_height: float = 1.5  # metres above the ego frame's ground plane (from the camera's calibration)
 
 
 @dataclass
@@ -127,7 +129,7 @@ def planned_frame(nusc, dataroot: Path, rec: dict, scene: dict, sweeps: tuple[Sw
                         scene_name=scene["name"], timestamp=int(rec["timestamp"]),
                         is_key_frame=bool(rec["is_key_frame"]), image=nsr.sample_data_path(dataroot, rec),
                         K=nsr.camera_intrinsic(nusc, rec), width=int(rec["width"]), height=int(rec["height"]),
-                        sweeps=sweeps)
+                        sweeps=sweeps, camera_height=float(nsr.T_ego_sensor(nusc, rec)[2, 3]))
 
 
 def gt_sweeps(nusc, dataroot: Path, cam: dict, lidar_chain: list[dict], count: int) -> tuple[SweepRef, ...]:

@@ -1,0 +1,234 @@
+"""End-to-end ``nightbench build nuscenes`` on the synthetic world: both layouts, reader round trip, eval,
+byte-identical rebuilds, resume, no-overwrite, clear errors and the CLI (CliRunner and a real subprocess)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from test_nuscenes_fixtures import VERSION, synthetic_dataroot, synthetic_nusc, synthetic_truth
+
+from nightbench.builders.nuscenes import RNW_MARKER, build_nuscenes, frame_gt
+from nightbench.builders.nuscenes_gt import RNW_CROP
+from nightbench.builders.nuscenes_plan import plan_build
+from nightbench.datasets import open_dataset
+from nightbench.errors import NightbenchError
+from nightbench.readers import nuscenes as nsr
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _train_file(tmp: Path) -> Path:
+    night = nsr.scenes_by_condition(synthetic_nusc(), "night")
+    p = tmp / "night_train_split.txt"
+    p.write_text(night[0]["token"] + "\n")
+    return p
+
+
+def _build(out: Path, layout: str = "nightbench", **kw) -> dict:
+    return build_nuscenes(synthetic_dataroot(), VERSION, "ns-night", out, layout=layout, progress=False,
+                          nusc=synthetic_nusc(), **kw)
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    """One nightbench-layout build and one RNW-layout build (scale 0.5) of ns-night."""
+    tmp = tmp_path_factory.mktemp("nsbuild")
+    train = _train_file(tmp)
+    nb = tmp / "nb"
+    _build(nb, train_scenes=train)
+    rnw = tmp / "rnw"
+    _build(rnw, layout="rnw", train_scenes=train, scale=0.5, workers=2)
+    return {"tmp": tmp, "train": train, "nb": nb, "rnw": rnw}
+
+
+def test_nightbench_layout_round_trip(built):
+    nusc = synthetic_nusc()
+    plan = plan_build(nusc, "ns-night", built["train"])
+    ds = open_dataset(built["nb"])
+    assert ds.layout == "nightbench" and ds.kind == "nuscenes" and ds.name == "ns-night"
+    assert ds.train_crop is None and ds.meta["crop"] == {"x": 32, "y": 132, "width": 1536, "height": 768}
+    train_ids = [f.id for fs in plan.train_frames.values() for f in fs]
+    assert ds.split_ids("train") == train_ids and len(train_ids) > 10
+    assert ds.split_ids("test") == [f.id for f in plan.test_frames]
+    (seg,) = ds.train_segments("train")
+    assert [f.id for f in seg] == train_ids  # one scene = one time-ordered segment
+    for f in plan.test_frames:
+        frame = ds.frame(f.id)
+        assert (frame.width, frame.height) == (1536, 768)
+        np.testing.assert_allclose(frame.K[:2, 2], f.K[:2, 2] - [32, 132])
+        gt = ds.load_gt(f.id)
+        expected, _ = frame_gt(f, RNW_CROP, 1.0)
+        np.testing.assert_array_equal(gt, expected)
+        img = ds.load_image(f.id)
+        assert img.shape == (768, 1536, 3)
+        src = cv2.cvtColor(cv2.imread(str(f.image)), cv2.COLOR_BGR2RGB)[132:900, 32:1568]
+        assert np.abs(img.astype(int) - src).mean() < 3.0  # JPEG q95 re-encode of the crop
+    with open(built["nb"] / "gt_stats.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["id"] for r in rows] == ds.split_ids("test")
+    for r in rows:
+        gt = ds.load_gt(r["id"])
+        assert int(r["valid_pixels"]) == int((gt > 0).sum()) > 500
+        assert float(r["depth_max"]) == pytest.approx(float(gt.max()), abs=1e-3)
+    meta = json.loads((built["nb"] / "dataset.json").read_text())
+    assert meta["provenance"]["parameters"]["lidar_sweeps"] == 1
+    assert meta["scenes"]["train"][0]["token"] == built["train"].read_text().strip()
+    assert set(meta["manifest"]) >= {"frames.csv", "gt_stats.csv", "splits/test.txt"}
+
+
+def test_rnw_layout_as_rnw_reads_it(built):
+    root = built["rnw"]
+    nusc = synthetic_nusc()
+    token = built["train"].read_text().strip()
+    assert (root / "splits" / "night_train_split.txt").read_text() == token + "\n"
+    names = (root / "sequences" / token / "file_list.txt").read_text().split()
+    chain = nsr.sensor_chain(nusc, nusc.get("scene", token), nsr.CAMERA)
+    assert names == [Path(r["filename"]).name for r in chain] == sorted(names)  # RNW sorts; time order anyway
+    K4 = np.load(root / "sequences" / token / "intrinsic.npy")
+    assert K4.shape == (4, 4) and K4.dtype == np.float32
+    K = nsr.camera_intrinsic(nusc, chain[0])
+    np.testing.assert_allclose(K4[:3, :3], [[K[0, 0] / 2, 0, (K[0, 2] - 32 + 0.5) / 2 - 0.5],
+                                            [0, K[1, 1] / 2, (K[1, 2] - 132 + 0.5) / 2 - 0.5], [0, 0, 1]], rtol=1e-6)
+    img = cv2.imread(str(root / "sequences" / token / names[0]))
+    assert img.shape == (384, 768, 3)
+    test_ids = (root / "splits" / "night_test_split.txt").read_text().split()
+    for i in test_ids:
+        gt = np.load(root / "test" / "gt" / f"{i}.npy")
+        color = cv2.imread(str(root / "test" / "color" / f"{i}.jpg"))
+        assert gt.dtype == np.float32 and gt.shape == color.shape[:2] == (768, 1536)
+        np.testing.assert_array_equal(gt, np.load(built["nb"] / "gt" / f"{i}.npy"))  # same GT as nightbench layout
+    ds = open_dataset(root)
+    assert ds.layout == "rnw-nuscenes" and ds.kind == "nuscenes"
+    assert ds.split_ids("test") == test_ids
+    assert len(ds.split_ids("night_train")) == len(names)
+    meta = json.loads((root / RNW_MARKER).read_text())
+    assert meta["provenance"]["parameters"]["layout"] == "rnw"
+    assert set(meta["manifest"]) == {p.relative_to(root).as_posix() for p in root.rglob("*")
+                                     if p.is_file() and p.name != RNW_MARKER}
+
+
+@pytest.mark.parametrize("layout", ["nb", "rnw"])
+def test_eval_scores_a_prediction_in_both_layouts(built, layout, tmp_path):
+    from nightbench.metrics.run import run_eval
+
+    truth = synthetic_truth()
+    nusc = synthetic_nusc()
+    ds = open_dataset(built[layout])
+    pred = tmp_path / "pred"
+    pred.mkdir()
+    for i in ds.split_ids("test"):
+        rec = nusc.get("sample_data", nsr.basename_index(nusc, nsr.CAMERA)[i])
+        scene = nsr.scene_of(nusc, rec)
+        true = truth.camera_depth(scene["name"], rec["timestamp"])[132:900, 32:1568]
+        true = np.where(np.isfinite(true), true, 100.0)
+        np.save(pred / f"{i}.npy", (0.5 * true).astype(np.float32))  # right up to scale: median scaling fixes it
+    res = run_eval(built[layout], "rnw-nuscenes", pred=pred, out_dir=tmp_path / "res", progress=False)
+    assert res["counts"]["images"] == len(ds.split_ids("test"))
+    assert res["dataset"]["layout"] == ("nightbench" if layout == "nb" else "rnw-nuscenes")
+    # not 0: single-sweep GT holds points the roof LiDAR sees behind foreground objects (hidden from the camera)
+    assert res["metrics"]["abs_rel"] < 0.08 and res["metrics"]["a1"] > 0.95
+    # a wrong prediction scores badly: the GT really is being compared
+    for p in pred.glob("*.npy"):
+        np.save(p, np.full((384, 768), 10.0, np.float32))
+    bad = run_eval(built[layout], "rnw-nuscenes", pred=pred, out_dir=tmp_path / "bad", progress=False)
+    assert bad["metrics"]["abs_rel"] > 5 * res["metrics"]["abs_rel"]
+
+
+@pytest.mark.slow
+def test_byte_identical_rebuild_resume_and_no_overwrite(built, tmp_path):
+    again = tmp_path / "again"
+    _build(again, train_scenes=built["train"], workers=2)
+    assert _tree(again) == _tree(built["nb"])
+    # interrupted build: drop the finishing file and some outputs, resume gives the same bytes
+    (again / "dataset.json").unlink()
+    for p in sorted((again / "gt").glob("*.npy"))[:2] + sorted((again / "images").rglob("*.jpg"))[:3]:
+        p.unlink()
+    (again / "frames.csv").unlink()
+    with pytest.raises(NightbenchError, match="--resume"):
+        _build(again, train_scenes=built["train"])
+    _build(again, train_scenes=built["train"], resume=True)
+    assert _tree(again) == _tree(built["nb"])
+    with pytest.raises(NightbenchError, match="finished dataset is already here"):
+        _build(again, train_scenes=built["train"], resume=True)
+    _build(again, train_scenes=built["train"], force=True)
+    assert _tree(again) == _tree(built["nb"])
+
+
+def _copy_dataroot(dst: Path) -> Path:
+    """A hard-linked copy of the synthetic dataroot (cheap); replace files before changing them."""
+    shutil.copytree(synthetic_dataroot(), dst, copy_function=os.link)
+    return dst
+
+
+def test_clear_errors_for_broken_inputs(built, tmp_path):
+    nusc = synthetic_nusc()
+    plan = plan_build(nusc, "ns-night", built["train"])
+    root = _copy_dataroot(tmp_path / "ds")
+    f = plan.test_frames[0]
+    lidar = root / Path(f.sweeps[0].path).relative_to(synthetic_dataroot())
+    data = lidar.read_bytes()
+    lidar.unlink()
+    lidar.write_bytes(data[:-7])
+    kw = {"train_scenes": built["train"], "progress": False}
+    with pytest.raises(NightbenchError, match=r"pcd\.bin: LiDAR file is truncated: .* not a multiple of 20"):
+        build_nuscenes(root, VERSION, "ns-night", tmp_path / "o1", **kw)
+    lidar.unlink()
+    with pytest.raises(NightbenchError, match=r"pcd\.bin: LiDAR file is missing"):
+        build_nuscenes(root, VERSION, "ns-night", tmp_path / "o2", **kw)
+    lidar.write_bytes(data)
+    image = root / Path(f.image).relative_to(synthetic_dataroot())
+    image.unlink()
+    with pytest.raises(NightbenchError, match=r"\.jpg: image file is missing"):
+        build_nuscenes(root, VERSION, "ns-night", tmp_path / "o3", **kw)
+    with pytest.raises(NightbenchError, match="version folder 'v1.0-trainval' not found"):
+        build_nuscenes(root, "v1.0-trainval", "ns-night", tmp_path / "o4", **kw)
+    # nothing was finished in any of the failed outputs
+    assert not any((tmp_path / o / "dataset.json").exists() for o in ("o1", "o2", "o3", "o4"))
+
+
+def test_cli_build_and_errors(built, tmp_path):
+    from click.testing import CliRunner
+
+    from cli.main import cli
+
+    runner = CliRunner()
+    out = tmp_path / "cli"
+    args = ["build", "nuscenes", "--dataroot", str(synthetic_dataroot()), "--version", VERSION,
+            "--preset", "ns-night", "--train-scenes", str(built["train"]), "--quiet"]
+    res = runner.invoke(cli, args + ["--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "ns-night" in res.output and _tree(out) == _tree(built["nb"])
+    res = runner.invoke(cli, args + ["--out", str(out)])
+    assert res.exit_code == 2 and "finished dataset is already here" in res.output
+    res = runner.invoke(cli, args + ["--counts"])
+    assert res.exit_code == 0
+    counts = json.loads(res.output)
+    assert counts["plan"]["train_scenes"] == 1 and counts["plan"]["test_frames"] == len(open_dataset(out).split_ids())
+    split = tmp_path / "split.txt"
+    split.write_text("n008-2018-01-01-00-00-00-0000__CAM_FRONT__1\n")
+    res = runner.invoke(cli, args + ["--test-split", str(split), "--out", str(tmp_path / "x")])
+    assert res.exit_code == 2
+    assert f"error: {split}: line 1: 'n008-2018-01-01-00-00-00-0000__CAM_FRONT__1' matches no sample_data" \
+        in res.output
+
+
+def test_cli_subprocess_version_error(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "cli.main", "build", "nuscenes", "--dataroot",
+                           str(synthetic_dataroot()), "--version", "v1.0-trainval", "--out", str(tmp_path / "o")],
+                          capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().startswith("error: ") and "version folder 'v1.0-trainval' not found" in proc.stderr
+    assert "Traceback" not in proc.stderr
