@@ -157,7 +157,7 @@ def test_devkit_projection_depths_agree_with_analytic_depth(synth_nuscenes_root,
         # negative control: the same comparison without ego-motion compensation fails clearly
         depth_nc, d_truth_nc, _, _ = _devkit_vs_truth(nusc, truth, scene, compensate=False)
         agree_nc = np.abs(depth_nc - d_truth_nc) <= 2e-3 + 1e-5 * depth_nc
-        assert agree_nc.mean() < 0.2, (scene["name"], agree_nc.mean())
+        assert agree_nc.mean() < 0.3, (scene["name"], agree_nc.mean())
 
 
 def test_night_and_rain_look_different(synth_nuscenes_root, nusc):

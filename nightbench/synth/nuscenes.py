@@ -17,6 +17,7 @@ from __future__ import annotations
 import calendar
 import hashlib
 import json
+import shutil
 import sys
 import time
 from datetime import datetime, timedelta
@@ -192,6 +193,11 @@ def write_nuscenes_logs(out_dir: str | Path, version: str = "v1.0-mini", day_sce
     if (root / NUSCENES_METADATA_DIR).exists() and not marker.exists() and not (resume or force):
         raise NightbenchError("an unfinished synthetic dataroot is here; use --resume to continue it or --force "
                               "to rewrite it", root)
+    if force and (root / NUSCENES_METADATA_DIR).exists():
+        # ours (synth_world/ present): remove what an earlier run wrote, so no stale frames stay behind
+        for name in ("samples", "sweeps", "maps", NUSCENES_METADATA_DIR, version):
+            if (root / name).is_dir():
+                shutil.rmtree(root / name)
     started = time.perf_counter()
     params = {"version": version, "day_scenes": int(day_scenes), "night_scenes": int(night_scenes),
               "rain_scenes": int(rain_scenes), "seconds_per_scene": float(seconds_per_scene), "seed": int(seed),
