@@ -25,6 +25,9 @@ import click
               help="LIDAR_TOP sweeps accumulated around each test frame (>1: denser GT with an occlusion filter).")
 @click.option("--min-dist", type=click.FloatRange(min=0), default=1.0, show_default=True,
               help="Keep LiDAR points more than this many metres in front of the camera.")
+@click.option("--occlusion/--no-occlusion", default=None,
+              help="Drop GT points hidden from the camera (occlusion test). Default: on for --lidar-sweeps > 1, off "
+                   "for one sweep (the paper's GT); --occlusion also cleans single-sweep GT.")
 @click.option("--layout", type=click.Choice(["nightbench", "rnw"]), default="nightbench", show_default=True,
               help="nightbench's layout (dataset.json, frames.csv) or what RNW's code reads.")
 @click.option("--scale", type=click.FloatRange(min=0, min_open=True, max=1), default=1.0, show_default=True,
@@ -35,8 +38,8 @@ import click
 @click.option("--counts", is_flag=True, help="Only print the scenes/frames per condition and the planned build "
               "(from the tables alone: no image or LiDAR file is opened), then exit.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def build_nuscenes(dataroot, version, preset, out, train_scenes, test_split, lidar_sweeps, min_dist, layout, scale,
-                   workers, resume, force, counts, quiet) -> None:
+def build_nuscenes(dataroot, version, preset, out, train_scenes, test_split, lidar_sweeps, min_dist, occlusion, layout,
+                   scale, workers, resume, force, counts, quiet) -> None:
     """Build NS-Night / NS-Day from raw nuScenes with projected LIDAR_TOP ground truth."""
     from nightbench.builders.nuscenes import build_nuscenes as build
     from nightbench.builders.nuscenes_plan import plan_build, table_counts
@@ -52,8 +55,8 @@ def build_nuscenes(dataroot, version, preset, out, train_scenes, test_split, lid
     if out is None:
         raise NightbenchError("--out is required (unless --counts)")
     meta = build(dataroot, version, preset, out, train_scenes=train_scenes, test_split=test_split,
-                 lidar_sweeps=lidar_sweeps, min_dist=min_dist, layout=layout, scale=scale, workers=workers,
-                 resume=resume, force=force, progress=not quiet, nusc=nusc)
+                 lidar_sweeps=lidar_sweeps, min_dist=min_dist, occlusion=occlusion, layout=layout, scale=scale,
+                 workers=workers, resume=resume, force=force, progress=not quiet, nusc=nusc)
     plan, summary = meta["plan"], meta["stats_summary"]
     click.echo(f"{out}: {preset} ({layout} layout): {plan['train_scenes']} training scenes, "
                f"{plan['train_frames']} training frames, {plan['test_frames']} test frames "

@@ -232,3 +232,35 @@ def test_cli_subprocess_version_error(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.strip().startswith("error: ") and "version folder 'v1.0-trainval' not found" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def _oracle_error(root: Path) -> tuple[float, float]:
+    """Share of GT pixels more than 25 % off the analytic visible depth, and mean GT pixels per frame."""
+    truth, nusc = synthetic_truth(), synthetic_nusc()
+    ds = open_dataset(root)
+    bad = total = 0
+    for i in ds.split_ids("test"):
+        rec = nusc.get("sample_data", nsr.basename_index(nusc, nsr.CAMERA)[i])
+        true = truth.camera_depth(nsr.scene_of(nusc, rec)["name"], rec["timestamp"])[132:900, 32:1568]
+        gt = ds.load_gt(i)
+        m = gt > 0
+        bad += int((np.abs(gt[m] - true[m]) > 0.25 * gt[m]).sum())
+        total += int(m.sum())
+    return bad / total, total / len(ds.split_ids("test"))
+
+
+def test_multisweep_and_occlusion_builds(built, tmp_path):
+    multi = tmp_path / "multi"
+    meta = _build(multi, train_scenes=built["train"], lidar_sweeps=5)
+    assert meta["provenance"]["parameters"]["occlusion"]["radii"] == [1, 2, 4, 8, 12, 16]
+    clean = tmp_path / "clean"
+    _build(clean, train_scenes=built["train"], occlusion=True)
+    with open(multi / "gt_stats.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert all(int(r["sweeps"]) == 5 for r in rows) and sum(int(r["points_occluded"]) for r in rows) > 0
+    bad1, px1 = _oracle_error(built["nb"])
+    bad5, px5 = _oracle_error(multi)
+    badc, pxc = _oracle_error(clean)
+    assert px5 > 3 * px1                     # denser
+    assert bad5 < 0.5 * bad1 and badc < 0.5 * bad1  # and cleaner than the raw single sweep
+    assert 0.9 * px1 < pxc < px1             # the filter removes few points of a single sweep

@@ -53,6 +53,7 @@ class FrameJob:
     crop: Crop
     scale: float
     min_dist: float
+    occlusion: bool = False
 
 
 # --- per-frame work (runs in workers) ------------------------------------------------------------------------
@@ -87,13 +88,16 @@ def frame_intrinsics(job: FrameJob) -> np.ndarray:
     return scale_intrinsics(K, job.scale) if job.scale != 1.0 else K
 
 
-def frame_gt(frame: PlannedFrame, crop: Crop, min_dist: float) -> tuple[np.ndarray, dict]:
-    """GT depth (crop.height, crop.width) float32 and statistics of a test frame (no image is decoded)."""
+def frame_gt(frame: PlannedFrame, crop: Crop, min_dist: float, occlusion: bool | None = None
+             ) -> tuple[np.ndarray, dict]:
+    """GT depth (crop.height, crop.width) float32 and statistics of a test frame (no image is decoded).
+
+    ``occlusion``: apply the occlusion test (default: only when the frame has several sweeps)."""
     sweeps = [(nsr.read_lidar_points(s.path), s.T_cam_lidar) for s in frame.sweeps]
     if not sweeps:
         raise NightbenchError(f"frame '{frame.id}' (scene {frame.scene_name}) has no LIDAR_TOP sweep")
     depth, stats = gt_from_sweeps(sweeps, crop_intrinsics(frame.K, crop), crop.width, crop.height, min_dist,
-                                  camera_height=frame.camera_height)
+                                  occlusion=occlusion, camera_height=frame.camera_height)
     ref = frame.sweeps[0]
     stats.update({"id": frame.id, "scene": frame.scene_name, "scene_token": frame.scene_token,
                   "timestamp": frame.timestamp, "key_frame": int(frame.is_key_frame), "lidar_token": ref.token,
@@ -108,7 +112,7 @@ def run_job(job: FrameJob) -> dict | None:
     """
     stats = None
     if job.gt_rel is not None:
-        depth, stats = frame_gt(job.frame, job.crop, job.min_dist)
+        depth, stats = frame_gt(job.frame, job.crop, job.min_dist, job.occlusion)
         if not (job.root / job.gt_rel).is_file():
             atomic.write_npy(job.root / job.gt_rel, depth)
     if not (job.root / job.image_rel).is_file():
@@ -163,13 +167,15 @@ def _layout_paths(layout: str, frame: PlannedFrame, test: bool) -> tuple[str, st
 
 def build_nuscenes(dataroot: str | Path, version: str, preset: str, out: str | Path, *,
                    train_scenes: str | Path | None = None, test_split: str | Path | None = None,
-                   lidar_sweeps: int = 1, min_dist: float = 1.0, layout: str = "nightbench", scale: float = 1.0,
+                   lidar_sweeps: int = 1, min_dist: float = 1.0, occlusion: bool | None = None,
+                   layout: str = "nightbench", scale: float = 1.0,
                    workers: int = 1, resume: bool = False, force: bool = False, progress: bool = True,
                    nusc=None) -> dict:
     """Build NS-Night / NS-Day at ``out``; returns the metadata written to the finishing JSON file.
 
     ``scale`` resizes the training images after the 1536x768 crop (0.5 gives RNW's 768x384); test images and GT
-    stay at 1536x768. ``nusc`` may pass an already loaded devkit instance.
+    stay at 1536x768. ``occlusion`` applies the occlusion test to the GT points (default: when ``lidar_sweeps`` > 1;
+    True also cleans single-sweep GT). ``nusc`` may pass an already loaded devkit instance.
     """
     if layout not in LAYOUTS:
         raise NightbenchError(f"unknown layout '{layout}' (choose {', '.join(LAYOUTS)})")
@@ -187,7 +193,9 @@ def build_nuscenes(dataroot: str | Path, version: str, preset: str, out: str | P
 
     train_jobs = [FrameJob(f, root, _layout_paths(layout, f, False)[0], None, crop, scale, min_dist)
                   for frames in plan.train_frames.values() for f in frames]
-    test_jobs = [FrameJob(f, root, *_layout_paths(layout, f, True), crop, 1.0, min_dist) for f in plan.test_frames]
+    occlusion = lidar_sweeps > 1 if occlusion is None else bool(occlusion)
+    test_jobs = [FrameJob(f, root, *_layout_paths(layout, f, True), crop, 1.0, min_dist, occlusion)
+                 for f in plan.test_frames]
     results = run_jobs(train_jobs + test_jobs, workers, progress)
     stats = list(results[len(train_jobs):])
 
@@ -195,11 +203,11 @@ def build_nuscenes(dataroot: str | Path, version: str, preset: str, out: str | P
                   "train_scenes": _file_hash(train_scenes), "test_split": _file_hash(test_split),
                   "lidar_sweeps": lidar_sweeps, "min_dist": min_dist, "layout": layout, "scale": scale,
                   "crop": crop.as_dict(), "jpeg_quality": JPEG_QUALITY,
-                  "occlusion": OCCLUSION.as_dict() if lidar_sweeps > 1 else None}
+                  "occlusion": OCCLUSION.as_dict() if occlusion else None}
     extra = {"train_crop": None, "crop": crop.as_dict(), "sources": _sources(nusc),
              "gt": {"method": "LIDAR_TOP sweep(s) nearest in time, devkit map_pointcloud_to_image chain fused in "
                               "float64, depth > min_dist, nearest point per pixel"
-                              + (", occlusion filter" if lidar_sweeps > 1 else ""),
+                              + (", occlusion filter" if occlusion else ""),
                     "lidar_sweeps": lidar_sweeps, "min_dist": min_dist, "test_source": plan.test_source},
              "scenes": {"train": [{"token": s["token"], "name": s["name"]} for s in plan.train_scenes],
                         "test": [{"token": s["token"], "name": s["name"]} for s in plan.test_scenes]},
