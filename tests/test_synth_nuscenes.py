@@ -16,6 +16,9 @@ from nightbench.errors import NightbenchError
 from nightbench.geometry.transforms import se3_from_quat
 from nightbench.synth import load_truth, write_nuscenes_logs
 
+# every test here shares a session fixture that renders for ~20 s of CPU time
+pytestmark = pytest.mark.slow
+
 TABLES = ["category", "attribute", "visibility", "instance", "sensor", "calibrated_sensor", "ego_pose", "log",
           "scene", "sample", "sample_data", "sample_annotation", "map"]
 

@@ -18,6 +18,9 @@ from nightbench.synth.render import FrameRenderer
 from nightbench.synth.robotcar import DAY_SEQUENCE, NIGHT_SEQUENCE
 from nightbench.synth.shading import BAYER_CODES
 
+# every test here shares a session fixture that renders for ~20 s of CPU time
+pytestmark = pytest.mark.slow
+
 W, H = 1280, 960
 INS_HEADER = ("timestamp,ins_status,latitude,longitude,altitude,northing,easting,down,utm_zone,"
               "velocity_north,velocity_east,velocity_down,roll,pitch,yaw")
