@@ -37,15 +37,23 @@ def frames_of(nusc, limit: int):
     return pairs[:limit]
 
 
-def bench(fn, items, repeat: int) -> float:
-    """Best-of-``repeat`` frames per second of ``fn`` over ``items``."""
-    best = float("inf")
+def one_pass(fn, items) -> float:
+    """Seconds for one pass of ``fn`` over ``items``."""
+    t0 = time.perf_counter()
+    for it in items:
+        fn(it)
+    return time.perf_counter() - t0
+
+
+def bench_pair(fn_a, items_a, fn_b, items_b, repeat: int) -> tuple[float, float, float]:
+    """Interleaved passes (a, b, a, b, ...) so both see the same machine load: best frames/s of each and the median
+    of the per-pass speed ratios b/a."""
+    ta, tb = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        for it in items:
-            fn(it)
-        best = min(best, time.perf_counter() - t0)
-    return len(items) / best
+        ta.append(one_pass(fn_a, items_a))
+        tb.append(one_pass(fn_b, items_b))
+    ratios = sorted(a / b for a, b in zip(ta, tb))
+    return len(items_a) / min(ta), len(items_b) / min(tb), ratios[len(ratios) // 2]
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -64,7 +72,8 @@ def main(argv: list[str] | None = None) -> None:
 
             t0 = time.perf_counter()
             dataroot = write_nuscenes_logs(Path(tmp) / "ns", version=args.version, day_scenes=1, night_scenes=1,
-                                           rain_scenes=0, seconds_per_scene=6.0, seed=0)
+                                           rain_scenes=0, seconds_per_scene=2.0, seed=0,
+                                           progress=False)
             print(f"synthetic nuScenes written in {time.perf_counter() - t0:.1f} s")
         nusc = nsr.open_nuscenes(dataroot, args.version)
         explorer = NuScenesExplorer(nusc)
@@ -82,15 +91,14 @@ def main(argv: list[str] | None = None) -> None:
         def ours(frame):
             frame_gt(frame, RNW_CROP, 1.0)
 
-        fps_dev = bench(devkit, pairs, args.repeat)
-        fps_ours = bench(ours, planned, args.repeat)
+        fps_dev, fps_ours, ratio = bench_pair(devkit, pairs, ours, planned, args.repeat)
         n_points = sum(len(nsr.read_lidar_points(nsr.sample_data_path(nusc.dataroot, p[1]))) for p in pairs)
         print(f"{len(pairs)} frames, {n_points / len(pairs):.0f} LiDAR points per sweep (best of {args.repeat})")
         print(f"devkit map_pointcloud_to_image (points only):        {fps_dev:8.1f} frames/s "
               f"({1000 / fps_dev:.2f} ms/frame)")
         print(f"nightbench frame_gt (fused float64 + depth image):   {fps_ours:8.1f} frames/s "
               f"({1000 / fps_ours:.2f} ms/frame)")
-        print(f"speed-up: {fps_ours / fps_dev:.2f}x")
+        print(f"speed-up: {fps_ours / fps_dev:.2f}x (best vs best), {ratio:.2f}x (median of interleaved passes)")
 
 
 if __name__ == "__main__":

@@ -89,10 +89,11 @@ def project_sweeps(sweeps: list[tuple[np.ndarray, np.ndarray]], K: np.ndarray, w
     for i, (points, T) in enumerate(sweeps):
         pts = points if i == 0 else remove_close(points, close_radius)
         total += len(pts)
-        xyz = np.asarray(pts[:, :3], dtype=np.float64)
         T = np.asarray(T, dtype=np.float64)
-        front = xyz @ T[2, :3] + T[2, 3] > min_dist  # camera z first: most points are behind or beside the camera
-        cam = transform_points(T, xyz[front])
+        # camera z first, column by column in float64: most points are behind or beside the camera
+        z_cam = (T[2, 0] * pts[:, 0].astype(np.float64) + T[2, 1] * pts[:, 1].astype(np.float64)
+                 + T[2, 2] * pts[:, 2].astype(np.float64) + T[2, 3])
+        cam = transform_points(T, pts[z_cam > min_dist, :3])
         c, r, d, _ = project_points(cam, K, width, height, min_depth=min_dist)
         cols.append(c)
         rows.append(r)
