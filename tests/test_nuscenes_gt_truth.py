@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 from test_nuscenes_fixtures import VERSION, synthetic_dataroot, synthetic_nusc, synthetic_truth
 
 from nightbench.builders.nuscenes import frame_gt
@@ -21,6 +22,7 @@ from nightbench.geometry.transforms import inv_se3, transform_points
 from nightbench.readers import nuscenes as nsr
 
 FULL = Crop(0, 0, 1600, 900)
+TOL_PX = 0.2  # float32 rounding of the devkit's projection, pixels
 
 
 @pytest.fixture()
@@ -77,6 +79,12 @@ def test_camera_chain_is_every_frame_in_time_order(nusc):
     assert len({r["calibrated_sensor_token"] for r in chain}) >= 1
 
 
+def _devkit_rule(u, v, z, m):
+    """map_pointcloud_to_image's selection (depth > 1 m, 1 px inside the 1600x900 border), borders moved inwards
+    by ``m`` pixels (and m / 100 metres)."""
+    return (z > 1.0 + m / 100) & (u > 1 + m) & (u < 1599 - m) & (v > 1 + m) & (v < 899 - m)
+
+
 def test_gt_equals_devkit_map_pointcloud_to_image(nusc):
     from nuscenes.nuscenes import NuScenesExplorer
 
@@ -86,16 +94,21 @@ def test_gt_equals_devkit_map_pointcloud_to_image(nusc):
     for f in frames:
         with contextlib.redirect_stdout(io.StringIO()):
             pts, depth, _ = explorer.map_pointcloud_to_image(f.sweeps[0].token, f.token, min_dist=1.0)
-        # per point: our fused float64 chain, with the devkit's own selection rule, gives the same points
+        # per point: our fused float64 chain, with the devkit's own selection rule, gives the same points (up to a
+        # few points within float32 error of the rule's borders) at the same place
         cam = transform_points(f.sweeps[0].T_cam_lidar, nsr.read_lidar_points(f.sweeps[0].path)[:, :3])
         z = cam[:, 2]
         u = f.K[0, 0] * cam[:, 0] / z + f.K[0, 1] * cam[:, 1] / z + f.K[0, 2]
         v = f.K[1, 1] * cam[:, 1] / z + f.K[1, 2]
-        sel = (z > 1.0) & (u > 1) & (u < 1599) & (v > 1) & (v < 899)
-        assert sel.sum() == pts.shape[1] > 500
+        loose = np.flatnonzero(_devkit_rule(u, v, z, -TOL_PX))
+        strict = np.flatnonzero(_devkit_rule(u, v, z, TOL_PX))
+        dist, j = cKDTree(np.stack([u[loose], v[loose]], 1)).query(np.stack([pts[0], pts[1]], 1))
+        idx = loose[j]
+        assert pts.shape[1] > 500 and np.all(np.diff(idx) > 0)  # same points, same order
+        assert np.isin(strict, idx).all() and len(idx) <= len(loose)
         # float32 tolerance: the devkit moves points through ~1e3 m global coordinates in float32
-        assert np.max(np.abs(u[sel] - pts[0])) < 0.2 and np.max(np.abs(v[sel] - pts[1])) < 0.2
-        np.testing.assert_allclose(z[sel], depth, rtol=1e-4, atol=1e-4)
+        assert dist.max() < TOL_PX
+        np.testing.assert_allclose(z[idx], depth, rtol=1e-4, atol=1e-4)
         # per pixel: every devkit pixel (z-buffered like ours) holds the same depth in our GT, at the same pixel
         # or, where the devkit's float32 rounding crossed a pixel border, in a neighbouring one
         dev = depth_image(np.rint(pts[0]).astype(int), np.rint(pts[1]).astype(int), depth.astype(np.float64),
