@@ -24,9 +24,17 @@ TINY = ["--set", "width=64", "--set", "height=64", "--set", "batch_size=2", "--s
 REPO = Path(__file__).resolve().parents[1]
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _one_thread():
+    """One intra-op thread: far faster than two when the cores are shared, and restored afterwards."""
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)
+
+
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    torch.set_num_threads(2)
     root = tmp_path_factory.mktemp("cli")
     day = write_toy_dataset(root / "day", 8, 64, 64, n_test=2)
     night = write_toy_dataset(root / "night", 8, 64, 64, night=True, n_test=2)

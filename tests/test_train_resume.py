@@ -18,9 +18,17 @@ TINY = ["width=64", "height=64", "batch_size=2", "encoder_layers=18", "num_worke
         "preview_every=0", "checkpoint_every=0", "pool_size=3"]
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _one_thread():
+    """One intra-op thread: far faster than two when the cores are shared, and restored afterwards."""
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)
+
+
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
-    torch.set_num_threads(2)
     root = tmp_path_factory.mktemp("resume")
     day = write_toy_dataset(root / "day", 10, 64, 64, n_test=2)
     night = write_toy_dataset(root / "night", 10, 64, 64, night=True, n_test=2)
@@ -35,16 +43,16 @@ def _rows(run):
 
 
 def test_resume_matches_uninterrupted(data):
-    recipe = resolve("rc", TINY + ["max_steps=5"], mode="rnw")  # 6 triplets / batch 2: crosses an epoch
+    recipe = resolve("rc", TINY + ["max_steps=4"], mode="rnw")  # 6 triplets / batch 2: crosses an epoch
     full = train("rnw", data["night"], data["root"] / "full", recipe, day_dataset=data["day"],
                  day_model=data["day_model"], progress=False)
     part = train("rnw", data["night"], data["root"] / "part", {**recipe, "max_steps": 2},
                  day_dataset=data["day"], day_model=data["day_model"], progress=False)
     state = load_checkpoint(part / "last.pt")
     assert state["step"] == 2 and state["sbm"]["value"] is not None and len(state["pool"]["images"]) == 3
-    train("rnw", None, part, resume=True, overrides=["max_steps=5"], progress=False)
+    train("rnw", None, part, resume=True, overrides=["max_steps=4"], progress=False)
     a, b = _rows(full), _rows(part)
-    assert [r["step"] for r in a] == [r["step"] for r in b] == ["1", "2", "3", "4", "5"]
+    assert [r["step"] for r in a] == [r["step"] for r in b] == ["1", "2", "3", "4"]
     assert a == b  # every logged loss, lr, SBM threshold and mask share identical
     assert all(r["g_loss"] != "nan" and r["d_loss"] != "nan" for r in a)
     sa, sb = load_checkpoint(full / "best.pt"), load_checkpoint(part / "best.pt")
