@@ -260,3 +260,21 @@ def test_version_folder_error(synth_ns):
     with pytest.raises(NightbenchError, match="version folder 'v1.0-trainval' not found"):
         nsr.open_nuscenes(synth_ns, "v1.0-trainval")
     assert VERSION == "v1.0-mini"
+
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "rnw_splits" / "nuscenes"
+
+
+@pytest.mark.skipif(not SHARED.is_dir(), reason=f"RNW's published split files are not at {SHARED}")
+def test_published_rnw_split_files_are_read_as_tokens_and_basenames(nusc):
+    """The published files (real v1.0-trainval tokens / basenames) parse; on other tables they fail clearly."""
+    train = SHARED / "night_train_split.txt"
+    tokens = [ln.split()[0] for ln in train.read_text().splitlines() if ln.strip()]
+    assert len(tokens) == 44 and all(len(t) == 32 for t in tokens)
+    with pytest.raises(NightbenchError, match=f"line 1: '{tokens[0]}' is neither a scene token nor a scene name"):
+        plan_build(nusc, "ns-night", train)
+    test = SHARED / "night_test_split.txt"
+    names = test.read_text().split()
+    assert len(names) == 500 and all("__CAM_FRONT__" in n for n in names)
+    with pytest.raises(NightbenchError, match=re.escape(f"line 1: '{names[0]}' matches no sample_data")):
+        resolve_test_split(nusc, test)
