@@ -193,10 +193,18 @@ def test_clear_errors_for_broken_inputs(built, tmp_path):
     image.unlink()
     with pytest.raises(NightbenchError, match=r"\.jpg: image file is missing"):
         build_nuscenes(root, VERSION, "ns-night", tmp_path / "o3", **kw)
+    # the interrupted build resumes only with the same parameters, then gives what an uninterrupted build gives
+    with pytest.raises(NightbenchError, match=r"started with other parameters \(lidar_sweeps, occlusion\)"):
+        build_nuscenes(root, VERSION, "ns-night", tmp_path / "o3", resume=True, lidar_sweeps=3, **kw)
+    os.link(Path(f.image), image)
+    build_nuscenes(root, VERSION, "ns-night", tmp_path / "o3", resume=True, **kw)
+    resumed, fresh = _tree(tmp_path / "o3"), _tree(built["nb"])
+    assert resumed.pop("dataset.json") != fresh.pop("dataset.json")  # names another dataroot
+    assert resumed == fresh
     with pytest.raises(NightbenchError, match="version folder 'v1.0-trainval' not found"):
         build_nuscenes(root, "v1.0-trainval", "ns-night", tmp_path / "o4", **kw)
     # nothing was finished in any of the failed outputs
-    assert not any((tmp_path / o / "dataset.json").exists() for o in ("o1", "o2", "o3", "o4"))
+    assert not any((tmp_path / o / "dataset.json").exists() for o in ("o1", "o2", "o4"))
 
 
 def test_cli_build_and_errors(built, tmp_path):

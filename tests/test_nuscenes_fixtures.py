@@ -10,6 +10,8 @@ import shutil
 import tempfile
 from pathlib import Path
 
+import pytest
+
 VERSION = "v1.0-mini"
 SYNTH = {"day_scenes": 1, "night_scenes": 2, "rain_scenes": 1, "seconds_per_scene": 1.0, "seed": 0}
 
@@ -40,6 +42,7 @@ def synthetic_truth():
     return load_truth(synthetic_dataroot())
 
 
+@pytest.mark.slow  # generates the shared synthetic dataroot (about 30 s of CPU) when it runs first
 def test_synthetic_dataroot_has_the_tables_and_files():
     root = synthetic_dataroot()
     assert (root / VERSION / "sample_data.json").is_file()

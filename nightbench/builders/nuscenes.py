@@ -10,6 +10,7 @@ with provenance and a SHA-256 manifest, so an identical input gives a byte-ident
 
 from __future__ import annotations
 
+import json
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import get_context
@@ -36,6 +37,7 @@ from nightbench.readers import nuscenes as nsr
 TOOL = "nightbench build nuscenes"
 LAYOUTS = ("nightbench", "rnw")
 RNW_MARKER = "nightbench_build.json"
+PARAMS_FILE = ".nightbench-build-parameters.json"  # while a build is unfinished (hidden: not in the manifest)
 JPEG_QUALITY = 95
 STATS_COLUMNS = ["id", "scene", "scene_token", "timestamp", "key_frame", "lidar_token", "lidar_dt_ms", "sweeps",
                  "points", "points_in_image", "points_occluded", "valid_pixels", "coverage", "depth_min",
@@ -191,19 +193,20 @@ def build_nuscenes(dataroot: str | Path, version: str, preset: str, out: str | P
     root = prepare_output_dir(out, resume, force, marker=marker)
     crop = RNW_CROP
 
-    train_jobs = [FrameJob(f, root, _layout_paths(layout, f, False)[0], None, crop, scale, min_dist)
-                  for frames in plan.train_frames.values() for f in frames]
     occlusion = lidar_sweeps > 1 if occlusion is None else bool(occlusion)
-    test_jobs = [FrameJob(f, root, *_layout_paths(layout, f, True), crop, 1.0, min_dist, occlusion)
-                 for f in plan.test_frames]
-    results = run_jobs(train_jobs + test_jobs, workers, progress)
-    stats = list(results[len(train_jobs):])
-
     parameters = {"dataroot": str(Path(dataroot).resolve()), "version": version, "preset": preset,
                   "train_scenes": _file_hash(train_scenes), "test_split": _file_hash(test_split),
                   "lidar_sweeps": lidar_sweeps, "min_dist": min_dist, "layout": layout, "scale": scale,
                   "crop": crop.as_dict(), "jpeg_quality": JPEG_QUALITY,
                   "occlusion": OCCLUSION.as_dict() if occlusion else None}
+    _check_resume_parameters(root, parameters)
+
+    train_jobs = [FrameJob(f, root, _layout_paths(layout, f, False)[0], None, crop, scale, min_dist)
+                  for frames in plan.train_frames.values() for f in frames]
+    test_jobs = [FrameJob(f, root, *_layout_paths(layout, f, True), crop, 1.0, min_dist, occlusion)
+                 for f in plan.test_frames]
+    results = run_jobs(train_jobs + test_jobs, workers, progress)
+    stats = list(results[len(train_jobs):])
     extra = {"train_crop": None, "crop": crop.as_dict(), "sources": _sources(nusc),
              "gt": {"method": "LIDAR_TOP sweep(s) nearest in time, devkit map_pointcloud_to_image chain fused in "
                               "float64, depth > min_dist, nearest point per pixel"
@@ -215,8 +218,29 @@ def build_nuscenes(dataroot: str | Path, version: str, preset: str, out: str | P
     writer = DatasetWriter(root)
     writer.write_csv("gt_stats.csv", stats, STATS_COLUMNS)
     if layout == "nightbench":
-        return _finish_nightbench(writer, plan, train_jobs, test_jobs, parameters, extra)
-    return _finish_rnw(writer, plan, train_jobs, parameters, extra)
+        meta = _finish_nightbench(writer, plan, train_jobs, test_jobs, parameters, extra)
+    else:
+        meta = _finish_rnw(writer, plan, train_jobs, parameters, extra)
+    (root / PARAMS_FILE).unlink(missing_ok=True)
+    return meta
+
+
+def _check_resume_parameters(root: Path, parameters: dict) -> None:
+    """Record the parameters of a started build; a resumed build must use the same ones (files already written
+    would otherwise mix two builds)."""
+    path = root / PARAMS_FILE
+    if path.is_file():
+        try:
+            before = json.loads(path.read_text())
+        except json.JSONDecodeError:
+            before = None
+        now = json.loads(json.dumps(parameters))
+        if before != now:
+            changed = sorted(k for k in now if not isinstance(before, dict) or before.get(k) != now[k])
+            raise NightbenchError(f"this unfinished build was started with other parameters ({', '.join(changed)}); "
+                                  "resume it with the same options or use --force", root)
+    else:
+        atomic.write_json(path, parameters)
 
 
 def summarize(stats: list[dict]) -> dict:
