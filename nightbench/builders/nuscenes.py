@@ -287,6 +287,8 @@ def _finish_rnw(writer: DatasetWriter, plan: BuildPlan, train_jobs: list[FrameJo
         writer.write_npy(f"sequences/{token}/intrinsic.npy", K4)
         writer.write_text(f"sequences/{token}/file_list.txt", "".join(f"{Path(j.image_rel).name}\n" for j in jobs))
     cond = plan.condition
+    for sub in ("test/color", "test/gt"):  # RNW's reader (and open_dataset) expect them even with no test frame
+        (writer.root / sub).mkdir(parents=True, exist_ok=True)
     writer.write_text(f"splits/{cond}_train_split.txt", "".join(f"{s['token']}\n" for s in plan.train_scenes))
     writer.write_text(f"splits/{cond}_test_split.txt", "".join(f"{f.id}\n" for f in plan.test_frames))
     root = writer.root
