@@ -272,3 +272,19 @@ def test_multisweep_and_occlusion_builds(built, tmp_path):
     assert px5 > 3 * px1                     # denser
     assert bad5 < 0.5 * bad1 and badc < 0.5 * bad1  # and cleaner than the raw single sweep
     assert 0.9 * px1 < pxc < px1             # the filter removes few points of a single sweep
+
+
+def test_day_preset_train_only_rnw_layout(tmp_path):
+    nusc = synthetic_nusc()
+    (day,) = nsr.scenes_by_condition(nusc, "day")
+    train = tmp_path / "day_train_split.txt"
+    train.write_text(day["name"] + "\n")  # a scene name works as well as a token
+    out = tmp_path / "day"
+    meta = build_nuscenes(synthetic_dataroot(), VERSION, "ns-day", out, train_scenes=train, layout="rnw",
+                          progress=False, nusc=nusc)
+    assert meta["plan"]["test_frames"] == 0 and meta["scenes"]["train"] == [{"token": day["token"],
+                                                                            "name": day["name"]}]
+    ds = open_dataset(out)
+    assert ds.split_ids("day_test") == []
+    assert len(ds.split_ids("day_train")) == len(nsr.sensor_chain(nusc, day, nsr.CAMERA))
+    assert (out / "splits" / "day_train_split.txt").read_text() == day["token"] + "\n"
