@@ -103,14 +103,17 @@ def frame_cloud(seq: RobotCarSequence, t_img: int, params: GtParams) -> FrameClo
     if not scans:
         e, f = np.zeros(0, dtype=np.int64), np.zeros(0)
         return FrameCloud(e, e, f, np.zeros(0, bool), f, f, 0, 0, 0.0)
-    counts = np.array([len(s) for s in scans])
-    xyr = np.concatenate(scans)
-    scan_of = np.repeat(np.arange(len(scans)), counts)
+    R, tr = T_img_scans[:, :3, :2], T_img_scans[:, :3, 3]
+    if len({len(sc) for sc in scans}) == 1:  # the usual case: 541 returns per scan, one batched product
+        xyr = np.stack(scans)  # (K, N, 3)
+        p_img = np.matmul(xyr[:, :, :2], np.swapaxes(R, 1, 2)) + tr[:, None, :]  # laser z = 0
+        xyr, p_img = xyr.reshape(-1, 3), p_img.reshape(-1, 3)
+    else:
+        xyr = np.concatenate(scans)
+        scan_of = np.repeat(np.arange(len(scans)), [len(sc) for sc in scans])
+        p_img = np.einsum("nij,nj->ni", R[scan_of], xyr[:, :2]) + tr[scan_of]
     ok = np.isfinite(xyr[:, :2]).all(axis=1) & (np.hypot(xyr[:, 0], xyr[:, 1]) >= params.min_range)
-    pts = xyr[ok, :2]
-    T = T_img_scans[scan_of[ok]]
-    # Laser points have z = 0: p_img = R[:, :, :2] @ (x, y) + t.
-    p_img = np.einsum("nij,nj->ni", T[:, :3, :2], pts) + T[:, :3, 3]
+    p_img = p_img[ok]
     col, row, depth, idx = project_points(p_img, seq.K, W, H, min_depth=params.min_depth)
     K = seq.K
     u = K[0, 0] * p_img[idx, 0] / depth + K[0, 1] * p_img[idx, 1] / depth + K[0, 2]
