@@ -185,6 +185,8 @@ def test_clear_errors_for_broken_inputs(built, tmp_path):
     kw = {"train_scenes": built["train"], "progress": False}
     with pytest.raises(NightbenchError, match=r"pcd\.bin: LiDAR file is truncated: .* not a multiple of 20"):
         build_nuscenes(root, VERSION, "ns-night", tmp_path / "o1", **kw)
+    with pytest.raises(NightbenchError, match=r"pcd\.bin: LiDAR file is truncated"):  # from a worker process too
+        build_nuscenes(root, VERSION, "ns-night", tmp_path / "o1w", workers=2, **kw)
     lidar.unlink()
     with pytest.raises(NightbenchError, match=r"pcd\.bin: LiDAR file is missing"):
         build_nuscenes(root, VERSION, "ns-night", tmp_path / "o2", **kw)
