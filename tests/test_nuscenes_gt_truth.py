@@ -90,6 +90,12 @@ def test_gt_equals_devkit_map_pointcloud_to_image(nusc):
 
     explorer = NuScenesExplorer(nusc)
     scene, frames = _night_frames(nusc)
+    # plus a camera sweep (not a key frame) with its nearest LiDAR sweep
+    root = Path(nusc.dataroot)
+    cam = [r for r in nsr.sensor_chain(nusc, scene, nsr.CAMERA) if not r["is_key_frame"]][3]
+    frames.append(planned_frame(nusc, root, cam, scene,
+                                gt_sweeps(nusc, root, cam, nsr.sensor_chain(nusc, scene, nsr.LIDAR), 1)))
+    assert not frames[-1].is_key_frame and not nusc.get("sample_data", frames[-1].sweeps[0].token)["is_key_frame"]
     same_pixel = total = 0
     for f in frames:
         with contextlib.redirect_stdout(io.StringIO()):
