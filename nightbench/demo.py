@@ -1,0 +1,204 @@
+"""``nightbench demo``: the whole pipeline end to end on the synthetic world, reusing what is already built.
+
+Stages (each skipped when its output is already complete, so a re-run only does what is missing):
+synthetic raw logs (RobotCar day + night, nuScenes day + night) -> RC-Night, RC-Day, NS-Night, NS-Day datasets
+-> a day model and an RNW model per benchmark -> predictions -> ``nightbench eval`` under the matching protocol
+-> a leaderboard beside the paper's published rows -> one HTML report per result.
+``demo_summary.json`` in the output directory names every artefact.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from nightbench.io.atomic import write_json, write_text
+from nightbench.provenance import provenance
+
+
+@dataclass(frozen=True)
+class DemoScale:
+    """Sizes of one demo run: raw log lengths, training length and resolution."""
+
+    robotcar_frames: int
+    nuscenes_seconds: float
+    train_steps: int
+    rc_size: tuple[int, int]  # (width, height): the 1152x640 crop's aspect, divisible by 32
+    ns_size: tuple[int, int]  # (width, height): the 1536x768 crop's aspect, divisible by 32
+    encoder_layers: int
+    batch_size: int
+
+
+FULL = DemoScale(robotcar_frames=128, nuscenes_seconds=3.0, train_steps=30, rc_size=(288, 160),
+                 ns_size=(256, 128), encoder_layers=18, batch_size=2)
+QUICK = DemoScale(robotcar_frames=64, nuscenes_seconds=1.0, train_steps=2, rc_size=(288, 160),
+                  ns_size=(128, 64), encoder_layers=18, batch_size=1)
+
+RC_SEQUENCES = {"rc-day": ("2014-12-09-13-21-02", False), "rc-night": ("2014-12-16-18-44-24", True)}
+
+
+def run_demo(out: str | Path = "nightbench-demo", quick: bool = False, seed: int = 0, progress: bool = True,
+             echo: Callable[[str], None] = print) -> dict[str, Any]:
+    """Run (or complete) the demo in ``out``; returns the summary written to ``out/demo_summary.json``."""
+    from nightbench.metrics.run import format_results
+
+    out = Path(out).resolve()
+    scale = QUICK if quick else FULL
+    board = out / "leaderboard.csv"
+    summary: dict[str, Any] = {"provenance": provenance("nightbench demo", {"quick": quick, "seed": seed,
+                                                                             **scale.__dict__}),
+                               "raw": {}, "datasets": {}, "models": {}, "results": {}, "reports": {}}
+
+    clock = _StageClock(echo)
+    clock.start("[1/5] synthetic raw logs")
+    rc_raw = _synth_robotcar(out / "raw" / "robotcar", scale, seed, progress)
+    ns_raw = _synth_nuscenes(out / "raw" / "nuscenes", scale, seed, progress)
+    summary["raw"] = {"robotcar": str(rc_raw), "nuscenes": str(ns_raw)}
+
+    clock.start("[2/5] datasets")
+    for name in ("rc-day", "rc-night"):
+        summary["datasets"][name] = str(_build_robotcar(rc_raw, out / "datasets" / name, name, progress))
+    for name in ("ns-day", "ns-night"):
+        summary["datasets"][name] = str(_build_nuscenes(ns_raw, out / "datasets" / name, name, progress))
+
+    clock.start("[3/5] training (day model, then RNW) on CPU")
+    for bench, recipe, size in (("rc", "rc", scale.rc_size), ("ns", "ns", scale.ns_size)):
+        day_ds, night_ds = summary["datasets"][f"{bench}-day"], summary["datasets"][f"{bench}-night"]
+        overrides = _overrides(scale, size, seed)
+        day_run = _train("day", recipe, day_ds, out / "runs" / f"{bench}-day", overrides, progress=progress)
+        rnw_run = _train("rnw", recipe, night_ds, out / "runs" / f"{bench}-rnw", overrides, day_dataset=day_ds,
+                         day_model=day_run / "best.pt", progress=progress)
+        summary["models"][f"{bench}-day"] = str(day_run / "best.pt")
+        summary["models"][f"{bench}-rnw"] = str(rnw_run / "best.pt")
+
+    clock.start("[4/5] predict + evaluate + leaderboard")
+    from nightbench.leaderboard.board import add_result
+
+    jobs = [("rc-night", "rnw-robotcar", "rc-rnw", "RNW (nightbench demo)"),
+            ("rc-night", "rnw-robotcar", "rc-day", "day model on night (nightbench demo)"),
+            ("ns-night", "rnw-nuscenes", "ns-rnw", "RNW (nightbench demo)"),
+            ("ns-night", "rnw-nuscenes", "ns-day", "day model on night (nightbench demo)")]
+    for dataset, protocol, model, method in jobs:
+        res_dir = out / "results" / dataset / model
+        results = _evaluate(summary["datasets"][dataset], protocol, summary["models"][model], res_dir, progress)
+        add_result(res_dir / "results.json", method, board, replace=True)
+        summary["results"][f"{dataset}/{model}"] = str(res_dir / "results.json")
+        echo(format_results(results))
+
+    clock.start("[5/5] reports")
+    from nightbench.leaderboard.board import all_rows, select
+    from nightbench.leaderboard.render import render_md
+    from nightbench.report.html import build_report
+
+    for key, res_path in summary["results"].items():
+        summary["reports"][key] = str(build_report(Path(res_path).parent, board=board, progress=progress))
+    summary["leaderboard"] = {"csv": str(board)}
+    for dataset, protocol in (("rc-night", "rnw-robotcar"), ("ns-night", "rnw-nuscenes")):
+        md = out / f"leaderboard_{dataset}.md"
+        write_text(md, render_md(select(all_rows(board, published="all"), dataset=dataset, protocol=protocol),
+                                 single=True))
+        summary["leaderboard"][dataset] = str(md)
+        echo(md.read_text())
+    clock.start(None)
+    summary["stage_seconds"] = clock.seconds
+    write_json(out / "demo_summary.json", summary)
+    echo(_where(summary, out))
+    return summary
+
+
+class _StageClock:
+    """Announces each stage and records how long it took (printed and kept in the summary)."""
+
+    def __init__(self, echo: Callable[[str], None]):
+        self.echo, self.seconds, self._name, self._t0 = echo, {}, None, 0.0
+
+    def start(self, name: str | None) -> None:
+        now = time.perf_counter()
+        if self._name is not None:
+            self.seconds[self._name] = round(now - self._t0, 1)
+            self.echo(f"    done in {now - self._t0:.1f} s")
+        if name is not None:
+            self.echo(name)
+        self._name, self._t0 = name, now
+
+
+def _overrides(scale: DemoScale, size: tuple[int, int], seed: int) -> list[str]:
+    return [f"width={size[0]}", f"height={size[1]}", f"max_steps={scale.train_steps}",
+            f"batch_size={scale.batch_size}", f"encoder_layers={scale.encoder_layers}", f"seed={seed}",
+            "warmup_iters=20", "num_workers=0", "preview_every=50", "checkpoint_every=0"]
+
+
+def _synth_robotcar(root: Path, scale: DemoScale, seed: int, progress: bool) -> Path:
+    from nightbench.synth import write_robotcar_logs
+
+    for sequence, night in RC_SEQUENCES.values():
+        write_robotcar_logs(root, night=night, frames=scale.robotcar_frames, seed=seed, sequence=sequence,
+                            resume=True, progress=progress)
+    return root
+
+
+def _synth_nuscenes(root: Path, scale: DemoScale, seed: int, progress: bool) -> Path:
+    from nightbench.synth import write_nuscenes_logs
+
+    return write_nuscenes_logs(root, version="v1.0-mini", day_scenes=2, night_scenes=2, rain_scenes=0,
+                               seconds_per_scene=scale.nuscenes_seconds, seed=seed, resume=True, progress=progress)
+
+
+def _build_robotcar(raw: Path, out: Path, preset: str, progress: bool) -> Path:
+    from nightbench.builders.robotcar import BuildOptions, build_robotcar
+
+    if not (out / "dataset.json").is_file():
+        build_robotcar(BuildOptions(raw=raw, calib=raw, out=out, preset=preset, resume=out.exists()))
+    return out
+
+
+def _build_nuscenes(dataroot: Path, out: Path, preset: str, progress: bool) -> Path:
+    """First scene of the condition trains, the other is the test scene (synthetic scene names are not the
+    devkit's official mini split)."""
+    from nightbench.builders.nuscenes import build_nuscenes
+    from nightbench.readers.nuscenes import open_nuscenes, scenes_by_condition
+
+    if (out / "dataset.json").is_file():
+        return out
+    nusc = open_nuscenes(dataroot, "v1.0-mini")
+    condition = "night" if preset == "ns-night" else "day"
+    scenes = scenes_by_condition(nusc, condition)
+    train_file = out.parent / f"{preset}_train_scenes.txt"
+    write_text(train_file, f"{scenes[0]['token']}\n")
+    build_nuscenes(dataroot, "v1.0-mini", preset, out, train_scenes=train_file, resume=out.exists(),
+                   progress=progress, nusc=nusc)
+    return out
+
+
+def _train(mode: str, recipe: str, dataset: str, run_dir: Path, overrides: list[str], progress: bool,
+           day_dataset: str | None = None, day_model: Path | None = None) -> Path:
+    from nightbench.train.loop import train
+    from nightbench.train.recipes import resolve
+
+    if (run_dir / "best.pt").is_file():
+        return run_dir
+    resume = (run_dir / "last.pt").is_file()
+    resolved = None if resume else resolve(recipe, overrides, mode=mode)
+    return Path(train(mode, dataset, run_dir, resolved, day_dataset=day_dataset, day_model=day_model,
+                      resume=resume, device="cpu", progress=progress))
+
+
+def _evaluate(dataset: str, protocol: str, model: str, res_dir: Path, progress: bool) -> dict[str, Any]:
+    from nightbench.metrics.run import run_eval
+
+    if (res_dir / "results.json").is_file():
+        return json.loads((res_dir / "results.json").read_text())
+    return run_eval(dataset, protocol, model=model, out_dir=res_dir, force=res_dir.exists(), progress=progress)
+
+
+def _where(summary: dict[str, Any], out: Path) -> str:
+    lines = [f"demo finished: everything is under {out}", f"  summary:     {out / 'demo_summary.json'}"]
+    for section in ("datasets", "models", "results", "reports"):
+        for key, path in summary[section].items():
+            lines.append(f"  {section[:-1]:<10} {key:<22} {path}")
+    lines.append(f"  leaderboard {summary['leaderboard']['csv']}")
+    return "\n".join(lines)

@@ -1,0 +1,60 @@
+"""``nightbench demo --quick`` end to end as a real subprocess: every artefact it names exists and is valid."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "run"
+    proc = subprocess.run([sys.executable, "-m", "cli.main", "demo", "--quick", "--no-progress", "--out", str(out)],
+                          capture_output=True, text=True, timeout=1200)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out, proc.stdout, json.loads((out / "demo_summary.json").read_text())
+
+
+def test_every_named_artefact_exists(demo_run):
+    out, stdout, summary = demo_run
+    assert set(summary["datasets"]) == {"rc-day", "rc-night", "ns-day", "ns-night"}
+    for name, path in summary["datasets"].items():
+        meta = json.loads((out / "datasets" / name / "dataset.json").read_text())
+        assert path == str(out / "datasets" / name) and meta["name"] == name
+        assert meta["splits"]["test"] >= 1 and meta["splits"]["train"] >= 3
+    for path in summary["models"].values():
+        import torch
+
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+        assert "model" in ckpt or "models" in ckpt or "state_dicts" in ckpt or len(ckpt) > 3
+    for key, path in summary["results"].items():
+        res = json.loads(open(path).read())
+        assert res["dataset"]["name"] == key.split("/")[0]
+        assert res["protocol"]["name"] in ("rnw-robotcar", "rnw-nuscenes")
+        assert 0 < res["metrics"]["abs_rel"] < 10 and res["counts"]["images"] >= 1
+    for key, path in summary["reports"].items():
+        html = open(path).read()
+        assert "<table" in html and "data:image/png;base64" in html and key.split("/")[0] in html
+    board = open(summary["leaderboard"]["csv"]).read()
+    assert board.count("nightbench demo") == 4
+    for ds in ("rc-night", "ns-night"):
+        md = open(summary["leaderboard"][ds]).read()
+        assert "published" in md and "RNW (nightbench demo)" in md
+    for path in [*summary["datasets"].values(), *summary["models"].values(), *summary["results"].values(),
+                 *summary["reports"].values()]:
+        assert path in stdout  # the demo prints where everything is
+
+
+def test_rerun_reuses_everything(demo_run):
+    out, _, summary = demo_run
+    stamps = {p: (out / p).stat().st_mtime_ns for p in ("datasets/rc-night/dataset.json", "runs/rc-rnw/best.pt",
+                                                          "results/ns-night/ns-rnw/results.json")}
+    proc = subprocess.run([sys.executable, "-m", "cli.main", "demo", "--quick", "--no-progress", "--out", str(out)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert {p: (out / p).stat().st_mtime_ns for p in stamps} == stamps
+    again = json.loads((out / "demo_summary.json").read_text())
+    assert again["results"] == summary["results"]
