@@ -20,12 +20,3 @@ def warp_source(source: torch.Tensor, depth_target: torch.Tensor, T_source_targe
     """
     return warp_frame_depth(source, depth_target, T_source_target, K)
 
-
-def scale_intrinsics(K: torch.Tensor, sx: float, sy: float) -> torch.Tensor:
-    """Intrinsics of an image resized by (sx, sy) with pixel centres at integers: f*s, c' = (c + 0.5) * s - 0.5."""
-    K = K.clone()
-    K[..., 0, 0] *= sx
-    K[..., 1, 1] *= sy
-    K[..., 0, 2] = (K[..., 0, 2] + 0.5) * sx - 0.5
-    K[..., 1, 2] = (K[..., 1, 2] + 0.5) * sy - 0.5
-    return K
