@@ -138,9 +138,13 @@ def run_jobs(jobs: list[FrameJob], workers: int = 1, progress: bool = True) -> l
                 bar.update()
         else:
             with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-                for res in pool.map(run_job, jobs, chunksize=max(1, min(16, len(jobs) // (4 * workers)))):
-                    results.append(res)
-                    bar.update()
+                try:
+                    for res in pool.map(run_job, jobs, chunksize=max(1, min(16, len(jobs) // (4 * workers)))):
+                        results.append(res)
+                        bar.update()
+                except BaseException:  # stop at the first error instead of finishing every queued frame
+                    pool.shutdown(wait=True, cancel_futures=True)
+                    raise
     finally:
         bar.close()
     return results
