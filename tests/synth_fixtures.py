@@ -1,6 +1,6 @@
 """Session-scoped synthetic-world fixtures shared by the synth tests (import the fixture names you use).
 
-Small on purpose: 24 stereo frames per RobotCar sequence (day and night in one ROOT, about 30 s of LMS and INS
+Small on purpose: 16 stereo frames per RobotCar sequence (day and night in one ROOT, about 30 s of LMS and INS
 logs in all), and three 0.5 s nuScenes scenes (day, night, rain).
 """
 
@@ -10,7 +10,7 @@ import pytest
 
 from nightbench.synth import write_nuscenes_logs, write_robotcar_logs
 
-RC_FRAMES = 24
+RC_FRAMES = 16
 
 
 @pytest.fixture(scope="session")

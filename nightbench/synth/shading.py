@@ -84,6 +84,9 @@ class Shader:
         self.world = world
         self.tiles = noise_tiles(world.texture_seed)
         self._tables_for: Boxes | None = None  # tables are cached for the last Boxes object (held, so ids stay valid)
+        path = world.path
+        straight = np.flatnonzero(path.kappa == 0.0)
+        self._roads = [(path.p0[j], path.h0[j], path.length[j]) for j in straight]
 
     def _tables(self, boxes: Boxes) -> dict[str, np.ndarray]:
         if self._tables_for is boxes:
@@ -148,6 +151,7 @@ class Shader:
         flat = (mat == POLE) | (mat == CAR) | (mat == HEADLIGHT)
         shade = np.where(flat, 1.0 + 0.05 * tex, shade)
         alb = [tab[ch].take(P) for ch in ("r", "g", "b")]
+        self._lane_markings(prim == 0, px, py, footprint, o, alb, shade)
         night = light.mode == "night"
         emis = self._patterns(mat, horiz, ta, pz, tab["top"].take(P), footprint, alb, shade, night)
         irr = self._irradiance(rx, ry, rz, o, nx, ny, nz, light)
@@ -159,6 +163,41 @@ class Shader:
                 rad += emis[c]
             out.append(np.where(hit, rad, sky[c]) * f32(light.exposure))
         return cv2.merge(out)
+
+    def _lane_markings(self, ground, px, py, footprint, o, alb, shade) -> None:
+        """Paint on the straight road segments near the camera (in place): a dashed centre line (3 m dash,
+        3 m gap) and solid lines 0.3 m inside both kerbs, 0.12 m wide, anti-aliased with the pixel footprint."""
+        idx = np.flatnonzero(ground)
+        if not len(idx):
+            return
+        gx, gy, fp = px.ravel()[idx], py.ravel()[idx], np.maximum(footprint.ravel()[idx], np.float32(1e-4))
+        paint = np.zeros(len(idx), np.float32)
+        half_w = np.float32(0.06)
+        for p0, h0, length in self._roads:
+            f = np.array([np.cos(h0), np.sin(h0)])
+            n = np.array([-np.sin(h0), np.cos(h0)])
+            # skip segments far from the camera (distance from the camera to the segment)
+            rel = o[:2] - p0
+            a_cam = np.clip(rel @ f, 0.0, length)
+            if np.linalg.norm(rel - a_cam * f) > 150.0:
+                continue
+            ox, oy = np.float32(p0[0]), np.float32(p0[1])
+            a = (gx - ox) * np.float32(f[0]) + (gy - oy) * np.float32(f[1])
+            lat = (gx - ox) * np.float32(n[0]) + (gy - oy) * np.float32(n[1])
+            on = (a >= 0) & (a <= length)
+            dash = (a - np.floor(a * np.float32(1 / 6.0)) * np.float32(6.0)) < 3.0
+            for l0, solid in ((0.0, False), (5.2, True), (-5.2, True)):
+                cover = np.clip((half_w - np.abs(lat - np.float32(l0))) / fp + np.float32(0.5), 0, 1)
+                if not solid:
+                    cover = cover * dash
+                np.maximum(paint, cover * on, out=paint)
+        if not paint.any():
+            return
+        for c, white in enumerate((0.78, 0.78, 0.74)):
+            flat = alb[c].ravel()
+            flat[idx] = flat[idx] * (1 - paint) + np.float32(white) * paint
+        s = shade.ravel()
+        s[idx] = s[idx] * (1 - paint) + np.float32(1.0) * paint
 
     def _patterns(self, mat, horiz, ta, z, top, footprint, alb, shade, night):
         """Windows on facades, slab joints on pavements, dark car windows; emissive planes at night (or None)."""
