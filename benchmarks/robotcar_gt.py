@@ -10,6 +10,10 @@ Writes a synthetic RobotCar sequence, then stretches its gps/ins.csv to a realis
   interpolate_ins_poses do), timed on a few frames.
 
 Run: ``.venv/bin/python benchmarks/robotcar_gt.py [--frames 32] [--gt-frames 16] [--sdk-frames 2]``.
+
+``--accuracy ROOT`` instead checks the GT of a synthetic RobotCar ROOT (both sequences, every 8th frame, +-4 s)
+against the analytic truth: share of occluded points removed, of visible points kept, and the relative GT error
+at kept pixels (the numbers in docs/builder_robotcar.md).
 """
 
 from __future__ import annotations
@@ -118,13 +122,34 @@ def _gt_task(t: int):
     return stats["points_projected"]
 
 
+def accuracy(root: Path, step: int = 8) -> None:
+    """Print the GT-vs-truth table for every sequence under a synthetic ROOT."""
+    from nightbench.builders.robotcar_truthcheck import check_frame, summarize
+    from nightbench.synth import load_truth
+
+    truth = load_truth(root)
+    print("sequence              filter  occluded  removed  visible kept  kept occluded  median err (ray / centre)")
+    for name in truth.keys():
+        seq = load_sequence(root, root, name)
+        for occ in (False, True):
+            s = summarize([check_frame(seq, truth, int(t), GtParams(occlusion=occ)) for t in seq.stereo_t[::step]])
+            print(f"{name}  {'on ' if occ else 'off'}     {100 * s['share_occluded']:5.2f} %  "
+                  f"{100 * s['occluded_removed_share']:5.1f} %  {100 * s['visible_kept_share']:8.2f} %  "
+                  f"{100 * s['kept_occluded_share']:9.2f} %     {100 * s['median_rel_err_ray']:.5f} % / "
+                  f"{100 * s['median_rel_err_centre']:.3f} %  (p95 {100 * s['p95_rel_err_centre']:.2f} %)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--frames", type=int, default=32, help="stereo frames of the synthetic sequence")
     ap.add_argument("--gt-frames", type=int, default=16, help="frames timed in the GT stage")
     ap.add_argument("--sdk-frames", type=int, default=2, help="frames timed the SDK way (slow)")
     ap.add_argument("--keep", type=Path, help="keep the synthetic data in this directory")
+    ap.add_argument("--accuracy", type=Path, help="check GT against the truth of this synthetic ROOT and exit")
     args = ap.parse_args()
+    if args.accuracy:
+        accuracy(args.accuracy)
+        return
     work = args.keep or Path(tempfile.mkdtemp(prefix="nightbench_bench_rc_"))
     root = work / "raw"
     if not (root / SEQ / "synth_world.json").is_file():

@@ -25,7 +25,7 @@ from nightbench.builders.robotcar_frames import (
     speeds,
     test_region_start,
 )
-from nightbench.builders.robotcar_gt import GtParams, frame_gt
+from nightbench.builders.robotcar_gt import GtParams, clear_scan_cache, frame_gt
 from nightbench.builders.robotcar_sequence import RobotCarSequence, load_sequence
 from nightbench.datasets.writer import DatasetWriter, prepare_output_dir
 from nightbench.errors import NightbenchError
@@ -208,6 +208,7 @@ def build_robotcar(opts: BuildOptions) -> dict[str, Any]:
     sequence = opts.sequence or PRESETS[opts.preset]["sequence"]
     gt_params = replace(opts.gt, window_s=float(opts.window), pose_interp=opts.pose_interp)
     seq = load_sequence(opts.raw, opts.calib, sequence, opts.pose)
+    clear_scan_cache()
     # RNW's layout keeps one folder per sequence under OUT, so rc-night and rc-day can share one data root.
     if opts.layout == "rnw":
         out = prepare_output_dir(Path(opts.out) / sequence, opts.resume, opts.force, marker=RNW_MARKER)

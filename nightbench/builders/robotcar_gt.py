@@ -65,6 +65,28 @@ class FrameCloud:
     window_coverage: float
 
 
+_SCAN_CACHE: dict[tuple[str, int], np.ndarray] = {}
+_SCAN_CACHE_MAX = 4000  # scans (~13 KB each): consecutive test frames share most of their +-4 s windows
+
+
+def _cached_scan(seq: RobotCarSequence, t: int) -> np.ndarray:
+    """Read one scan, keeping recent ones per process (read-only arrays; the files are immutable inputs)."""
+    key = (str(seq.root), t)
+    scan = _SCAN_CACHE.get(key)
+    if scan is None:
+        scan = read_lms_scan(seq.scan_path(t))
+        scan.flags.writeable = False
+        if len(_SCAN_CACHE) >= _SCAN_CACHE_MAX:
+            _SCAN_CACHE.pop(next(iter(_SCAN_CACHE)))  # oldest first (dicts keep insertion order)
+        _SCAN_CACHE[key] = scan
+    return scan
+
+
+def clear_scan_cache() -> None:
+    """Forget cached scans (called at the start of every build, so edited input files are read again)."""
+    _SCAN_CACHE.clear()
+
+
 def scans_in_window(seq: RobotCarSequence, t_img: int, window_s: float) -> np.ndarray:
     """Timestamps (S,) of the LMS scans with ``|t_scan - t_img| <= window``."""
     w = int(round(window_s * 1e6))
@@ -98,7 +120,7 @@ def frame_cloud(seq: RobotCarSequence, t_img: int, params: GtParams) -> FrameClo
     else:
         T_world_scans, kept = np.zeros((0, 4, 4)), np.zeros(0, dtype=np.int64)
     T_img_scans = seq.T_img_vehicle @ inv_se3(T_world_img) @ T_world_scans @ seq.T_vehicle_laser  # (K, 4, 4)
-    scans = [read_lms_scan(seq.scan_path(t)) for t in t_scans[kept]]
+    scans = [_cached_scan(seq, int(t)) for t in t_scans[kept]]
     W, H = seq.camera.width, seq.camera.height
     if not scans:
         e, f = np.zeros(0, dtype=np.int64), np.zeros(0)

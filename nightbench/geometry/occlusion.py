@@ -66,7 +66,10 @@ def visible_mask(col: np.ndarray, row: np.ndarray, depth: np.ndarray, width: int
     depth = np.asarray(depth, dtype=np.float64)
     if len(depth) == 0:
         return np.zeros(0, dtype=bool)
-    zbuf = zbuffer(col, row, depth, width, height)
+    # Work on the bounding box of the points only (a street cloud covers the lower part of the image).
+    r0, c0 = int(row.min()), int(col.min())
+    row, col = row - r0, col - c0
+    zbuf = zbuffer(col, row, depth, int(col.max()) + 1, int(row.max()) + 1)
     depth = depth.astype(np.float32).astype(np.float64)  # compare like with like: the z-buffer is float32
     hidden = zbuf[row, col] < depth / (1.0 + rel_tol)
     pad = max(radii) if radii else 0
