@@ -136,12 +136,18 @@ def _lookup(seq: RobotCarSequence, split_path: Path, timestamps: list[int]) -> n
     return idx_c
 
 
+def effective_gap_s(t_us: np.ndarray, gap_s: float) -> float:
+    """The train/test gap actually used: ``gap_s``, but at most a tenth of the sequence's duration (a short
+    sequence, like the synthetic demo's 4 s, would otherwise have no training frames left)."""
+    return float(min(gap_s, 0.1 * (int(t_us[-1]) - int(t_us[0])) * 1e-6))
+
+
 def _plan(seq: RobotCarSequence, opts: BuildOptions, T_world: np.ndarray, usable: np.ndarray) -> dict[str, Any]:
     """Choose training frames (with segments) and test candidates; returns indices into stereo_t."""
     sel = opts.selection
     t = seq.stereo_t
     moving = usable & (speeds(t, T_world) >= sel.min_speed)
-    gap_us = sel.gap_s * 1e6
+    gap_us = effective_gap_s(t, sel.gap_s) * 1e6
     train_runs = None
     if opts.test_split is not None:
         split = read_robotcar_split(opts.test_split)
@@ -281,6 +287,7 @@ def build_robotcar(opts: BuildOptions) -> dict[str, Any]:
         "sequence": sequence, "condition": PRESETS[opts.preset]["condition"], "train_crop": TRAIN_CROP,
         "sources": sources, "gt_method": {"lidar": "lms_front", "pose_source": opts.pose, **gt_params.as_dict()},
         "gt_stats": report, "gt_summary": summary_text, "static_frames_removed": plan["static"],
+        "test_gap_effective_s": effective_gap_s(t, opts.selection.gap_s),
         "skipped_frames": dict(sorted(errors.items())),
         "intrinsics": {"fx": seq.camera.fx, "fy": seq.camera.fy, "cx": seq.camera.cx, "cy": seq.camera.cy,
                        "width": seq.camera.width, "height": seq.camera.height},
