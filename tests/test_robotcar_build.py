@@ -168,6 +168,7 @@ def opts(tiny, out, **kw):
     return BuildOptions(**base)
 
 
+@pytest.mark.slow
 def test_build_nightbench_layout_gt_static_segments(own):
     res, root = own
     ds = open_dataset(root)
@@ -219,6 +220,7 @@ def share_on_surface(ds, fid) -> float:
     return float(((gt[m] >= lo[m] * (1 - 2e-4)) & (gt[m] <= hi[m] * (1 + 2e-4))).mean())
 
 
+@pytest.mark.slow
 def test_vo_poses_and_sdk_legacy(tiny, tmp_path):
     exact = build_robotcar(opts(tiny, tmp_path / "vo", pose="vo"))
     ds = open_dataset(tmp_path / "vo")
@@ -250,6 +252,7 @@ def test_rnw_layout_read_back(tiny, tmp_path):
     assert cv2.imread(str(root / "rgb" / f"{test[0]}.png")).shape == (H, W, 3)
 
 
+@pytest.mark.slow
 def test_byte_identical_rebuild_and_no_overwrite(tiny, own, tmp_path):
     a = build_robotcar(opts(tiny, tmp_path / "a", workers=2))
     assert a["manifest_hash"] == own[0]["manifest_hash"]
@@ -260,6 +263,7 @@ def test_byte_identical_rebuild_and_no_overwrite(tiny, own, tmp_path):
     assert c["manifest_hash"] == a["manifest_hash"]
 
 
+@pytest.mark.slow
 def test_resume_after_interruption(tiny, own, tmp_path, monkeypatch):
     import nightbench.builders.robotcar as builder
 
@@ -329,6 +333,7 @@ def test_published_rnw_split_mismatch_is_reported(tiny, tmp_path):
         build_robotcar(opts(tiny, tmp_path / "y", train_split=shared / "train_split.txt"))
 
 
+@pytest.mark.slow
 def test_bad_raw_data_errors_and_skip_bad(tiny, own, tmp_path):
     import shutil
 
