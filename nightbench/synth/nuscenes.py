@@ -33,7 +33,7 @@ from nightbench.geometry.transforms import euler_to_matrix, matrix_to_quat
 from nightbench.io import atomic
 from nightbench.io.hashing import build_manifest, manifest_hash
 from nightbench.provenance import provenance
-from nightbench.synth.render import FrameRenderer, encode_image, write_data_file
+from nightbench.synth.render import FrameRenderer, encode_image, keep_freed_memory, write_data_file
 from nightbench.synth.trajectory import Trajectory, random_profile
 from nightbench.synth.truth import METADATA_FORMAT, NUSCENES_METADATA_DIR, WorldRecord
 from nightbench.synth.world import MovingCar, car_parts, generate_world
@@ -198,6 +198,7 @@ def write_nuscenes_logs(out_dir: str | Path, version: str = "v1.0-mini", day_sce
         for name in ("samples", "sweeps", "maps", NUSCENES_METADATA_DIR, version):
             if (root / name).is_dir():
                 shutil.rmtree(root / name)
+    keep_freed_memory()
     started = time.perf_counter()
     params = {"version": version, "day_scenes": int(day_scenes), "night_scenes": int(night_scenes),
               "rain_scenes": int(rain_scenes), "seconds_per_scene": float(seconds_per_scene), "seed": int(seed),

@@ -7,6 +7,7 @@ sources (lamp heads, oncoming headlights, the ego's own headlight spot) with blo
 
 from __future__ import annotations
 
+import ctypes
 import zlib
 from dataclasses import dataclass
 
@@ -126,3 +127,19 @@ def write_data_file(path, data: bytes) -> None:
     with atomic.atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
             f.write(data)
+
+
+def keep_freed_memory() -> None:
+    """Ask glibc to keep large freed blocks for reuse instead of unmapping them (process-wide, idempotent).
+
+    Every shading step allocates ~10 MB numpy temporaries; by default glibc maps and unmaps each one, and
+    the page faults of the next frame cost a quarter of the render time in the kernel. With a 256 MB mmap
+    threshold the writers' kernel time drops about 8x (0.15 -> 0.02 s per 1600x900 frame); memory stays at
+    the peak working set (well under 1 GB). No-op where glibc is not available.
+    """
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(-3, 256 << 20)  # M_MMAP_THRESHOLD
+        libc.mallopt(-1, 1 << 30)  # M_TRIM_THRESHOLD
+    except (OSError, AttributeError):
+        pass

@@ -33,7 +33,7 @@ from nightbench.io import atomic
 from nightbench.io.hashing import build_manifest, manifest_hash
 from nightbench.provenance import provenance
 from nightbench.synth.raycast import distort_normalized
-from nightbench.synth.render import FrameRenderer, encode_image, write_data_file
+from nightbench.synth.render import FrameRenderer, encode_image, keep_freed_memory, write_data_file
 from nightbench.synth.trajectory import Trajectory, random_profile
 from nightbench.synth.truth import METADATA_FORMAT, ROBOTCAR_METADATA, WorldRecord
 from nightbench.synth.world import MovingCar, car_parts, generate_world
@@ -275,6 +275,7 @@ def write_robotcar_logs(out_dir: str | Path, night: bool = False, frames: int = 
               "moving_car": bool(moving_car)}
     if _prepare_sequence_dir(seq_dir, meta_path, params, resume, force):
         return root
+    keep_freed_memory()
     started = time.perf_counter()
     record = robotcar_record(night, frames, seed, sequence, moving_car)
     t0 = record.trajectory.t0_us
