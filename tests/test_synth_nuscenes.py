@@ -185,3 +185,14 @@ def test_refuses_foreign_or_finished_dataroot(tmp_path, synth_nuscenes_root):
                             seconds_per_scene=0.5, progress=False)
     with pytest.raises(NightbenchError, match="at least 0.5"):
         write_nuscenes_logs(tmp_path / "x", seconds_per_scene=0.1, progress=False)
+
+
+def test_deterministic_dataroot(tmp_path):
+    for name in ("a", "b"):
+        write_nuscenes_logs(tmp_path / name, day_scenes=0, night_scenes=1, rain_scenes=0, seconds_per_scene=0.5,
+                            seed=7, progress=False)
+    ma = json.loads((tmp_path / "a" / "synth_world" / "provenance.json").read_text())
+    mb = json.loads((tmp_path / "b" / "synth_world" / "provenance.json").read_text())
+    assert ma["manifest"] == mb["manifest"] and len(ma["manifest"]) > 30  # byte-identical tables, images, sweeps
+    with pytest.raises(NightbenchError, match="no synthetic-world metadata"):
+        load_truth(tmp_path)
