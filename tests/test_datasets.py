@@ -67,6 +67,10 @@ def test_rnw_layouts_detected(tmp_path):
     assert ds.load_gt("123").shape == (4, 4)
     with pytest.raises(NightbenchError, match="456_depth.npy: ground-truth file is missing"):
         ds.load_gt("456")
+    assert ds.name == "rc"  # a third-party download is named after its directory
+    (rc / "nightbench_provenance.json").write_text('{"name": "rc-night", "manifest_hash": "abc"}')
+    ds = open_dataset(rc)
+    assert ds.name == "rc-night" and ds.manifest_hash == "abc"  # a nightbench build carries its record
 
     ns = tmp_path / "ns"
     (ns / "splits").mkdir(parents=True)

@@ -174,6 +174,22 @@ def open_dataset(path: str | Path) -> Dataset:
         "(test_split.txt + depth/) or RNW's nuScenes layout (splits/*_split.txt + test/)", root)
 
 
+# Written last by nightbench's builders beside an RNW layout: provenance, name and manifest of the build.
+RNW_BUILD_RECORDS = ("nightbench_build.json", "nightbench_provenance.json")
+
+
+def _rnw_build_meta(root: Path) -> dict:
+    """The build record of an RNW-layout directory written by nightbench (empty for third-party downloads)."""
+    for name in RNW_BUILD_RECORDS:
+        path = root / name
+        if path.is_file():
+            try:
+                return json.loads(path.read_text())
+            except json.JSONDecodeError as exc:
+                raise NightbenchError(f"invalid JSON ({exc.msg} at line {exc.lineno})", path) from None
+    return {}
+
+
 def _read_lines(path: Path) -> list[str]:
     return [ln.strip() for ln in path.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
 
@@ -233,7 +249,7 @@ def _open_rnw_robotcar(root: Path) -> Dataset:
                                          image_path=root / "rgb" / f"{fid}.png", width=0, height=0,
                                          K=K, segment=segment, split="train"))
         splits["train"] = train_ids
-    return Dataset(root, "rnw-robotcar", "robotcar", list(frames.values()), splits)
+    return Dataset(root, "rnw-robotcar", "robotcar", list(frames.values()), splits, _rnw_build_meta(root))
 
 
 def _open_rnw_nuscenes(root: Path) -> Dataset:
@@ -262,7 +278,7 @@ def _open_rnw_nuscenes(root: Path) -> Dataset:
                                         image_path=seq_dir / fname, width=0, height=0,
                                         K=np.eye(3) if K is None else K, segment=seg, split=name)
             splits[name] = train_ids
-    return Dataset(root, "rnw-nuscenes", "nuscenes", list(frames.values()), splits)
+    return Dataset(root, "rnw-nuscenes", "nuscenes", list(frames.values()), splits, _rnw_build_meta(root))
 
 
 def _int_or_zero(text: str) -> int:
