@@ -36,7 +36,7 @@ from nightbench.provenance import provenance
 from nightbench.synth.render import FrameRenderer, encode_image, keep_freed_memory, write_data_file
 from nightbench.synth.trajectory import Trajectory, random_profile
 from nightbench.synth.truth import METADATA_FORMAT, NUSCENES_METADATA_DIR, WorldRecord
-from nightbench.synth.world import MovingCar, car_parts, generate_world
+from nightbench.synth.world import MovingCar, Path2D, car_parts, generate_world
 
 WIDTH, HEIGHT = 1600, 900
 CAM_K = [[1255.2, 0.0, 801.6], [0.0, 1255.2, 452.9], [0.0, 0.0, 1.0]]  # invented
@@ -110,8 +110,6 @@ def nuscenes_record(condition: str, index: int, number: int, seed: int, seconds:
     duration = seconds + 2 * LEAD_S
     t0 = start_us - int(LEAD_S * 1e6)
     profile = random_profile(rng, float(rng.uniform(5.5, 8.5)), [])
-    from nightbench.synth.world import Path2D
-
     probe = Trajectory(Path2D((0, 0, 0), [(1.0, 0.0)]), profile, t0, duration, 1.75, [0.0] * 5)
     s_start = float(rng.uniform(5.0, 40.0))
     length = float(probe.arclength(np.array([duration + 1.0]))[0]) + s_start
@@ -156,12 +154,11 @@ def lidar_file_points(record: WorldRecord, t_us: int) -> np.ndarray:
     return out.astype(np.float32)
 
 
-def _map_png(path: Path, records: list[WorldRecord]) -> None:
-    """A small drivable-area mask (uint8, 255 = road) covering the scenes' roads, coarse resolution."""
+def _map_png(path: Path) -> None:
+    """The map mask the devkit requires (uint8, 255 = foreground): a placeholder disc, not the synthetic roads."""
     img = np.zeros((400, 400), np.uint8)
     cv2.circle(img, (200, 200), 150, 255, -1)
-    ok, enc = cv2.imencode(".png", img)
-    atomic.write_bytes(path, enc.tobytes())
+    atomic.write_bytes(path, encode_image(".png", img))
 
 
 def write_nuscenes_logs(out_dir: str | Path, version: str = "v1.0-mini", day_scenes: int = 2, night_scenes: int = 2,
@@ -294,7 +291,7 @@ def write_nuscenes_logs(out_dir: str | Path, version: str = "v1.0-mini", day_sce
         atomic.write_json(meta_dir / f"{rec.key}.json", meta)
     for name, rows in T.items():
         atomic.write_text(table_root / f"{name}.json", json.dumps(rows, indent=0, sort_keys=True) + "\n")
-    _map_png(root / "maps" / f"{map_token}.png", records)
+    _map_png(root / "maps" / f"{map_token}.png")
 
     renderers = {}
     for rec, cond, row, channel, i in tqdm(jobs, desc="synth nuscenes", unit="file", file=sys.stderr,

@@ -36,7 +36,7 @@ from nightbench.synth.raycast import distort_normalized
 from nightbench.synth.render import FrameRenderer, encode_image, keep_freed_memory, write_data_file
 from nightbench.synth.trajectory import Trajectory, random_profile
 from nightbench.synth.truth import METADATA_FORMAT, ROBOTCAR_METADATA, WorldRecord
-from nightbench.synth.world import MovingCar, car_parts, generate_world
+from nightbench.synth.world import MovingCar, Path2D, car_parts, generate_world
 
 DAY_SEQUENCE = "2014-12-09-13-21-02"
 NIGHT_SEQUENCE = "2014-12-16-18-44-24"
@@ -99,8 +99,6 @@ def robotcar_record(night: bool, frames: int, seed: int, sequence: str, moving_c
     profile = random_profile(rng, V_MEAN, stops)
     t0 = sequence_start_us(sequence)
     # a provisional trajectory on a straight path tells how far the drive goes
-    from nightbench.synth.world import Path2D
-
     probe = Trajectory(Path2D((0, 0, 0), [(1.0, 0.0)]), profile, t0, duration, 1.75, [0.0] * 5)
     length = float(probe.arclength(np.array([duration + 1.0]))[0])
     car = None
