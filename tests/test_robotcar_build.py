@@ -284,6 +284,8 @@ def test_resume_after_interruption(tiny, own, tmp_path, monkeypatch):
     monkeypatch.setattr(builder, "read_image", real)
     with pytest.raises(NightbenchError, match="--resume"):
         build_robotcar(opts(tiny, out))
+    with pytest.raises(NightbenchError, match=r"used other parameters \(gt, window\)"):
+        build_robotcar(opts(tiny, out, resume=True, window=0.5))
     assert len(list((out / "_partial").glob("*.json"))) >= 11
     assert len(list(out.glob("images/*/*.png"))) == 11
     counted = {"n": 0}
@@ -352,6 +354,7 @@ def test_bad_raw_data_errors_and_skip_bad(tiny, own, tmp_path):
     res = build_robotcar(opts((bad / "raw", bad / "calib"), tmp_path / "o2", skip_bad=True))
     assert test_ids[0] in res["errors"] and test_ids[0] not in open_dataset(tmp_path / "o2").split_ids("test")
     assert (tmp_path / "o2" / "skipped_frames.csv").read_text().count(victim.name) == 1
+    assert len(list((tmp_path / "o2" / "images").rglob("*.png"))) == res["train"] + res["test"]  # no orphans
     # A truncated scan inside a test frame's window.
     scans = sorted((seq / "lms_front").glob("*.bin"))
     t_test = int(test_ids[1])

@@ -9,6 +9,7 @@ image, accumulate scans into GT, check GT quality -> write nightbench's layout (
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -234,6 +235,7 @@ def build_robotcar(opts: BuildOptions) -> dict[str, Any]:
     test_set = {x for _, x in tasks}
     tasks += [("train", int(t[i])) for i in plan["train_idx"] if int(t[i]) not in test_set]
     records = FrameRecords(out)
+    _check_resume_parameters(records, _parameters(opts, sequence, gt_params))
     done = {str(x): records.load(str(x)) for _, x in tasks} if opts.resume else {}
     todo = [task for task in tasks if done.get(str(task[1])) is None]
     ctx = _Context(seq, gt_params, opts.selection, out, opts.layout, opts.test_split is not None)
@@ -266,19 +268,13 @@ def build_robotcar(opts: BuildOptions) -> dict[str, Any]:
     summary_text = summarize_report([r for r in report if r["status"] == "ok"])
     if any(r["status"] != "ok" for r in report):
         summary_text += f"\n  rejected by GT checks: {sum(r['status'] != 'ok' for r in report)}"
-    parameters = {
-        "raw": str(opts.raw), "calib": str(opts.calib), "preset": opts.preset, "sequence": sequence,
-        "pose": opts.pose, "window": float(opts.window), "pose_interp": opts.pose_interp,
-        "test_split": str(opts.test_split) if opts.test_split else None,
-        "train_split": str(opts.train_split) if opts.train_split else None,
-        "layout": opts.layout, "skip_bad": opts.skip_bad, "gt": gt_params.as_dict(),
-        "selection": opts.selection.as_dict(),
-    }
+    parameters = _parameters(opts, sequence, gt_params)
     scans_used = np.unique(np.concatenate([_window_scans(seq, int(x), gt_params.window_s) for x in test_ids])) \
         if test_ids else np.zeros(0, np.int64)
     sources = _source_files(seq, Path(opts.raw), Path(opts.calib), t[np.concatenate(
         [train_idx, _idx_of(t, test_ids)]).astype(np.int64)], scans_used)
     writer = DatasetWriter(out)
+    _remove_orphans(out, opts.layout, sequence, set(train_ids) | set(test_ids), set(test_ids))
     writer.write_csv("gt_stats.csv", report, REPORT_COLUMNS)
     if errors:
         writer.write_csv("skipped_frames.csv", [{"id": k, "error": v} for k, v in sorted(errors.items())],
@@ -305,6 +301,41 @@ def build_robotcar(opts: BuildOptions) -> dict[str, Any]:
             "segments": int(seg.max() + 1) if len(train_idx) else 0, "static": plan["static"],
             "rejected": sum(r["status"] != "ok" for r in report), "errors": errors, "report": report,
             "summary": summary_text, "manifest_hash": meta["manifest_hash"]}
+
+
+def _parameters(opts: BuildOptions, sequence: str, gt_params: GtParams) -> dict[str, Any]:
+    """Every parameter that shapes the output (recorded in the provenance; workers/resume/force do not)."""
+    return {
+        "raw": str(opts.raw), "calib": str(opts.calib), "preset": opts.preset, "sequence": sequence,
+        "pose": opts.pose, "window": float(opts.window), "pose_interp": opts.pose_interp,
+        "test_split": str(opts.test_split) if opts.test_split else None,
+        "train_split": str(opts.train_split) if opts.train_split else None,
+        "layout": opts.layout, "skip_bad": opts.skip_bad, "gt": gt_params.as_dict(),
+        "selection": opts.selection.as_dict(),
+    }
+
+
+def _check_resume_parameters(records: FrameRecords, parameters: dict[str, Any]) -> None:
+    """Refuse to resume an interrupted build that used other parameters (its finished frames would not match)."""
+    saved = records.load("_build_parameters")
+    if saved is None:
+        records.save("_build_parameters", parameters)
+    elif saved != json.loads(json.dumps(parameters)):
+        changed = sorted(k for k in parameters if saved.get(k) != json.loads(json.dumps(parameters[k])))
+        raise NightbenchError(f"the interrupted build here used other parameters ({', '.join(changed)}); "
+                              "use --force to start over", records.dir.parent)
+
+
+def _remove_orphans(out: Path, layout: str, sequence: str, image_ids: set[str], gt_ids: set[str]) -> None:
+    """Delete images/GT of frames that left the dataset (e.g. segments re-cut around a failed frame)."""
+    img_dir, gt_dir = (out / "rgb", out / "depth") if layout == "rnw" else (out / "images" / sequence, out / "gt")
+    for p in sorted(img_dir.glob("*.png")) if img_dir.is_dir() else []:
+        if p.stem not in image_ids:
+            p.unlink()
+    suffix = "_depth.npy" if layout == "rnw" else ".npy"
+    for p in sorted(gt_dir.glob(f"*{suffix}")) if gt_dir.is_dir() else []:
+        if p.name[: -len(suffix)] not in gt_ids:
+            p.unlink()
 
 
 def _cut_runs(keep: np.ndarray, boundary: np.ndarray, min_length: int) -> np.ndarray:
