@@ -4,7 +4,8 @@ Shading works on a :class:`~nightbench.synth.raycast.CastResult` of a camera gri
 (H, W, 3) float32 (1.0 = white at the sensor's saturation, before exposure). Textures are tileable 1/f noise
 tiles sampled with ``cv2.remap`` at three scales (4 m, 0.8 m, 0.2 m); the fine scales fade out with the pixel
 footprint so far surfaces do not alias into flicker. Facades get window grids, pavements slab joints, the road
-fine asphalt grain: detail at several scales, so photometric self-supervision can learn depth from the video.
+fine asphalt grain and lane markings: detail at several scales, so photometric self-supervision can learn depth
+from the video.
 """
 
 from __future__ import annotations
@@ -315,11 +316,6 @@ _GAMMA_LUT = np.clip(np.rint(255.0 * np.power(np.arange(_LUT_SIZE) / (_LUT_SIZE 
     np.uint8)
 
 
-def tone(linear: np.ndarray) -> np.ndarray:
-    """Linear radiance to display values in [0, 1] (clip at saturation, gamma 1/2.2)."""
-    return np.power(np.clip(linear, 0, 1), 1 / 2.2)
-
-
 def tone_uint8(linear: np.ndarray) -> np.ndarray:
     """Linear radiance straight to gamma-encoded uint8 through a 16384-entry look-up table."""
     idx = np.clip(linear * np.float32(_LUT_SIZE - 1) + np.float32(0.5), 0, _LUT_SIZE - 1).astype(np.int32)
@@ -353,10 +349,6 @@ class NoiseBank:
         return self.samples[off:off + n].reshape(shape)
 
 
-def to_uint8(display: np.ndarray) -> np.ndarray:
-    return np.clip(np.rint(display * 255.0), 0, 255).astype(np.uint8)
-
-
 def mosaic_gbrg(rgb: np.ndarray) -> np.ndarray:
     """Sample an (H, W, 3) RGB image into a GBRG Bayer mosaic (H, W): rows G B G B ... / R G R G ..."""
     H, W = rgb.shape[:2]
@@ -382,5 +374,5 @@ def demosaic(raw: np.ndarray, order: str = "gbrg") -> np.ndarray:
     return cv2.cvtColor(raw, BAYER_CODES[order])
 
 
-__all__ = ["Shader", "Lighting", "bloom", "tone", "tone_uint8", "add_sensor_noise", "NoiseBank", "to_uint8",
-           "mosaic_gbrg", "demosaic", "BAYER_CODES", "noise_tiles"]
+__all__ = ["Shader", "Lighting", "bloom", "tone_uint8", "add_sensor_noise", "NoiseBank", "mosaic_gbrg", "demosaic",
+           "BAYER_CODES", "noise_tiles"]
