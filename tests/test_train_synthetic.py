@@ -64,10 +64,10 @@ def test_train_day_learns_the_toy_corridor(tmp_path):
     assert score["trained"] < 0.6 * score["untrained"], score
 
 
+
 SYN_W, SYN_H = 192, 96
-SYN_STEPS = 100
 SYN = ["--set", f"width={SYN_W}", "--set", f"height={SYN_H}", "--set", "batch_size=4", "--set", "encoder_layers=18",
-       "--set", "num_workers=0", "--set", "checkpoint_every=0", "--set", "preview_every=0", "--set", "log_every=10",
+       "--set", "num_workers=0", "--set", "checkpoint_every=0", "--set", "preview_every=0", "--set", "log_every=1",
        "--set", "warmup_iters=0"]
 
 
@@ -76,14 +76,58 @@ def _invoke(args: list[str]) -> None:
     assert res.exit_code == 0, f"{' '.join(args)}\n{res.output}"
 
 
-def _abs_rel(tmp_path, ds_dir, name: str, *source: str) -> float:
+def _results(tmp_path, ds_dir, name: str, *source: str) -> dict:
     out = tmp_path / "results" / name
     _invoke(["eval", "--dataset", str(ds_dir), *source, "--protocol", "rnw-robotcar", "--out", str(out), "--quiet"])
-    return float(json.loads((out / "results.json").read_text())["metrics"]["abs_rel"])
+    return json.loads((out / "results.json").read_text())
+
+
+def _truth_warp_errors(raw, ds, flip: bool) -> tuple[float, float, float]:
+    """Reconstruct the target of a training triplet from its next frame through the synthetic world's exact depth
+    and poses, using the training pipeline's images and intrinsics (crop, resize, optional flip). Returns the mean
+    absolute error of the reconstruction, of the unwarped next frame and of a warp with the inverse motion, over
+    pixels with a surface."""
+    import cv2
+
+    from nightbench.geometry.transforms import inv_se3
+    from nightbench.models.warping import warp_source
+    from nightbench.synth import load_truth
+    from nightbench.train.data import TripletDataset, flip_intrinsics
+
+    truth = load_truth(raw)
+    data = TripletDataset(ds, "train", SYN_W, SYN_H, flip=False)
+    prev, cur, nxt = data.items[len(data) // 2]
+    item = data[len(data) // 2]
+    key = cur.sequence
+    T_vc = truth.T_vehicle_camera(key)
+    T_world_cam = truth.T_world_vehicle(key, [cur.timestamp, nxt.timestamp]) @ T_vc
+    T_next_cur = inv_se3(T_world_cam[1]) @ T_world_cam[0]
+    c = data.crop
+    depth = truth.camera_depth(key, cur.timestamp)[c["y"]:c["y"] + c["height"], c["x"]:c["x"] + c["width"]]
+    depth = cv2.resize(depth.astype(np.float32), (SYN_W, SYN_H), interpolation=cv2.INTER_NEAREST)
+    valid = np.isfinite(depth)
+    depth[~valid] = 1e3
+    images, K = item["images"], item["K"].numpy().astype(np.float64)
+    if flip:  # mirror everything: images, intrinsics, depth, and the motion conjugated by diag(-1, 1, 1)
+        images, K = images.flip(-1), flip_intrinsics(K, SYN_W)
+        depth, valid = depth[:, ::-1].copy(), valid[:, ::-1].copy()
+        F = np.diag([-1.0, 1, 1, 1])
+        T_next_cur = F @ T_next_cur @ F
+    inner = valid.copy()
+    inner[:8], inner[-8:], inner[:, :8], inner[:, -8:] = False, False, False, False
+
+    def error(T: np.ndarray) -> float:
+        out = warp_source(images[2][None], torch.from_numpy(depth)[None, None], torch.from_numpy(T).float()[None],
+                          torch.from_numpy(K).float()[None])[0]
+        return float((out - images[1]).abs().mean(0).numpy()[inner].mean())
+
+    return error(T_next_cur), error(np.eye(4)), error(inv_se3(T_next_cur))
 
 
 @pytest.mark.slow
-def test_train_day_on_the_synthetic_world(tmp_path):
+def test_synthetic_world_pipeline(tmp_path):
+    """synth -> build (RobotCar layout, 1280x960 with the 1152x640 training crop) -> the training pipeline's images
+    and intrinsics agree with the analytic truth -> train day -> eval --model under rnw-robotcar."""
     pytest.importorskip("nightbench.synth")
     pytest.importorskip("nightbench.builders.robotcar")
     raw, day = tmp_path / "raw", tmp_path / "rc-day"
@@ -93,16 +137,20 @@ def test_train_day_on_the_synthetic_world(tmp_path):
              "--window", "4", "--test-gap", "0.3", "--test-fraction", "0.3", "--test-spacing", "1",
              "--min-gt-points", "100"])
     ds = open_dataset(day)
+    assert ds.train_crop == {"x": 64, "y": 160, "width": 1152, "height": 640}
     assert len(ds.train_segments("train")[0]) >= 10 and ds.split_ids("test")
-    _train(["--dataset", str(day), "--out", str(tmp_path / "untrained"), *SYN, "--set", "max_steps=0"])
-    _train(["--dataset", str(day), "--out", str(tmp_path / "run"), *SYN, "--set", f"max_steps={SYN_STEPS}"])
+    errors = [_truth_warp_errors(raw, ds, flip) for flip in (False, True)]
+    for err, err_identity, err_inverse in errors:
+        assert err < 0.7 * err_identity and err < 0.5 * err_inverse, errors
+    assert errors[0][0] == pytest.approx(errors[1][0], rel=1e-3)  # flipping changes nothing
+    _train(["--dataset", str(day), "--out", str(tmp_path / "run"), *SYN, "--set", "max_steps=3"])
     const_dir = tmp_path / "const"
     const_dir.mkdir()
     for i in ds.split_ids("test"):
         np.save(const_dir / f"{i}.npy", np.full((SYN_H, SYN_W), 10.0, np.float32))
-    score = {"trained": _abs_rel(tmp_path, day, "trained", "--model", str(tmp_path / "run" / "best.pt")),
-             "untrained": _abs_rel(tmp_path, day, "untrained", "--model", str(tmp_path / "untrained" / "best.pt")),
-             "constant": _abs_rel(tmp_path, day, "constant", "--pred", str(const_dir))}
-    print("synthetic world AbsRel (rnw-robotcar protocol):", score)
-    assert score["trained"] < 0.8 * score["constant"], score
-    assert score["trained"] < 0.8 * score["untrained"], score
+    trained = _results(tmp_path, day, "trained", "--model", str(tmp_path / "run" / "best.pt"))
+    const = _results(tmp_path, day, "constant", "--pred", str(const_dir))
+    n = len(ds.split_ids("test"))
+    for res in (trained, const):
+        assert res["counts"]["images"] == n and np.isfinite(res["metrics"]["abs_rel"])
+    print("synthetic world AbsRel (3 steps / constant):", trained["metrics"]["abs_rel"], const["metrics"]["abs_rel"])
