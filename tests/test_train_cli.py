@@ -110,3 +110,12 @@ def test_cli_errors_are_one_line(runs, tmp_path):
                            "--out", str(tmp_path / "r2")], capture_output=True, text=True, cwd=REPO, timeout=120)
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [f"error: {tmp_path / 'none'}: dataset directory does not exist"]
+
+
+def test_help_lists_stages_and_ablations():
+    res = CliRunner().invoke(cli, ["train", "--help"])
+    assert res.exit_code == 0 and "day" in res.output and "rnw" in res.output
+    res = CliRunner().invoke(cli, ["train", "rnw", "--help"])
+    assert res.exit_code == 0
+    for flag in ["--day-model", "--day-dataset", "--ablation", "--resume", "--set", "--pretrained", "pbr-only"]:
+        assert flag in res.output
