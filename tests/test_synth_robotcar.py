@@ -96,6 +96,9 @@ def test_sequence_layout_rates_and_coverage(synth_robotcar_root, sequence):
     assert meta["condition"] == ("night" if sequence == NIGHT_SEQUENCE else "day")
     for rel, digest in list(meta["manifest"].items())[:20]:
         assert sha256_file(seq / rel) == digest
+    assert len(meta["calibration_manifest"]) == 5
+    for rel, digest in meta["calibration_manifest"].items():
+        assert sha256_file(synth_robotcar_root / rel) == digest
 
 
 def test_calibration_files(synth_robotcar_root):

@@ -141,6 +141,10 @@ def _timestamps_text(t: np.ndarray, t0: int) -> str:
     return "".join(f"{ti} {ci}\n" for ti, ci in zip(t.tolist(), chunk.tolist()))
 
 
+CALIBRATION_FILES = ["extrinsics/stereo.txt", "extrinsics/lms_front.txt", "extrinsics/ins.txt",
+                     "models/stereo_wide_left.txt", "models/stereo_wide_left_distortion_lut.bin"]
+
+
 def write_calibration(root: Path) -> None:
     """extrinsics/*.txt, models/stereo_wide_left.txt and the undistortion LUT (skipped when already identical)."""
     files = {
@@ -323,6 +327,7 @@ def write_robotcar_logs(out_dir: str | Path, night: bool = False, frames: int = 
     meta["stationary_frames"] = int(np.sum(record.trajectory.speed(record.trajectory.seconds(t_img)) == 0.0))
     meta["manifest"] = manifest
     meta["manifest_hash"] = manifest_hash(manifest)
+    meta["calibration_manifest"] = build_manifest(root, CALIBRATION_FILES)  # relative to ROOT
     atomic.write_json(meta_path, meta)
     if progress:
         print(f"synth robotcar: {sequence} ({'night' if night else 'day'}), {frames} frames, "
