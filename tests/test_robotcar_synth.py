@@ -1,12 +1,13 @@
 """`nightbench build robotcar` on the synthetic world (day and night), checked against its analytic truth.
 
-Uses the shared session fixture (24 frames per sequence, stop in the middle, +-6.5 s of LiDAR/INS around the
-images). GT uses the default +-4 s window.
+Uses the shared session fixture (tests/synth_fixtures.py: a few dozen frames per sequence, a stop in the middle,
++-6.5 s of LiDAR/INS around the images). GT uses the default +-4 s window.
 """
 
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -27,9 +28,10 @@ from nightbench.synth import load_truth
 pytestmark = pytest.mark.slow
 REPO = Path(__file__).resolve().parents[1]
 SHARED_SPLITS = REPO.parent / "shared" / "reference" / "rnw_splits" / "robotcar"
-# The 24-frame fixture crawls (under 1 m/s) around its stop, so the static threshold is lowered to 0.1 m/s and
-# test frames are not spaced apart.
-SEL = SelectionParams(min_speed=0.1, test_fraction=0.3, gap_s=0.05, spacing=0.0, min_gt_points=1000)
+# The small shared fixture crawls (under 1 m/s) around its stop, so the static threshold is lowered to 0.02 m/s
+# (a stationary frame moves 0.01 m/s at most: the interval from the previous, still rolling frame) and test frames
+# are not spaced apart.
+SEL = SelectionParams(min_speed=0.02, test_fraction=0.3, gap_s=0.05, spacing=0.0, min_gt_points=1000)
 
 
 def build(root, out, preset, selection=SEL, **kw):
@@ -70,8 +72,10 @@ def test_static_frames_dropped_and_segments_cut(synth_robotcar_root, preset, tmp
     seq_name = PRESETS[preset]["sequence"]
     seq = load_sequence(synth_robotcar_root, synth_robotcar_root, seq_name)
     split = tmp_path / "test_split.txt"
-    split.write_text(f"{seq.stereo_t[-1]}\n")  # the last frame tests; everything before may train
-    res = build(synth_robotcar_root, tmp_path / "ds", preset, test_split=split)
+    split.write_text(f"{seq.stereo_t[0]}\n")  # the first frame tests; every other moving frame may train
+    # Stationary frames move at most 0.01 m/s here (from the previous, still rolling frame): threshold 0.01 m/s.
+    res = build(synth_robotcar_root, tmp_path / "ds", preset, test_split=split,
+                selection=replace(SEL, min_speed=0.01, gap_s=0.0))
     truth = load_truth(synth_robotcar_root)
     ds = open_dataset(tmp_path / "ds")
     train = ds.frames("train")
