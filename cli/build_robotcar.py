@@ -63,9 +63,10 @@ def build_robotcar(raw, calib, preset, out, sequence, pose, pose_interp, window,
                         workers=workers, resume=resume, force=force, skip_bad=skip_bad, selection=selection,
                         gt=GtParams(occlusion=not no_occlusion))
     res = build(opts)
+    segs = f"{res['segments']} segment" + ("" if res["segments"] == 1 else "s")
     click.echo(f"{res['out']}: {res['name']} ({layout} layout), sequence {res['sequence']}: {res['train']} training "
-               f"frames in {res['segments']} segments ({res['static']} static frames removed), {res['test']} test "
-               f"frames ({res['rejected']} candidates rejected by GT checks); manifest {res['manifest_hash'][:12]}")
+               f"frames in {segs} ({res['static']} static frames removed), {res['test']} test frames "
+               f"({res['rejected']} candidates rejected by GT checks); manifest {res['manifest_hash'][:12]}")
     click.echo(res["summary"])
     if res["errors"]:
         click.echo(f"skipped {len(res['errors'])} bad frame(s), listed in skipped_frames.csv", err=True)
