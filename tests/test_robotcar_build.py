@@ -389,6 +389,10 @@ def test_cli_runner_and_subprocess(tiny, tmp_path):
     assert "training frames in 2 segments" in r.output and "GT frames:" in r.output
     r = CliRunner().invoke(cli, [*args, "--out", str(tmp_path / "c1")])
     assert r.exit_code == 2 and "use --force" in r.output
+    p = subprocess.run([sys.executable, "-m", "cli.main", *args, "--layout", "rnw", "--workers", "2", "--out",
+                        str(tmp_path / "c3")], cwd=REPO, capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    assert open_dataset(tmp_path / "c3" / SEQ).split_ids("test") == open_dataset(tmp_path / "c1").split_ids("test")
     p = subprocess.run([sys.executable, "-m", "cli.main", "build", "robotcar", "--raw", str(raw), "--calib",
                         str(calib), "--preset", "rc-day", "--out", str(tmp_path / "c2")],
                        cwd=REPO, capture_output=True, text=True)
