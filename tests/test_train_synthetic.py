@@ -65,7 +65,7 @@ def test_train_day_learns_the_toy_corridor(tmp_path):
 
 
 
-SYN_W, SYN_H = 192, 96
+SYN_W, SYN_H = 288, 160  # the 1.8 aspect of the 1152x640 crop, which rnw-robotcar requires
 SYN = ["--set", f"width={SYN_W}", "--set", f"height={SYN_H}", "--set", "batch_size=4", "--set", "encoder_layers=18",
        "--set", "num_workers=0", "--set", "checkpoint_every=0", "--set", "preview_every=0", "--set", "log_every=1",
        "--set", "warmup_iters=0"]
