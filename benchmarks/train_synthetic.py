@@ -1,0 +1,95 @@
+"""Does a short CPU run of `train day` learn depth on the synthetic world? (on demand; minutes on a CPU)
+
+synth robotcar (day, FRAMES frames) -> build robotcar (rc-day, nightbench layout) -> train day for STEPS
+iterations at WIDTHxHEIGHT (ResNet-18) -> median-scaled AbsRel on the test split, printed next to the untrained
+network's and a constant predictor's, with the ratios. Scoring follows rnw-robotcar (GT centre crop 1152x640,
+nearest resize of the prediction, GT in (0, 40) m, per-image median scaling, clip to [1e-5, 40]) but without its
+aspect check, so that small non-1.8 resolutions can be used. The CI test (tests/test_train_synthetic.py) runs the
+same pipeline for 3 steps and proves learning on the analytic toy corridor, which converges faster.
+
+    .venv/bin/python benchmarks/train_synthetic.py --steps 200 --width 128 --height 64
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def abs_rel(pred: np.ndarray, gt: np.ndarray, crop: dict) -> float:
+    import cv2
+
+    gt = gt[crop["y"]:crop["y"] + crop["height"], crop["x"]:crop["x"] + crop["width"]]
+    pred = cv2.resize(pred, (gt.shape[1], gt.shape[0]), interpolation=cv2.INTER_NEAREST)
+    m = (gt > 1e-5) & (gt < 40)
+    p = np.clip(pred[m] * np.median(gt[m]) / np.median(pred[m]), 1e-5, 40)
+    return float(np.mean(np.abs(p - gt[m]) / gt[m]))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=64)
+    ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--width", type=int, default=128)
+    ap.add_argument("--height", type=int, default=64)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--workdir", default=None, help="keep the data and runs here (default: a temp dir)")
+    args = ap.parse_args()
+    import torch
+    from click.testing import CliRunner
+
+    from cli.main import cli
+    from nightbench.datasets.reader import open_dataset
+    from nightbench.train.checkpoint import predictor_from_checkpoint
+
+    torch.set_num_threads(args.threads)
+
+    def run(cmd: list[str]) -> None:
+        res = CliRunner().invoke(cli, cmd)
+        if res.exit_code != 0:
+            sys.exit(f"failed: nightbench {' '.join(cmd)}\n{res.output}")
+
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(args.workdir or tmp)
+        raw, day = root / "raw", root / "rc-day"
+        t0 = time.perf_counter()
+        if not (day / "dataset.json").is_file():
+            run(["synth", "robotcar", "--out", str(raw), "--frames", str(args.frames)])
+            run(["build", "robotcar", "--raw", str(raw), "--calib", str(raw), "--preset", "rc-day", "--out", str(day),
+                 "--window", "4", "--test-gap", "0.3", "--test-fraction", "0.3", "--test-spacing", "1",
+                 "--min-gt-points", "100"])
+        t1 = time.perf_counter()
+        common = ["--set", f"width={args.width}", "--set", f"height={args.height}", "--set", "batch_size=4",
+                  "--set", "encoder_layers=18", "--set", "num_workers=0", "--set", "checkpoint_every=0",
+                  "--set", "preview_every=0", "--set", "warmup_iters=0", "--set", "epochs=1000", "--no-progress"]
+        for name, steps in (("untrained", 0), ("trained", args.steps)):
+            if not (root / name / "best.pt").is_file():
+                run(["train", "day", "--dataset", str(day), "--out", str(root / name), *common,
+                     "--set", f"max_steps={steps}"])
+        t2 = time.perf_counter()
+        ds = open_dataset(day)
+        ids = ds.split_ids("test")
+        gts = [ds.load_gt(i) for i in ids]
+        score = {}
+        for name in ("trained", "untrained"):
+            pred = predictor_from_checkpoint(root / name / "best.pt")
+            score[name] = np.mean([abs_rel(pred(ds.load_image(i)), g, ds.train_crop) for i, g in zip(ids, gts)])
+        score["constant"] = np.mean([abs_rel(np.ones((args.height, args.width), np.float32), g, ds.train_crop)
+                                     for g in gts])
+        print(f"synthetic world: {len(ds.split_ids('train'))} training frames, {len(ids)} test frames; "
+              f"data {t1 - t0:.0f} s, training {t2 - t1:.0f} s ({args.steps} steps at {args.width}x{args.height})")
+        for k, v in score.items():
+            print(f"  AbsRel {k:9s} {v:.4f}")
+        print(f"  trained / constant {score['trained'] / score['constant']:.2f}x, "
+              f"trained / untrained {score['trained'] / score['untrained']:.2f}x")
+
+
+if __name__ == "__main__":
+    main()
