@@ -91,12 +91,6 @@ _CTX: _Context | None = None
 def _init_worker(ctx: _Context) -> None:
     global _CTX
     _CTX = ctx
-    import multiprocessing
-
-    if multiprocessing.parent_process() is not None:  # a forked pool worker: frames are the parallel unit
-        import cv2
-
-        cv2.setNumThreads(1)
 
 
 def _paths(layout: str, sequence: str, t: int) -> tuple[str, str]:
