@@ -49,7 +49,10 @@ def _run(mode: str, dataset, out, recipe, overrides, resume_dir, pretrained, dev
     run_dir = train_fn(mode, dataset, resume_dir or out, resolved, day_dataset=day_dataset, day_model=day_model,
                        resume=resume_dir is not None, overrides=overrides,
                        device=None if device == "auto" else device, progress=not no_progress)
-    click.echo(f"trained {mode} model: {run_dir}/best.pt")
+    import os
+
+    if os.environ.get("RANK", "0") == "0":  # under torchrun only the first process reports
+        click.echo(f"trained {mode} model: {run_dir}/best.pt")
 
 
 @click.group("train")
