@@ -119,3 +119,19 @@ def test_help_lists_stages_and_ablations():
     assert res.exit_code == 0
     for flag in ["--day-model", "--day-dataset", "--ablation", "--resume", "--set", "--pretrained", "pbr-only"]:
         assert flag in res.output
+
+
+def test_predictor_applies_the_training_crop(runs, tmp_path):
+    from nightbench.train.checkpoint import save_checkpoint
+
+    state = load_checkpoint(runs["day_model"])
+    state["input"] = {**state["input"], "crop": {"x": 16, "y": 8, "width": 128, "height": 128},
+                      "source_size": [160, 144]}
+    path = tmp_path / "cropped.pt"
+    save_checkpoint(path, {k: v for k, v in state.items() if k not in ("format", "nightbench_version")})
+    pred = predictor_from_checkpoint(path)
+    rgb = np.random.default_rng(0).integers(0, 255, (144, 160, 3), dtype=np.uint8)
+    full = pred(rgb)  # stored-size image: cropped to 128x128, then resized to 64x64
+    np.testing.assert_allclose(full, pred(rgb[8:136, 16:144]), rtol=1e-6)  # already cropped: resize only
+    assert full.shape == (64, 64)
+    assert not np.allclose(full, pred(rgb[:128, :128]))

@@ -181,3 +181,13 @@ def test_rnw_nuscenes_layout_picks_the_stage_split(tmp_path):
     assert training_crop(ds) is None
     data = TripletDataset(ds, "night_train", 128, 64, flip=False)
     assert len(data) == 2 and data[0]["images"].shape == (3, 3, 64, 128)
+
+
+def test_learning_rate_schedule():
+    from nightbench.train.loop import learning_rate
+
+    rc = load_recipe("rc")
+    assert learning_rate(rc, 0, 0) == pytest.approx(3e-5)
+    assert learning_rate(rc, 250, 0) == pytest.approx(6.5e-5)
+    assert learning_rate(rc, 500, 0) == pytest.approx(1e-4) == learning_rate(rc, 10_000, 14)
+    assert learning_rate(rc, 10_000, 15) == pytest.approx(5e-5) == learning_rate(rc, 10_000, 19)
