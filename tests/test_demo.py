@@ -25,15 +25,17 @@ def test_every_named_artefact_exists(demo_run):
         meta = json.loads((out / "datasets" / name / "dataset.json").read_text())
         assert path == str(out / "datasets" / name) and meta["name"] == name
         assert meta["splits"]["test"] >= 1 and meta["splits"]["train"] >= 3
-    for path in summary["models"].values():
-        import torch
+    import torch
 
+    for key, path in summary["models"].items():
         ckpt = torch.load(path, map_location="cpu", weights_only=False)
-        assert "model" in ckpt or "models" in ckpt or "state_dicts" in ckpt or len(ckpt) > 3
+        mode = key.split("-")[1]  # rc-day -> day, rc-rnw -> rnw
+        assert ckpt["format"] == "nightbench-checkpoint" and ckpt["mode"] == mode and ckpt["step"] >= 1
+        assert set(ckpt["models"]) == ({"depth", "pose", "disc"} if mode == "rnw" else {"depth", "pose"})
     for key, path in summary["results"].items():
         res = json.loads(open(path).read())
         assert res["dataset"]["name"] == key.split("/")[0]
-        assert res["protocol"]["name"] in ("rnw-robotcar", "rnw-nuscenes")
+        assert res["protocol"]["name"].split("@")[0] in ("rnw-robotcar", "rnw-nuscenes")
         assert 0 < res["metrics"]["abs_rel"] < 10 and res["counts"]["images"] >= 1
     for key, path in summary["reports"].items():
         html = open(path).read()
