@@ -1,0 +1,1 @@
+"""Split and protocol definitions shipped as data (``splits/protocols/*.yaml``); installed beside ``nightbench``."""
