@@ -18,13 +18,7 @@ TINY = ["width=64", "height=64", "batch_size=2", "encoder_layers=18", "num_worke
         "preview_every=0", "checkpoint_every=0", "pool_size=3"]
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _one_thread():
-    """One intra-op thread: far faster than two when the cores are shared, and restored afterwards."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

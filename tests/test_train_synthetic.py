@@ -20,13 +20,7 @@ from nightbench.datasets.reader import open_dataset
 from nightbench.train.checkpoint import predictor_from_checkpoint
 from nightbench.train.toy import write_toy_dataset
 
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def median_scaled_abs_rel(pred: np.ndarray, gt: np.ndarray) -> float:
