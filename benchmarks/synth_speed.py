@@ -1,4 +1,4 @@
-"""Speed of the synthetic world (run on demand: ``python -m nightbench.synth.bench``).
+"""Speed of the synthetic world (run on demand: ``python benchmarks/synth_speed.py``).
 
 Prints CPU and wall seconds per call for the stored frames (RobotCar raw Bayer 1280x960, nuScenes RGB
 1600x900, day and night), the analytic depth map, one LMS scan and one LIDAR_TOP sweep, and the speed-up of
