@@ -196,7 +196,7 @@ def test_clear_errors_for_broken_inputs(built, tmp_path):
     with pytest.raises(NightbenchError, match=r"\.jpg: image file is missing"):
         build_nuscenes(root, VERSION, "ns-night", tmp_path / "o3", **kw)
     # the interrupted build resumes only with the same parameters, then gives what an uninterrupted build gives
-    with pytest.raises(NightbenchError, match=r"started with other parameters \(lidar_sweeps, occlusion\)"):
+    with pytest.raises(NightbenchError, match=r"used other parameters \(lidar_sweeps, occlusion\)"):
         build_nuscenes(root, VERSION, "ns-night", tmp_path / "o3", resume=True, lidar_sweeps=3, **kw)
     os.link(Path(f.image), image)
     build_nuscenes(root, VERSION, "ns-night", tmp_path / "o3", resume=True, **kw)

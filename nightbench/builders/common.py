@@ -98,6 +98,23 @@ def _run_chunk(func: Callable, keys: list[str], items: list[Any]) -> tuple[dict[
     return out, errs
 
 
+def check_resume_parameters(path: Path, parameters: dict[str, Any], out: Path) -> None:
+    """Record the parameters of a started build in ``path``; a resumed build must use the same ones, since the frames
+    it already wrote would otherwise mix two builds. A record that cannot be read counts as different."""
+    now = json.loads(json.dumps(parameters))
+    if not path.is_file():
+        atomic.write_json(path, parameters)
+        return
+    try:
+        before = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        before = None
+    if before != now:
+        changed = sorted(k for k in now if not isinstance(before, dict) or before.get(k) != now[k])
+        raise NightbenchError(f"the interrupted build here used other parameters ({', '.join(changed)}); "
+                              "resume it with the same options or use --force to start over", out)
+
+
 # --- resume records ----------------------------------------------------------------------------------
 class FrameRecords:
     """Per-frame JSON records under ``<root>/_partial/`` marking finished frames, for ``--resume``.

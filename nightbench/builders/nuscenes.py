@@ -10,7 +10,6 @@ with provenance and a SHA-256 manifest, so an identical input gives a byte-ident
 
 from __future__ import annotations
 
-import json
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import get_context
@@ -18,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from nightbench.builders.common import check_resume_parameters
 from nightbench.builders.nuscenes_gt import (
     OCCLUSION,
     RNW_CROP,
@@ -203,7 +203,7 @@ def build_nuscenes(dataroot: str | Path, version: str, preset: str, out: str | P
                   "lidar_sweeps": lidar_sweeps, "min_dist": min_dist, "layout": layout, "scale": scale,
                   "crop": crop.as_dict(), "jpeg_quality": JPEG_QUALITY,
                   "occlusion": OCCLUSION.as_dict() if occlusion else None}
-    _check_resume_parameters(root, parameters)
+    check_resume_parameters(root / PARAMS_FILE, parameters, root)
 
     train_jobs = [FrameJob(f, root, _layout_paths(layout, f, False)[0], None, crop, scale, min_dist)
                   for frames in plan.train_frames.values() for f in frames]
@@ -227,24 +227,6 @@ def build_nuscenes(dataroot: str | Path, version: str, preset: str, out: str | P
         meta = _finish_rnw(writer, plan, train_jobs, parameters, extra)
     (root / PARAMS_FILE).unlink(missing_ok=True)
     return meta
-
-
-def _check_resume_parameters(root: Path, parameters: dict) -> None:
-    """Record the parameters of a started build; a resumed build must use the same ones (files already written
-    would otherwise mix two builds)."""
-    path = root / PARAMS_FILE
-    if path.is_file():
-        try:
-            before = json.loads(path.read_text())
-        except json.JSONDecodeError:
-            before = None
-        now = json.loads(json.dumps(parameters))
-        if before != now:
-            changed = sorted(k for k in now if not isinstance(before, dict) or before.get(k) != now[k])
-            raise NightbenchError(f"this unfinished build was started with other parameters ({', '.join(changed)}); "
-                                  "resume it with the same options or use --force", root)
-    else:
-        atomic.write_json(path, parameters)
 
 
 def summarize(stats: list[dict]) -> dict:

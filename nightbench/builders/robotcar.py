@@ -9,14 +9,19 @@ image, accumulate scans into GT, check GT quality -> write nightbench's layout (
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from nightbench.builders.common import FrameRecords, depth_stats, parallel_map, summarize_report
+from nightbench.builders.common import (
+    FrameRecords,
+    check_resume_parameters,
+    depth_stats,
+    parallel_map,
+    summarize_report,
+)
 from nightbench.builders.robotcar_frames import (
     SelectionParams,
     cut_segments,
@@ -235,7 +240,7 @@ def build_robotcar(opts: BuildOptions) -> dict[str, Any]:
     test_set = {x for _, x in tasks}
     tasks += [("train", int(t[i])) for i in plan["train_idx"] if int(t[i]) not in test_set]
     records = FrameRecords(out)
-    _check_resume_parameters(records, _parameters(opts, sequence, gt_params))
+    check_resume_parameters(records.dir / "_build_parameters.json", _parameters(opts, sequence, gt_params), out)
     done = {str(x): records.load(str(x)) for _, x in tasks} if opts.resume else {}
     todo = [task for task in tasks if done.get(str(task[1])) is None]
     ctx = _Context(seq, gt_params, opts.selection, out, opts.layout, opts.test_split is not None)
@@ -313,17 +318,6 @@ def _parameters(opts: BuildOptions, sequence: str, gt_params: GtParams) -> dict[
         "layout": opts.layout, "skip_bad": opts.skip_bad, "gt": gt_params.as_dict(),
         "selection": opts.selection.as_dict(),
     }
-
-
-def _check_resume_parameters(records: FrameRecords, parameters: dict[str, Any]) -> None:
-    """Refuse to resume an interrupted build that used other parameters (its finished frames would not match)."""
-    saved = records.load("_build_parameters")
-    if saved is None:
-        records.save("_build_parameters", parameters)
-    elif saved != json.loads(json.dumps(parameters)):
-        changed = sorted(k for k in parameters if saved.get(k) != json.loads(json.dumps(parameters[k])))
-        raise NightbenchError(f"the interrupted build here used other parameters ({', '.join(changed)}); "
-                              "use --force to start over", records.dir.parent)
 
 
 def _remove_orphans(out: Path, layout: str, sequence: str, image_ids: set[str], gt_ids: set[str]) -> None:
