@@ -1,13 +1,14 @@
 """Does a short CPU run of `train day` learn depth on the synthetic world? (on demand; minutes on a CPU)
 
 synth robotcar (day, FRAMES frames) -> build robotcar (rc-day, nightbench layout) -> train day for STEPS
-iterations at WIDTHxHEIGHT (ResNet-18) -> median-scaled AbsRel on the test split, printed next to the untrained
-network's and a constant predictor's, with the ratios. Scoring follows rnw-robotcar (GT centre crop 1152x640,
-nearest resize of the prediction, GT in (0, 40) m, per-image median scaling, clip to [1e-5, 40]) but without its
-aspect check, so that small non-1.8 resolutions can be used. The CI test (tests/test_train_synthetic.py) runs the
-same pipeline for 3 steps and proves learning on the analytic toy corridor, which converges faster.
+iterations at WIDTHxHEIGHT (ResNet-18, constant learning rate 3e-4 unless --set lr=... says otherwise) ->
+median-scaled AbsRel on the test split against the LiDAR GT, printed next to the untrained network's and a
+constant predictor's, with the ratios. Scoring follows rnw-robotcar (GT centre crop 1152x640, nearest resize of
+the prediction, GT in (0, 40) m, per-image median scaling, clip to [1e-5, 40]) but without its aspect check, so
+that small non-1.8 resolutions can be used. The CI test (tests/test_train_synthetic.py) runs the defaults and
+scores against the world's analytic depth instead; this script is for other settings, seeds and step counts.
 
-    .venv/bin/python benchmarks/train_synthetic.py --steps 200 --width 128 --height 64
+    .venv/bin/python benchmarks/train_synthetic.py --steps 150 --width 128 --height 64 --set seed=1
 """
 
 from __future__ import annotations
@@ -36,11 +37,14 @@ def abs_rel(pred: np.ndarray, gt: np.ndarray, crop: dict) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=64)
-    ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--steps", type=int, default=150)
     ap.add_argument("--width", type=int, default=128)
     ap.add_argument("--height", type=int, default=64)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--workdir", default=None, help="keep the data and runs here (default: a temp dir)")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="recipe override passed to train day (repeatable, wins over the defaults), e.g. --set lr=1e-4")
+    ap.add_argument("--tag", default="", help="suffix of the run folders in --workdir (to keep several settings)")
     args = ap.parse_args()
     import torch
     from click.testing import CliRunner
@@ -68,10 +72,14 @@ def main() -> None:
         t1 = time.perf_counter()
         common = ["--set", f"width={args.width}", "--set", f"height={args.height}", "--set", "batch_size=4",
                   "--set", "encoder_layers=18", "--set", "num_workers=0", "--set", "checkpoint_every=0",
-                  "--set", "preview_every=0", "--set", "warmup_iters=0", "--set", "epochs=1000", "--no-progress"]
+                  "--set", "preview_every=0", "--set", "warmup_iters=0", "--set", "epochs=1000", "--set", "lr=3e-4",
+                  "--no-progress"]
+        for kv in args.overrides:
+            common += ["--set", kv]
+        runs = {name: root / f"{name}{args.tag}" for name in ("untrained", "trained")}
         for name, steps in (("untrained", 0), ("trained", args.steps)):
-            if not (root / name / "best.pt").is_file():
-                run(["train", "day", "--dataset", str(day), "--out", str(root / name), *common,
+            if not (runs[name] / "best.pt").is_file():
+                run(["train", "day", "--dataset", str(day), "--out", str(runs[name]), *common,
                      "--set", f"max_steps={steps}"])
         t2 = time.perf_counter()
         ds = open_dataset(day)
@@ -79,7 +87,7 @@ def main() -> None:
         gts = [ds.load_gt(i) for i in ids]
         score = {}
         for name in ("trained", "untrained"):
-            pred = predictor_from_checkpoint(root / name / "best.pt")
+            pred = predictor_from_checkpoint(runs[name] / "best.pt")
             score[name] = np.mean([abs_rel(pred(ds.load_image(i)), g, ds.train_crop) for i, g in zip(ids, gts)])
         score["constant"] = np.mean([abs_rel(np.ones((args.height, args.width), np.float32), g, ds.train_crop)
                                      for g in gts])

@@ -191,3 +191,28 @@ def test_learning_rate_schedule():
     assert learning_rate(rc, 250, 0) == pytest.approx(6.5e-5)
     assert learning_rate(rc, 500, 0) == pytest.approx(1e-4) == learning_rate(rc, 10_000, 14)
     assert learning_rate(rc, 10_000, 15) == pytest.approx(5e-5) == learning_rate(rc, 10_000, 19)
+
+
+def test_image_cache_serves_the_same_frames_within_its_budget(tmp_path, monkeypatch):
+    import nightbench.train.data as data_mod
+
+    ds = _two_run_dataset(tmp_path)
+    reads = []
+    real_read = data_mod.read_rgb
+    monkeypatch.setattr(data_mod, "read_rgb", lambda path: reads.append(path) or real_read(path))
+    plain = TripletDataset(ds, "train", 64, 64, flip=True, seed=5)
+    frame_bytes = 64 * 64 * 3
+    cached = TripletDataset(ds, "train", 64, 64, flip=True, seed=5, cache_mb=4.5 * frame_bytes / 2 ** 20)
+    for epoch in range(2):
+        plain.set_epoch(epoch)
+        cached.set_epoch(epoch)
+        for i in range(len(plain)):
+            a, b = plain[i], cached[i]
+            assert torch.equal(a["images"], b["images"]) and torch.equal(a["K"], b["K"])
+    assert len(cached.cache) == 4  # 4.5 frames of budget: the first four distinct frames stay
+    # items (0,1,2), (1,2,3), (4,5,6) over two epochs: the plain dataset reads 2 x 9 frames; the cached one each of
+    # the 7 frames once, plus frames 4, 5, 6 (over budget) again in the second epoch
+    assert len(reads) == 18 + 7 + 3
+    none = TripletDataset(ds, "train", 64, 64, cache_mb=0)
+    none[0]
+    assert none.cache == {}

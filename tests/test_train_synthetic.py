@@ -1,15 +1,17 @@
-"""Done-when: a short CPU run of `nightbench train day` lowers the test AbsRel (median-scaled) clearly below the
-untrained network's and a constant-depth predictor's.
+"""Done-when: a short CPU run of `nightbench train day` on the synthetic world lowers the test AbsRel
+(median-scaled) clearly below the untrained network's and a constant-depth predictor's.
 
-Two scenes: the analytic toy corridor (``nightbench.train.toy``, exact depth per pixel, own AbsRel), and the
-synthetic world end to end (`nightbench synth robotcar` -> `nightbench build robotcar` -> `nightbench train day`
--> `nightbench eval --model ... --protocol rnw-robotcar`), scored by the eval helper's metrics.
+The synthetic world end to end: `nightbench synth robotcar` -> `nightbench build robotcar` (rc-day) ->
+`nightbench train day`, scored against the world's analytic depth of the test frames (an independent truth:
+neither the LiDAR GT nor nightbench's metrics engine); plus the user path `nightbench eval --model ...
+--protocol rnw-robotcar` on a checkpoint at the protocol's 1.8 aspect.
 """
 
 from __future__ import annotations
 
 import json
 
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -18,14 +20,13 @@ from click.testing import CliRunner
 from cli.main import cli
 from nightbench.datasets.reader import open_dataset
 from nightbench.train.checkpoint import predictor_from_checkpoint
-from nightbench.train.toy import write_toy_dataset
 
-pytestmark = pytest.mark.usefixtures("one_torch_thread")
+pytestmark = [pytest.mark.slow, pytest.mark.usefixtures("one_torch_thread")]
 
 
 def median_scaled_abs_rel(pred: np.ndarray, gt: np.ndarray) -> float:
-    """mean |s*pred - gt| / gt over gt > 0, s = median(gt) / median(pred) (Zhou et al.)."""
-    m = gt > 0
+    """mean |s*pred - gt| / gt over finite gt in (0, 40) m, s = median(gt) / median(pred) (Zhou et al.)."""
+    m = np.isfinite(gt) & (gt > 0) & (gt < 40)
     p = pred[m] * np.median(gt[m]) / np.median(pred[m])
     return float(np.mean(np.abs(p - gt[m]) / gt[m]))
 
@@ -33,30 +34,6 @@ def median_scaled_abs_rel(pred: np.ndarray, gt: np.ndarray) -> float:
 def _train(args: list[str]) -> None:
     res = CliRunner().invoke(cli, ["train", "day", *args, "--no-progress"])
     assert res.exit_code == 0, res.output
-
-
-TOY = ["--set", "width=128", "--set", "height=64", "--set", "batch_size=4", "--set", "encoder_layers=18",
-       "--set", "num_workers=0", "--set", "checkpoint_every=0", "--set", "preview_every=0", "--set", "log_every=10",
-       "--set", "warmup_iters=0"]
-TOY_STEPS = 150
-
-
-@pytest.mark.slow
-def test_train_day_learns_the_toy_corridor(tmp_path):
-    ds_dir = write_toy_dataset(tmp_path / "toy", 44, 128, 64, n_test=4)
-    ds = open_dataset(ds_dir)
-    _train(["--dataset", str(ds_dir), "--out", str(tmp_path / "untrained"), *TOY, "--set", "max_steps=0"])
-    _train(["--dataset", str(ds_dir), "--out", str(tmp_path / "run"), *TOY, "--set", f"max_steps={TOY_STEPS}"])
-    trained, untrained = (predictor_from_checkpoint(tmp_path / r / "best.pt") for r in ("run", "untrained"))
-    ids = ds.split_ids("test")
-    gts = [ds.load_gt(i) for i in ids]
-    score = {name: np.mean([median_scaled_abs_rel(fn(ds.load_image(i)), g) for i, g in zip(ids, gts)])
-             for name, fn in [("trained", trained), ("untrained", untrained)]}
-    score["constant"] = np.mean([median_scaled_abs_rel(np.ones_like(g), g) for g in gts])
-    print("toy corridor AbsRel:", score)
-    assert score["trained"] < 0.6 * score["constant"], score
-    assert score["trained"] < 0.6 * score["untrained"], score
-
 
 
 SYN_W, SYN_H = 288, 160  # the 1.8 aspect of the 1152x640 crop, which rnw-robotcar requires
@@ -118,18 +95,25 @@ def _truth_warp_errors(raw, ds, flip: bool) -> tuple[float, float, float]:
     return error(T_next_cur), error(np.eye(4)), error(inv_se3(T_next_cur))
 
 
-@pytest.mark.slow
-def test_synthetic_world_pipeline(tmp_path):
-    """synth -> build (RobotCar layout, 1280x960 with the 1152x640 training crop) -> the training pipeline's images
-    and intrinsics agree with the analytic truth -> train day -> eval --model under rnw-robotcar."""
+@pytest.fixture(scope="module")
+def synthetic_day(tmp_path_factory):
+    """(raw log folder, built rc-day dataset): a 4 s synthetic drive in RobotCar's formats, built at 1280x960
+    with the 1152x640 training crop; the last 30 % holds the test frames, GT from +-4 s of LMS scans."""
     pytest.importorskip("nightbench.synth")
     pytest.importorskip("nightbench.builders.robotcar")
-    raw, day = tmp_path / "raw", tmp_path / "rc-day"
+    root = tmp_path_factory.mktemp("synthetic_world")
+    raw, day = root / "raw", root / "rc-day"
     _invoke(["synth", "robotcar", "--out", str(raw), "--frames", "64"])
-    # a 4 s drive: the last 30 % holds the test frames, GT from +-4 s of LMS scans
     _invoke(["build", "robotcar", "--raw", str(raw), "--calib", str(raw), "--preset", "rc-day", "--out", str(day),
              "--window", "4", "--test-gap", "0.3", "--test-fraction", "0.3", "--test-spacing", "1",
              "--min-gt-points", "100"])
+    return raw, day
+
+
+def test_training_inputs_agree_with_the_analytic_world(synthetic_day):
+    """The training pipeline's images and intrinsics (crop, resize, flip) reconstruct a frame from its neighbour
+    through the world's exact depth and motion, better than no warp and than the inverse motion."""
+    raw, day = synthetic_day
     ds = open_dataset(day)
     assert ds.train_crop == {"x": 64, "y": 160, "width": 1152, "height": 640}
     assert len(ds.train_segments("train")[0]) >= 10 and ds.split_ids("test")
@@ -137,6 +121,47 @@ def test_synthetic_world_pipeline(tmp_path):
     for err, err_identity, err_inverse in errors:
         assert err < 0.7 * err_identity and err < 0.5 * err_inverse, errors
     assert errors[0][0] == pytest.approx(errors[1][0], rel=1e-3)  # flipping changes nothing
+
+
+# Learning on CPU within a CI budget: 128x64 (a 1152x640 crop squeezed to aspect 2), ResNet-18, a constant
+# learning rate of 3e-4 (the recipe's 1e-4 needs many more steps). Measured (benchmarks/train_synthetic.py, seeds
+# 0, 1): AbsRel 0.30 and 0.32 after 150 steps against 0.55 untrained and 0.55 for a constant depth.
+LEARN_W, LEARN_H, LEARN_STEPS = 128, 64, 150
+LEARN = ["--set", f"width={LEARN_W}", "--set", f"height={LEARN_H}", "--set", "batch_size=4",
+         "--set", "encoder_layers=18", "--set", "num_workers=0", "--set", "checkpoint_every=0",
+         "--set", "preview_every=0", "--set", "log_every=10", "--set", "warmup_iters=0", "--set", "lr=3e-4",
+         "--set", "epochs=1000"]
+
+
+def test_train_day_learns_the_synthetic_world(synthetic_day, tmp_path):
+    raw, day = synthetic_day
+    from nightbench.synth import load_truth
+
+    ds = open_dataset(day)
+    truth = load_truth(raw)
+    c = ds.train_crop
+    frames = ds.frames("test")
+    gts = []
+    for f in frames:  # analytic depth of each test frame over the training crop, at the network's resolution
+        depth = truth.camera_depth(f.sequence, f.timestamp)[c["y"]:c["y"] + c["height"], c["x"]:c["x"] + c["width"]]
+        gts.append(cv2.resize(depth.astype(np.float32), (LEARN_W, LEARN_H), interpolation=cv2.INTER_NEAREST))
+    _train(["--dataset", str(day), "--out", str(tmp_path / "untrained"), *LEARN, "--set", "max_steps=0"])
+    _train(["--dataset", str(day), "--out", str(tmp_path / "run"), *LEARN, "--set", f"max_steps={LEARN_STEPS}"])
+    score = {}
+    for name in ("run", "untrained"):
+        predict = predictor_from_checkpoint(tmp_path / name / "best.pt")
+        score[name] = np.mean([median_scaled_abs_rel(predict(ds.load_image(f.id)), g) for f, g in zip(frames, gts)])
+    score["constant"] = np.mean([median_scaled_abs_rel(np.ones_like(g), g) for g in gts])
+    print(f"synthetic world AbsRel over {len(frames)} test frames:", score)
+    assert score["run"] < 0.75 * score["constant"], score
+    assert score["run"] < 0.75 * score["untrained"], score
+
+
+def test_synthetic_world_pipeline(synthetic_day, tmp_path):
+    """train day at the protocol's aspect (288x160) -> nightbench eval --model under rnw-robotcar, next to a
+    constant prediction scored through --pred."""
+    _, day = synthetic_day
+    ds = open_dataset(day)
     _train(["--dataset", str(day), "--out", str(tmp_path / "run"), *SYN, "--set", "max_steps=3"])
     const_dir = tmp_path / "const"
     const_dir.mkdir()

@@ -5,6 +5,8 @@ Every image is cropped by ``Dataset.train_crop`` (when set), resized to the reci
 area interpolation, and optionally flipped horizontally; the 3x3 intrinsics follow each step with pixel centres
 at integer coordinates (crop: c -= offset; resize: f *= s, c = (c + 0.5) s - 0.5; flip: cx = W - 1 - cx).
 Augmentation draws come from (seed, epoch, index), so any worker count and a resumed run see the same data.
+Prepared (cropped, resized) frames are kept in memory up to ``cache_mb`` per process: each frame is read three
+times per epoch (as t-1, t and t+1), and decoding a full 1280x960 PNG costs more than a small training step.
 """
 
 from __future__ import annotations
@@ -100,10 +102,12 @@ def _to_tensor(rgb: np.ndarray) -> torch.Tensor:
 
 
 class _Frames(TorchDataset):
-    def __init__(self, dataset: Dataset, width: int, height: int, flip: bool, seed: int):
+    def __init__(self, dataset: Dataset, width: int, height: int, flip: bool, seed: int, cache_mb: float = 0):
         self.dataset, self.width, self.height = dataset, int(width), int(height)
         self.crop = training_crop(dataset)
         self.flip, self.seed, self.epoch = bool(flip), int(seed), 0
+        self.cache_bytes = int(float(cache_mb) * 2 ** 20)
+        self.cache: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         if self.width % 32 or self.height % 32 or min(self.width, self.height) < 64:
             raise NightbenchError(f"training resolution {width}x{height} must be a multiple of 32 in both axes "
                                   "and at least 64")
@@ -112,16 +116,26 @@ class _Frames(TorchDataset):
         self.epoch = int(epoch)
 
     def _load(self, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
-        return prepare_image(read_rgb(frame.image_path), frame.K, self.crop, self.width, self.height,
-                             frame.image_path)
+        """(image (H, W, 3) uint8, K) of the prepared frame; from the cache, which fills until ``cache_mb``
+        and then keeps what it holds (random access makes eviction no better than keeping)."""
+        key = str(frame.image_path)
+        hit = self.cache.get(key)
+        if hit is not None:
+            return hit
+        out = prepare_image(read_rgb(frame.image_path), frame.K, self.crop, self.width, self.height,
+                            frame.image_path)
+        if (len(self.cache) + 1) * out[0].nbytes <= self.cache_bytes:
+            self.cache[key] = out
+        return out
 
 
 class TripletDataset(_Frames):
     """Item: ``images`` (3, 3, H, W) float in [0, 1] for frames (t-1, t, t+1), ``K`` (3, 3) float32 of the
     network input, ``index``. All three frames share the flip draw."""
 
-    def __init__(self, dataset: Dataset, split: str, width: int, height: int, flip: bool = True, seed: int = 0):
-        super().__init__(dataset, width, height, flip, seed)
+    def __init__(self, dataset: Dataset, split: str, width: int, height: int, flip: bool = True, seed: int = 0,
+                 cache_mb: float = 0):
+        super().__init__(dataset, width, height, flip, seed, cache_mb)
         self.items = triplets(dataset, split)
         if not self.items:
             raise NightbenchError(f"split '{split}' has no training triplets (runs of at least 3 frames)",
@@ -144,8 +158,9 @@ class TripletDataset(_Frames):
 class FrameDataset(_Frames):
     """Single frames (daytime references for PBR). Item: ``image`` (3, H, W) in [0, 1], ``index``."""
 
-    def __init__(self, dataset: Dataset, split: str, width: int, height: int, flip: bool = True, seed: int = 0):
-        super().__init__(dataset, width, height, flip, seed)
+    def __init__(self, dataset: Dataset, split: str, width: int, height: int, flip: bool = True, seed: int = 0,
+                 cache_mb: float = 0):
+        super().__init__(dataset, width, height, flip, seed, cache_mb)
         self.frames = dataset.frames(split)
         if not self.frames:
             raise NightbenchError(f"split '{split}' has no frames", dataset.root)

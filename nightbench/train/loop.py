@@ -50,7 +50,8 @@ from nightbench.train.data import (
 
 SCALAR_COLUMNS = ["step", "epoch", "lr", "loss", "photometric", "smoothness", "g_loss", "d_loss",
                   "sbm_threshold", "mask_share", "seconds"]
-RUN_CONTROL_KEYS = {"max_steps", "epochs", "log_every", "preview_every", "checkpoint_every", "num_workers"}
+RUN_CONTROL_KEYS = {"max_steps", "epochs", "log_every", "preview_every", "checkpoint_every", "num_workers",
+                    "image_cache_mb"}
 
 
 def learning_rate(recipe: dict[str, Any], step: int, epoch: int) -> float:
@@ -76,8 +77,9 @@ class Trainer:
         torch.manual_seed(self.seed)
         self.width, self.height = int(r["width"]), int(r["height"])
         night = "night" if self.mode == "rnw" else "day"
+        cache_mb = float(r.get("image_cache_mb") or 0)
         self.data = TripletDataset(dataset, train_split_name(dataset, night), self.width, self.height,
-                                   bool(r["flip"]), self.seed)
+                                   bool(r["flip"]), self.seed, cache_mb)
         depth, pose = build_depth_net(r), build_pose_net(r)
         if r.get("pretrained"):
             load_pretrained(depth.encoder, r["pretrained"])
@@ -96,7 +98,7 @@ class Trainer:
             if day_dataset is None or day_model is None:
                 raise NightbenchError("PBR needs --day-dataset and --day-model (or switch it off: --set pbr=false)")
             self.day_data = FrameDataset(day_dataset, train_split_name(day_dataset, "day"), self.width, self.height,
-                                         bool(r["flip"]), self.seed)
+                                         bool(r["flip"]), self.seed, cache_mb)
             self.day_net = self._load_day_model(day_model)
             self.disc = dist_.wrap(PatchDiscriminator(bool(r["pbr_coords"])).to(self.dev), ctx)
             self.optim_d = torch.optim.Adam(self.disc.parameters(), lr=learning_rate(r, 0, 0), foreach=True)

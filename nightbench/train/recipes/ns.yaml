@@ -38,6 +38,7 @@ pool_size: 50
 seed: 0
 max_steps: null           # stop after this many iterations in total (quick runs); null = all epochs
 num_workers: 2
+image_cache_mb: 1024      # MiB of prepared frames kept in memory per process (0 = none); loader workers keep theirs for one epoch
 log_every: 10
 preview_every: 250
 checkpoint_every: 500      # iterations between last.pt saves (also saved at each epoch end); 0 = only at the end
