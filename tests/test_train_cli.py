@@ -128,3 +128,28 @@ def test_predictor_applies_the_training_crop(runs, tmp_path):
     np.testing.assert_allclose(full, pred(rgb[8:136, 16:144]), rtol=1e-6)  # already cropped: resize only
     assert full.shape == (64, 64)
     assert not np.allclose(full, pred(rgb[:128, :128]))
+
+
+def test_mixed_precision_step_runs_under_cpu_autocast(runs, tmp_path):
+    """The autocast regions of a full RNW step (networks in reduced precision, losses and warping in float32).
+    CUDA float16 cannot run here; CPU autocast (bfloat16) runs the same code and catches dtype mix-ups."""
+    import torch
+
+    from nightbench.train import distributed as dist_
+    from nightbench.train.data import collate
+    from nightbench.train.loop import Trainer
+    from nightbench.train.recipes import resolve
+
+    recipe = resolve("rc", ["width=64", "height=64", "batch_size=2", "encoder_layers=18", "pool_size=2"],
+                     mode="rnw")
+    trainer = Trainer(recipe, open_dataset(runs["night"]), tmp_path / "run", dist_.setup("cpu"),
+                      open_dataset(runs["day"]), runs["day_model"], progress=False)
+    trainer.amp = True
+    before = {name: [p.detach().clone() for p in net.parameters()]
+              for name, net in [("depth", trainer.depth), ("pose", trainer.pose), ("disc", trainer.disc)]}
+    out = trainer.train_step(collate([trainer.data[0], trainer.data[1]]))
+    assert all(np.isfinite(out[k]) for k in ("loss", "photometric", "smoothness", "g_loss", "d_loss")), out
+    for name, net in [("depth", trainer.depth), ("pose", trainer.pose), ("disc", trainer.disc)]:
+        params = list(net.parameters())
+        assert all(p.dtype == torch.float32 for p in params), name
+        assert any(not torch.equal(p, q) for p, q in zip(params, before[name])), f"{name} did not change"

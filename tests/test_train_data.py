@@ -216,3 +216,18 @@ def test_image_cache_serves_the_same_frames_within_its_budget(tmp_path, monkeypa
     none = TripletDataset(ds, "train", 64, 64, cache_mb=0)
     none[0]
     assert none.cache == {}
+
+
+def test_grad_scaler_works_on_torch_before_2_3(monkeypatch):
+    """torch.amp.GradScaler arrived in torch 2.3; the package accepts torch >= 2.1, whose scaler is
+    torch.cuda.amp.GradScaler."""
+    import warnings
+
+    from nightbench.train.loop import grad_scaler
+
+    assert isinstance(grad_scaler(False), torch.amp.GradScaler)
+    monkeypatch.delattr(torch.amp, "GradScaler")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)  # newer torch deprecates the old name
+        old = grad_scaler(False)
+    assert isinstance(old, torch.cuda.amp.GradScaler) and not old.is_enabled()

@@ -54,6 +54,14 @@ RUN_CONTROL_KEYS = {"max_steps", "epochs", "log_every", "preview_every", "checkp
                     "image_cache_mb"}
 
 
+def grad_scaler(enabled: bool) -> torch.cuda.amp.GradScaler:
+    """CUDA gradient scaler for mixed precision: ``torch.amp.GradScaler`` (torch >= 2.3) or, on older torch,
+    ``torch.cuda.amp.GradScaler`` (same state_dict); a no-op when not enabled."""
+    if hasattr(torch.amp, "GradScaler"):
+        return torch.amp.GradScaler("cuda", enabled=enabled)
+    return torch.cuda.amp.GradScaler(enabled=enabled)
+
+
 def learning_rate(recipe: dict[str, Any], step: int, epoch: int) -> float:
     """Linear warm-up from lr_start to lr over warmup_iters, times lr_decay per passed lr_decay_epochs."""
     lr, warm = float(recipe["lr"]), int(recipe["warmup_iters"])
@@ -89,7 +97,7 @@ class Trainer:
         self.pose = dist_.wrap(pose.to(self.dev), ctx)
         self.optim_g = torch.optim.Adam(list(self.depth.parameters()) + list(self.pose.parameters()),
                                         lr=learning_rate(r, 0, 0), foreach=True)
-        self.scaler_g = torch.amp.GradScaler("cuda", enabled=self.amp)
+        self.scaler_g = grad_scaler(self.amp)
         self.sbm = StatisticsBasedMask(float(r["sbm_epsilon"]), float(r["sbm_beta"])) if r["sbm"] else None
         self.noise = torch.Generator().manual_seed(self.seed + 4242)
         self.pbr = bool(r["pbr"])
@@ -102,7 +110,7 @@ class Trainer:
             self.day_net = self._load_day_model(day_model)
             self.disc = dist_.wrap(PatchDiscriminator(bool(r["pbr_coords"])).to(self.dev), ctx)
             self.optim_d = torch.optim.Adam(self.disc.parameters(), lr=learning_rate(r, 0, 0), foreach=True)
-            self.scaler_d = torch.amp.GradScaler("cuda", enabled=self.amp)
+            self.scaler_d = grad_scaler(self.amp)
             self.pool = ImagePool(int(r["pool_size"]), self.seed + 99)
         self.step = self.epoch = self.batch_in_epoch = 0
         self.rows: list[dict[str, Any]] = []
