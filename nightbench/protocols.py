@@ -13,9 +13,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from nightbench.errors import NightbenchError
+from nightbench.io.structured import read_yaml
 
 PROTOCOL_DIR_ENV = "NIGHTBENCH_PROTOCOL_DIR"
 REQUIRED = ("name", "version", "description", "gt_crop", "resize", "min_depth", "max_depth", "scaling",
@@ -192,13 +191,7 @@ def protocol_from_dict(d: Any, path: Path | str = "<protocol>") -> Protocol:
 def load_protocol_file(path: str | Path) -> Protocol:
     """Load and validate one protocol YAML file."""
     path = Path(path)
-    if not path.is_file():
-        raise NightbenchError("protocol file does not exist", path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise NightbenchError(f"protocol file is not valid YAML ({type(exc).__name__})", path) from None
-    return protocol_from_dict(data, path)
+    return protocol_from_dict(read_yaml(path, "protocol file"), path)
 
 
 def available_protocols(directory: str | Path | None = None) -> dict[str, Protocol]:

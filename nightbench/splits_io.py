@@ -20,6 +20,7 @@ from pathlib import Path
 from nightbench.errors import NightbenchError
 from nightbench.io import atomic
 from nightbench.io.hashing import sha256_file
+from nightbench.io.structured import read_text
 from nightbench.provenance import provenance
 
 
@@ -44,11 +45,10 @@ def read_robotcar_split(path: str | Path) -> RobotCarSplit:
     Duplicated timestamps are an error.
     """
     path = Path(path)
-    if not path.is_file():
-        raise NightbenchError("split file does not exist", path)
+    text = read_text(path, "split file")
     ts, chunks, runs = [], [], []
     run = 0
-    for lineno, raw in enumerate(path.read_text().splitlines(), 1):
+    for lineno, raw in enumerate(text.splitlines(), 1):
         line = raw.strip()
         if not line or line.startswith("#"):
             continue
@@ -92,9 +92,7 @@ def format_rnw_test_split(timestamps: list[int]) -> str:
 def read_id_lines(path: str | Path, what: str = "split file") -> list[str]:
     """Non-empty, non-comment lines of an id-per-line file (nuScenes tokens or basenames)."""
     path = Path(path)
-    if not path.is_file():
-        raise NightbenchError(f"{what} does not exist", path)
-    ids = [ln.strip() for ln in path.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
+    ids = [ln.strip() for ln in read_text(path, what).splitlines() if ln.strip() and not ln.startswith("#")]
     if not ids:
         raise NightbenchError(f"{what} lists nothing", path)
     if len(set(ids)) != len(ids):

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from nightbench.errors import NightbenchError
+from nightbench.io.structured import read_text
 from nightbench.readers import nuscenes as nsr
 
 PRESETS = {"ns-night": "night", "ns-day": "day"}
@@ -72,10 +73,8 @@ class BuildPlan:
 
 
 def _read_list(path: Path) -> list[tuple[int, str]]:
-    if not Path(path).is_file():
-        raise NightbenchError("list file is missing", path)
     out = []
-    for lineno, line in enumerate(Path(path).read_text().splitlines(), 1):
+    for lineno, line in enumerate(read_text(path, "list file").splitlines(), 1):
         text = line.strip()
         if text and not text.startswith("#"):
             out.append((lineno, text.split()[0]))

@@ -11,7 +11,6 @@ Layouts (docs/dataset_layout.md):
 from __future__ import annotations
 
 import csv
-import json
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -20,6 +19,7 @@ import numpy as np
 
 from nightbench.errors import NightbenchError
 from nightbench.io.hashing import manifest_hash, sha256_file
+from nightbench.io.structured import read_json, read_text
 
 FRAME_COLUMNS = ["id", "sequence", "timestamp", "image", "width", "height",
                  "fx", "fy", "cx", "cy", "segment", "split", "gt"]
@@ -183,22 +183,16 @@ def _rnw_build_meta(root: Path) -> dict:
     for name in RNW_BUILD_RECORDS:
         path = root / name
         if path.is_file():
-            try:
-                return json.loads(path.read_text())
-            except json.JSONDecodeError as exc:
-                raise NightbenchError(f"invalid JSON ({exc.msg} at line {exc.lineno})", path) from None
+            return read_json(path, "build record")
     return {}
 
 
 def _read_lines(path: Path) -> list[str]:
-    return [ln.strip() for ln in path.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
+    return [ln.strip() for ln in read_text(path, "split file").splitlines() if ln.strip() and not ln.startswith("#")]
 
 
 def _open_nightbench(root: Path) -> Dataset:
-    try:
-        meta = json.loads((root / "dataset.json").read_text())
-    except json.JSONDecodeError as exc:
-        raise NightbenchError(f"invalid JSON ({exc.msg} at line {exc.lineno})", root / "dataset.json") from None
+    meta = read_json(root / "dataset.json", "dataset description")
     frames_csv = root / "frames.csv"
     if not frames_csv.is_file():
         raise NightbenchError("frames.csv is missing", root)
@@ -236,7 +230,7 @@ def _open_rnw_robotcar(root: Path) -> Dataset:
     train_file = root / "train_split.txt"
     if train_file.is_file():
         train_ids, segment = [], 0
-        for ln in train_file.read_text().splitlines():
+        for ln in read_text(train_file, "split file").splitlines():
             ln = ln.strip()
             if not ln or ln.startswith("#"):
                 continue

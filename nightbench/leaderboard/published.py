@@ -12,9 +12,9 @@ from functools import lru_cache
 from pathlib import Path
 
 import pandas as pd
-import yaml
 
 from nightbench.errors import NightbenchError
+from nightbench.io.structured import read_yaml
 from nightbench.leaderboard.results import PAPER_METRICS
 
 PUBLISHED_DIR = Path(__file__).resolve().parents[1] / "data" / "published"
@@ -45,10 +45,7 @@ def _check_row(row: dict, path: Path, index: int) -> None:
 def load_published_file(path: str | Path) -> list[dict]:
     """Rows of one published-table YAML file, validated; each a flat dict (metrics as top-level keys)."""
     path = Path(path)
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise NightbenchError(f"invalid YAML ({exc})", path) from None
+    doc = read_yaml(path, "published table")
     if not isinstance(doc, dict) or not isinstance(doc.get("rows"), list):
         raise NightbenchError("published table must be a mapping with a 'rows' list", path)
     rows = []

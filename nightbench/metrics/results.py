@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -20,6 +19,7 @@ from nightbench import __version__
 from nightbench.datasets.reader import Dataset
 from nightbench.errors import NightbenchError
 from nightbench.io import atomic
+from nightbench.io.structured import read_json
 from nightbench.metrics.bootstrap import CI_RESAMPLES, DEFAULT_SEED, bootstrap_ci
 from nightbench.metrics.breakdown import by_darkness, by_depth_range
 from nightbench.metrics.core import METRIC_NAMES
@@ -121,12 +121,7 @@ def read_results(path: str | Path) -> dict[str, Any]:
     p = Path(path)
     if p.is_dir():
         p = p / RESULTS_NAME
-    if not p.is_file():
-        raise NightbenchError("results file does not exist", p)
-    try:
-        data = json.loads(p.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise NightbenchError(f"results file is not valid JSON ({type(exc).__name__})", p) from None
+    data = read_json(p, "results file")
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise NightbenchError(f"not a nightbench results file (format is not '{FORMAT}')", p)
     if data.get("format_version") != FORMAT_VERSION:

@@ -20,6 +20,7 @@ import numpy as np
 
 from nightbench.errors import NightbenchError
 from nightbench.geometry.transforms import se3_from_xyzrpy
+from nightbench.io.structured import read_text
 
 INS_COLUMNS = ["timestamp", "ins_status", "latitude", "longitude", "altitude", "northing", "easting", "down",
                "utm_zone", "velocity_north", "velocity_east", "velocity_down", "roll", "pitch", "yaw"]
@@ -55,7 +56,7 @@ def read_timestamps(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """
     path = _require_file(Path(path), "timestamps file")
     ts, chunks = [], []
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    for lineno, line in enumerate(read_text(path, "timestamps file").splitlines(), 1):
         parts = line.split()
         if not parts:
             continue
@@ -218,7 +219,7 @@ def read_extrinsics(path: str | Path) -> np.ndarray:
     ``build_se3_transform``): ``T_vehicle_sensor`` for lms_front/ins, ``T_camera_vehicle`` for stereo."""
     path = _require_file(Path(path), "calibration file")
     try:
-        values = [float(v) for v in path.read_text().split()]
+        values = [float(v) for v in read_text(path, "calibration file").split()]
     except ValueError:
         raise NightbenchError("expected six numbers 'x y z roll pitch yaw'", path) from None
     if len(values) != 6 or not np.all(np.isfinite(values)):
@@ -269,7 +270,7 @@ def read_camera_model(models_dir: str | Path, name: str = "stereo_wide_left", wi
     """Read ``<models_dir>/<name>.txt`` and ``<name>_distortion_lut.bin``; precompute the remap maps once."""
     models_dir = Path(models_dir)
     txt = _require_file(models_dir / f"{name}.txt", "camera model file")
-    rows = [ln.split() for ln in txt.read_text().splitlines() if ln.strip()]
+    rows = [ln.split() for ln in read_text(txt, "camera model file").splitlines() if ln.strip()]
     try:
         intr = [float(v) for v in rows[0]]
         G = np.array([[float(v) for v in r] for r in rows[1:5]])

@@ -12,7 +12,6 @@ ground). Timestamps are int64 UNIX microseconds everywhere.
 
 from __future__ import annotations
 
-import json
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -20,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from nightbench.errors import NightbenchError
+from nightbench.io.structured import read_json
 from nightbench.synth.raycast import CameraGrid, cast_camera, cast_rays, cast_spinning
 from nightbench.synth.trajectory import Trajectory
 from nightbench.synth.world import World
@@ -198,12 +198,10 @@ class SynthTruth:
 
 
 def read_metadata(path: Path) -> dict[str, Any]:
-    try:
-        meta = json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise NightbenchError(f"cannot read synthetic-world metadata: {exc}", path) from None
-    if meta.get("format") != METADATA_FORMAT:
-        raise NightbenchError(f"not a synthetic-world metadata file (format {meta.get('format')!r})", path)
+    meta = read_json(path, "synthetic-world metadata")
+    if not isinstance(meta, dict) or meta.get("format") != METADATA_FORMAT:
+        found = meta.get("format") if isinstance(meta, dict) else None
+        raise NightbenchError(f"not a synthetic-world metadata file (format {found!r})", path)
     return meta
 
 

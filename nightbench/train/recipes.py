@@ -12,6 +12,7 @@ from typing import Any
 import yaml
 
 from nightbench.errors import NightbenchError
+from nightbench.io.structured import read_yaml
 
 RECIPE_DIR = Path(__file__).resolve().parent / "recipes"
 
@@ -38,12 +39,7 @@ def load_recipe(name_or_path: str) -> dict[str, Any]:
         path = RECIPE_DIR / f"{name_or_path}.yaml"
         if not path.is_file():
             raise NightbenchError(f"unknown recipe '{name_or_path}' (bundled: {', '.join(available())})")
-    if not path.is_file():
-        raise NightbenchError("recipe file is missing", path)
-    try:
-        recipe = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise NightbenchError(f"invalid YAML ({str(exc).splitlines()[0]})", path) from None
+    recipe = read_yaml(path, "recipe file")
     if not isinstance(recipe, dict):
         raise NightbenchError("recipe must be a YAML mapping", path)
     return recipe
