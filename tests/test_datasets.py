@@ -95,6 +95,24 @@ def test_neither_layout_and_corrupt_gt(tmp_path):
         open_dataset(tmp_path / "ds").load_gt("1003")
 
 
+def test_corrupt_frame_table_is_a_one_line_error(tmp_path):
+    root = tmp_path / "ds"
+    _write_tiny(root)
+    table = root / "frames.csv"
+    header, first, *rest = table.read_text().splitlines()
+    fields = first.split(",")
+    fields[header.split(",").index("width")] = "wide"
+    table.write_text("\n".join([header, ",".join(fields), *rest]) + "\n")
+    with pytest.raises(NightbenchError, match=r"frames.csv: line 2: a non-number in a number column"):
+        open_dataset(root)
+    table.write_text("id,sequence\n1,s\n")
+    with pytest.raises(NightbenchError, match=r"frame table lacks column\(s\) timestamp, image"):
+        open_dataset(root)
+    table.write_bytes(b"\xff\xfe")
+    with pytest.raises(NightbenchError, match="frame table is not UTF-8 text"):
+        open_dataset(root)
+
+
 def test_relative_output_dir(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     meta = _write_tiny("rel")

@@ -11,6 +11,7 @@ Layouts (docs/dataset_layout.md):
 from __future__ import annotations
 
 import csv
+import io
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -196,9 +197,13 @@ def _open_nightbench(root: Path) -> Dataset:
     frames_csv = root / "frames.csv"
     if not frames_csv.is_file():
         raise NightbenchError("frames.csv is missing", root)
+    reader = csv.DictReader(io.StringIO(read_text(frames_csv, "frame table")))
+    missing = [c for c in FRAME_COLUMNS if c not in (reader.fieldnames or [])]
+    if missing:
+        raise NightbenchError(f"frame table lacks column(s) {', '.join(missing)}", frames_csv)
     frames = []
-    with open(frames_csv, newline="") as fh:
-        for row in csv.DictReader(fh):
+    for line, row in enumerate(reader, start=2):
+        try:
             K = np.array([[float(row["fx"]), 0, float(row["cx"])],
                           [0, float(row["fy"]), float(row["cy"])], [0, 0, 1]])
             frames.append(Frame(
@@ -206,6 +211,9 @@ def _open_nightbench(root: Path) -> Dataset:
                 image_path=root / row["image"], width=int(row["width"]), height=int(row["height"]),
                 K=K, segment=int(row["segment"]), split=row["split"],
                 gt_path=(root / row["gt"]) if row["gt"] else None))
+        except (TypeError, ValueError):
+            raise NightbenchError(f"line {line}: a non-number in a number column, or a short row",
+                                  frames_csv) from None
     splits = {p.stem: _read_lines(p) for p in sorted((root / "splits").glob("*.txt"))}
     return Dataset(root, "nightbench", meta.get("kind", "unknown"), frames, splits, meta)
 
