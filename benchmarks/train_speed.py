@@ -74,7 +74,7 @@ def main() -> None:
     steps = args.steps or (20 if args.device.startswith("cuda") else 2)
     recipe = resolve(args.recipe, [], mode="rnw")
     w, h = int(recipe["width"]), int(recipe["height"])
-    overrides = ["num_workers=0"]
+    overrides = ["num_workers=0", "pretrained=none", "pose_pretrained=none"]  # speed does not depend on the init
     if args.batch:
         overrides.append(f"batch_size={args.batch}")
     if args.encoder:

@@ -73,7 +73,7 @@ def main() -> None:
         common = ["--set", f"width={args.width}", "--set", f"height={args.height}", "--set", "batch_size=4",
                   "--set", "encoder_layers=18", "--set", "num_workers=0", "--set", "checkpoint_every=0",
                   "--set", "preview_every=0", "--set", "warmup_iters=0", "--set", "epochs=1000", "--set", "lr=3e-4",
-                  "--no-progress"]
+                  "--pretrained", "none", "--no-progress"]
         for kv in args.overrides:
             common += ["--set", kv]
         runs = {name: root / f"{name}{args.tag}" for name in ("untrained", "trained")}

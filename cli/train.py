@@ -14,8 +14,12 @@ _common = [
                  help="Override a recipe key, e.g. --set width=192 --set epochs=1 (repeatable)."),
     click.option("--resume", "resume_dir", type=click.Path(file_okay=False), default=None,
                  help="Continue the run in this directory from its last.pt, exactly."),
-    click.option("--pretrained", type=click.Path(dir_okay=False), default=None,
-                 help="Local torchvision ImageNet state_dict for the depth encoder (never downloaded)."),
+    click.option("--pretrained", default=None, metavar="imagenet|none|FILE",
+                 help="Depth encoder initialisation: imagenet (the recipes' default; torchvision's weights through the "
+                      "torch hub cache, downloaded once), none (from scratch, with a warning) or a local torchvision "
+                      "state_dict. imagenet/none also set the pose encoder unless --pose-pretrained is given."),
+    click.option("--pose-pretrained", default=None, metavar="imagenet|none|FILE",
+                 help="Pose encoder (ResNet-18) initialisation, likewise."),
     click.option("--device", default="auto", show_default=True, help="cpu, cuda, cuda:N or auto."),
     click.option("--no-progress", is_flag=True, help="Hide the progress bar."),
 ]
@@ -27,8 +31,8 @@ def _with_common(fn):
     return fn
 
 
-def _run(mode: str, dataset, out, recipe, overrides, resume_dir, pretrained, device, no_progress, *,
-         ablation=None, day_dataset=None, day_model=None) -> None:
+def _run(mode: str, dataset, out, recipe, overrides, resume_dir, pretrained, pose_pretrained, device, no_progress,
+         *, ablation=None, day_dataset=None, day_model=None) -> None:
     from nightbench.errors import NightbenchError
     from nightbench.train.loop import train as train_fn
     from nightbench.train.recipes import resolve
@@ -44,6 +48,10 @@ def _run(mode: str, dataset, out, recipe, overrides, resume_dir, pretrained, dev
             raise NightbenchError("--dataset is required")
         if pretrained:
             overrides.append(f"pretrained={pretrained}")
+            if pose_pretrained is None and pretrained.lower() in ("imagenet", "none"):
+                pose_pretrained = pretrained
+        if pose_pretrained:
+            overrides.append(f"pose_pretrained={pose_pretrained}")
         resolved = resolve(recipe, overrides, mode=mode, ablation=ablation)
         overrides = []
     run_dir = train_fn(mode, dataset, resume_dir or out, resolved, day_dataset=day_dataset, day_model=day_model,
@@ -63,21 +71,23 @@ def train() -> None:
 @train.command("day")
 @click.option("--dataset", type=click.Path(file_okay=False), default=None, help="Daytime dataset directory.")
 @_with_common
-def day(dataset, out, recipe, overrides, resume_dir, pretrained, device, no_progress) -> None:
-    """Train the day model (photometric + smoothness; no MCIE, SBM or PBR)."""
-    _run("day", dataset, out, recipe, overrides, resume_dir, pretrained, device, no_progress)
+def day(dataset, out, recipe, overrides, resume_dir, pretrained, pose_pretrained, device, no_progress) -> None:
+    """Train the day model (the released mono2_*_day recipe: photometric + smoothness with MCIE; no SBM or PBR)."""
+    _run("day", dataset, out, recipe, overrides, resume_dir, pretrained, pose_pretrained, device, no_progress)
 
 
 @train.command("rnw")
 @click.option("--dataset", type=click.Path(file_okay=False), default=None, help="Night dataset directory.")
 @click.option("--day-dataset", type=click.Path(file_okay=False), default=None,
               help="Daytime dataset whose frames give PBR's reference depths.")
-@click.option("--day-model", type=click.Path(dir_okay=False), default=None, help="Day model checkpoint (best.pt).")
+@click.option("--day-model", type=click.Path(dir_okay=False), default=None,
+              help="Day model checkpoint: RUN/best.pt, or an epoch checkpoint such as RUN/epoch_005.pt (the epoch the "
+                   "released RobotCar config uses; epoch_011.pt for nuScenes).")
 @click.option("--ablation", type=click.Choice(list(ABLATIONS)), default=None,
               help="One of the paper's ablation rows (default: the recipe's switches, i.e. full).")
 @_with_common
-def rnw(dataset, day_dataset, day_model, ablation, out, recipe, overrides, resume_dir, pretrained, device,
-        no_progress) -> None:
+def rnw(dataset, day_dataset, day_model, ablation, out, recipe, overrides, resume_dir, pretrained, pose_pretrained,
+        device, no_progress) -> None:
     """Train RNW (PBR + MCIE + SBM, each switchable) on night data."""
-    _run("rnw", dataset, out, recipe, overrides, resume_dir, pretrained, device, no_progress,
+    _run("rnw", dataset, out, recipe, overrides, resume_dir, pretrained, pose_pretrained, device, no_progress,
          ablation=ablation, day_dataset=day_dataset, day_model=day_model)

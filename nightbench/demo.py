@@ -129,7 +129,8 @@ class _StageClock:
 def _overrides(scale: DemoScale, size: tuple[int, int], seed: int) -> list[str]:
     return [f"width={size[0]}", f"height={size[1]}", f"max_steps={scale.train_steps}",
             f"batch_size={scale.batch_size}", f"encoder_layers={scale.encoder_layers}", f"seed={seed}",
-            "warmup_iters=20", "num_workers=0", "preview_every=50", "checkpoint_every=0"]
+            "warmup_iters=20", "num_workers=0", "preview_every=50", "checkpoint_every=0", "epoch_checkpoint_every=0",
+            "pretrained=none", "pose_pretrained=none"]
 
 
 def _synth_robotcar(root: Path, scale: DemoScale, seed: int, progress: bool) -> Path:

@@ -19,7 +19,7 @@ from nightbench.train.toy import write_toy_dataset
 
 TINY = ["--set", "width=64", "--set", "height=64", "--set", "batch_size=2", "--set", "encoder_layers=18",
         "--set", "num_workers=0", "--set", "log_every=1", "--set", "checkpoint_every=0", "--set", "max_steps=2",
-        "--set", "pool_size=2", "--no-progress"]
+        "--set", "pool_size=2", "--pretrained", "none", "--no-progress"]
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -140,8 +140,8 @@ def test_mixed_precision_step_runs_under_cpu_autocast(runs, tmp_path):
     from nightbench.train.loop import Trainer
     from nightbench.train.recipes import resolve
 
-    recipe = resolve("rc", ["width=64", "height=64", "batch_size=2", "encoder_layers=18", "pool_size=2"],
-                     mode="rnw")
+    recipe = resolve("rc", ["width=64", "height=64", "batch_size=2", "encoder_layers=18", "pool_size=2",
+                            "pretrained=none", "pose_pretrained=none"], mode="rnw")
     trainer = Trainer(recipe, open_dataset(runs["night"]), tmp_path / "run", dist_.setup("cpu"),
                       open_dataset(runs["day"]), runs["day_model"], progress=False)
     trainer.amp = True

@@ -24,7 +24,8 @@ REPO = Path(__file__).resolve().parents[1]
 def test_two_process_gloo_run(tmp_path):
     night = write_toy_dataset(tmp_path / "night", 8, 64, 64, night=True, n_test=2)  # 4 triplets
     day = write_toy_dataset(tmp_path / "day", 8, 64, 64, n_test=2)
-    tiny = ["width=64", "height=64", "batch_size=1", "encoder_layers=18", "num_workers=0", "max_steps=0"]
+    tiny = ["width=64", "height=64", "batch_size=1", "encoder_layers=18", "num_workers=0", "max_steps=0",
+            "pretrained=none", "pose_pretrained=none"]
     day_model = train("day", day, tmp_path / "day_run", resolve("rc", tiny, mode="day"), progress=False) / "best.pt"
     out = tmp_path / "run"
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO)}
@@ -34,7 +35,7 @@ def test_two_process_gloo_run(tmp_path):
            "--device", "cpu", "--no-progress",
            "--set", "width=64", "--set", "height=64", "--set", "batch_size=1", "--set", "encoder_layers=18",
            "--set", "num_workers=0", "--set", "log_every=1", "--set", "checkpoint_every=0", "--set", "max_steps=2",
-           "--set", "pool_size=2"]
+           "--set", "pool_size=2", "--pretrained", "none"]
     proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=400)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert proc.stdout.count("trained rnw model") == 1  # only rank 0 reports

@@ -39,7 +39,7 @@ def _train(args: list[str]) -> None:
 SYN_W, SYN_H = 288, 160  # the 1.8 aspect of the 1152x640 crop, which rnw-robotcar requires
 SYN = ["--set", f"width={SYN_W}", "--set", f"height={SYN_H}", "--set", "batch_size=4", "--set", "encoder_layers=18",
        "--set", "num_workers=0", "--set", "checkpoint_every=0", "--set", "preview_every=0", "--set", "log_every=1",
-       "--set", "warmup_iters=0"]
+       "--set", "warmup_iters=0", "--pretrained", "none"]
 
 
 def _invoke(args: list[str]) -> None:
@@ -130,7 +130,7 @@ LEARN_W, LEARN_H, LEARN_STEPS = 128, 64, 150
 LEARN = ["--set", f"width={LEARN_W}", "--set", f"height={LEARN_H}", "--set", "batch_size=4",
          "--set", "encoder_layers=18", "--set", "num_workers=0", "--set", "checkpoint_every=0",
          "--set", "preview_every=0", "--set", "log_every=10", "--set", "warmup_iters=0", "--set", "lr=3e-4",
-         "--set", "epochs=1000"]
+         "--set", "epochs=1000", "--pretrained", "none"]
 
 
 def test_train_day_learns_the_synthetic_world(synthetic_day, tmp_path):

@@ -1,4 +1,13 @@
-"""U-Net depth network: ResNet encoder + five-stage decoder with sigmoid disparity heads at four scales."""
+"""RNW's depth network (``models/disp_encoder.py``, ``models/disp_decoder.py`` of the released code): the
+RNW-variant ResNet encoder and a decoder with 1x1 skip reductions and five sigmoid disparity heads.
+
+Decoder, for encoder features f0..f4 (strides 2..32): ``reduce_i`` = 1x1 convolutions without bias to 64, 64, 128,
+256, 512 channels; ``conv_i`` = 3x3 reflect-padded convolutions with bias (512->512, 512->256, 256->128, 128->64,
+64->64 for i = 4..0); ``up_i`` = nearest x2 upsampling, a 3x3 reflect-padded convolution (512->512, 512->256,
+256->128, 128->64, 128->64) and LeakyReLU(0.01).
+x4 = up4(lrelu(conv4(reduce4(f4)))); for i = 3..0: x_i = up_i(lrelu(cat(conv_i(x_{i+1}), reduce_i(f_i)))).
+Scale s's disparity = sigmoid(3x3 reflect-padded conv(x_s)) at 1/2^s of the input (x0 full .. x4 1/16).
+"""
 
 from __future__ import annotations
 
@@ -6,11 +15,13 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from nightbench.models.resnet import ResNetEncoder
+from nightbench.models.resnet import LEAKY_SLOPE, ResNetEncoder
 
 MIN_DEPTH = 0.1
 MAX_DEPTH = 100.0
 IMAGENET_MEAN, IMAGENET_STD = 0.45, 0.225
+ALL_SCALES = (0, 1, 2, 3, 4)
+REDUCED = (64, 64, 128, 256, 512)  # channels of reduce_0 .. reduce_4
 
 
 def disp_to_depth(disp: torch.Tensor, min_depth: float = MIN_DEPTH, max_depth: float = MAX_DEPTH) -> torch.Tensor:
@@ -19,68 +30,76 @@ def disp_to_depth(disp: torch.Tensor, min_depth: float = MIN_DEPTH, max_depth: f
     return 1.0 / (min_disp + (max_disp - min_disp) * disp)
 
 
-class ConvBlock(nn.Module):
-    """3x3 convolution (reflection padded) followed by LeakyReLU."""
+def reorder_channels(x: torch.Tensor, order: str) -> torch.Tensor:
+    """RGB frames (B, 3k, H, W) -> the channel order the network was trained on: 'rgb' keeps them, 'bgr' reverses
+    each frame's three channels (the released code feeds OpenCV's BGR images, ``cv2.imread``, to its networks)."""
+    if order == "rgb":
+        return x
+    if order != "bgr":
+        raise ValueError(f"unknown input_order '{order}' (rgb or bgr)")
+    b, c, h, w = x.shape
+    return x.view(b, c // 3, 3, h, w).flip(2).reshape(b, c, h, w)
+
+
+def _conv3x3(cin: int, cout: int) -> nn.Conv2d:
+    return nn.Conv2d(cin, cout, 3, padding=1, padding_mode="reflect", bias=True)
+
+
+class UpConv(nn.Module):
+    """Nearest x2 upsampling, 3x3 reflect-padded convolution, LeakyReLU(0.01)."""
 
     def __init__(self, cin: int, cout: int):
         super().__init__()
-        self.pad = nn.ReflectionPad2d(1)
-        self.conv = nn.Conv2d(cin, cout, 3)
-        self.act = nn.LeakyReLU(0.2, inplace=True)
+        self.conv = _conv3x3(cin, cout)
+        self.act = nn.LeakyReLU(LEAKY_SLOPE, inplace=True)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.act(self.conv(self.pad(x)))
+        return self.act(self.conv(F.interpolate(x, scale_factor=2.0, mode="nearest")))
 
 
 class DepthDecoder(nn.Module):
-    """Five up-sampling stages (nearest x2, 3x3 convs, skip concatenation); disparity heads at scales 0-3.
+    """Encoder features [f0..f4] -> {scale: disparity (B, 1, H/2^s, W/2^s)} for the requested scales."""
 
-    Scale s has 1/2^s of the input resolution. Channels per stage: 16, 32, 64, 128, 256 (as monodepth2).
-    """
-
-    def __init__(self, num_ch_enc: list[int], scales: tuple[int, ...] = (0, 1, 2, 3)):
+    def __init__(self, num_ch_enc: list[int], scales: tuple[int, ...] = ALL_SCALES):
         super().__init__()
-        self.scales = tuple(scales)
-        self.num_ch_dec = [16, 32, 64, 128, 256]
-        self.upconv0 = nn.ModuleList()
-        self.upconv1 = nn.ModuleList()
-        for i in range(4, -1, -1):
-            cin = num_ch_enc[-1] if i == 4 else self.num_ch_dec[i + 1]
-            self.upconv0.insert(0, ConvBlock(cin, self.num_ch_dec[i]))
-            cin = self.num_ch_dec[i] + (num_ch_enc[i - 1] if i > 0 else 0)
-            self.upconv1.insert(0, ConvBlock(cin, self.num_ch_dec[i]))
-        self.dispconv = nn.ModuleDict({str(s): nn.Sequential(nn.ReflectionPad2d(1),
-                                                             nn.Conv2d(self.num_ch_dec[s], 1, 3))
-                                       for s in self.scales})
+        self.scales = tuple(sorted(scales))
+        self.reduce = nn.ModuleList(nn.Conv2d(c, r, 1, bias=False) for c, r in zip(num_ch_enc, REDUCED))
+        conv_io = [(64, 64), (128, 64), (256, 128), (512, 256), (512, 512)]  # conv_0 .. conv_4
+        up_io = [(128, 64), (128, 64), (256, 128), (512, 256), (512, 512)]  # up_0 .. up_4
+        self.conv = nn.ModuleList(_conv3x3(i, o) for i, o in conv_io)
+        self.up = nn.ModuleList(UpConv(i, o) for i, o in up_io)
+        self.act = nn.LeakyReLU(LEAKY_SLOPE)
+        self.heads = nn.ModuleDict({str(s): _conv3x3(up_io[s][1], 1) for s in self.scales})
 
     def forward(self, features: list[torch.Tensor]) -> dict[int, torch.Tensor]:
-        out: dict[int, torch.Tensor] = {}
-        x = features[-1]
-        for i in range(4, -1, -1):
-            x = self.upconv0[i](x)
-            x = F.interpolate(x, scale_factor=2, mode="nearest")
-            if i > 0:
-                x = torch.cat([x, features[i - 1]], 1)
-            x = self.upconv1[i](x)
-            if i in self.scales:
-                out[i] = torch.sigmoid(self.dispconv[str(i)](x))
-        return out
+        x = self.up[4](self.act(self.conv[4](self.reduce[4](features[4]))))
+        xs = {4: x}
+        for i in range(3, -1, -1):
+            x = self.up[i](self.act(torch.cat([self.conv[i](x), self.reduce[i](features[i])], 1)))
+            xs[i] = x
+        return {s: torch.sigmoid(self.heads[str(s)](xs[s])) for s in self.scales}
 
 
 class DepthNet(nn.Module):
-    """Image (B, 3, H, W) in [0, 1], H and W multiples of 32 -> {scale: disparity (B, 1, H/2^s, W/2^s)}."""
+    """Image (B, 3, H, W) RGB in [0, 1], H and W multiples of 32 -> {scale: disparity (B, 1, H/2^s, W/2^s)}.
+
+    The image is reordered to ``input_order`` and normalised as (x - 0.45) / 0.225 inside, so callers always pass
+    RGB."""
 
     def __init__(self, num_layers: int = 50, min_depth: float = MIN_DEPTH, max_depth: float = MAX_DEPTH,
-                 scales: tuple[int, ...] = (0, 1, 2, 3)):
+                 scales: tuple[int, ...] = ALL_SCALES, input_order: str = "rgb"):
         super().__init__()
-        if 0 not in scales:
-            raise ValueError("the depth net needs scale 0 (full resolution) among its output scales")
-        self.encoder = ResNetEncoder(num_layers, 3)
-        self.decoder = DepthDecoder(self.encoder.num_ch_enc, tuple(sorted(scales)))
+        if 0 not in scales or not set(scales) <= set(ALL_SCALES):
+            raise ValueError(f"depth net scales must include 0 and lie in {list(ALL_SCALES)}, got {list(scales)}")
+        reorder_channels(torch.zeros(1, 3, 1, 1), input_order)  # validates the order
+        self.encoder = ResNetEncoder(num_layers, 3, rnw=True)
+        self.decoder = DepthDecoder(self.encoder.num_ch_enc, tuple(scales))
         self.min_depth, self.max_depth = float(min_depth), float(max_depth)
+        self.input_order = input_order
 
     def forward(self, image: torch.Tensor) -> dict[int, torch.Tensor]:
-        return self.decoder(self.encoder((image - IMAGENET_MEAN) / IMAGENET_STD))
+        x = (reorder_channels(image, self.input_order) - IMAGENET_MEAN) / IMAGENET_STD
+        return self.decoder(self.encoder(x))
 
     def depth(self, disp: torch.Tensor) -> torch.Tensor:
         return disp_to_depth(disp, self.min_depth, self.max_depth)

@@ -1,4 +1,5 @@
-"""PBR's PatchGAN discriminator, the coordinate image I_p, mean normalisation mu(D) and the image pool."""
+"""PBR's discriminator (pix2pix ``NLayerDiscriminator(n_layers=3)``, RNW's ``models/gan.py``), its input
+(image coordinates and mean-normalised disparity, as ``models/rnw.py`` builds it) and the image pool."""
 
 from __future__ import annotations
 
@@ -7,40 +8,62 @@ from torch import nn
 
 
 class PatchDiscriminator(nn.Module):
-    """Three 4x4 convolutions (stride 2, 2, 1) -> a patch map of real/fake scores (LSGAN, no sigmoid).
+    """Five 4x4 convolutions with padding 1 -> a patch map of real/fake scores (LSGAN, no sigmoid).
 
-    No batch normalisation: real and fake maps go through one forward call (one DDP pass) without mixing
-    statistics. Input: (B, 1 + 2, H, W) = mu(depth) concatenated with I_p, or (B, 1, H, W) when ``use_coords`` is False.
+    in->64 (stride 2, bias) + LeakyReLU(0.2); 64->128, 128->256 (stride 2) and 256->512 (stride 1), each without
+    bias, InstanceNorm2d with affine parameters and LeakyReLU(0.2); 512->1 (stride 1, bias). Receptive field 70
+    pixels; 2,765,633 parameters with the 3-channel input. Instance normalisation is per map, so real and pooled
+    fake maps can share one forward call (one DDP pass).
+    Input: disparity (B, 1, H, W) (the sigmoid output at scale 0); the network sees cat(y, x, disp / mean(disp))
+    with ``use_coords`` (RNW's ``use_position_map``), else disp / mean(disp) alone.
     """
 
-    def __init__(self, use_coords: bool = True, ndf: int = 64):
+    def __init__(self, use_coords: bool = True, ndf: int = 64, n_layers: int = 3):
         super().__init__()
         self.use_coords = use_coords
-        cin = 3 if use_coords else 1
-        self.net = nn.Sequential(
-            nn.Conv2d(cin, ndf, 4, 2, 1), nn.LeakyReLU(0.2, inplace=True),
-            nn.Conv2d(ndf, ndf * 2, 4, 2, 1), nn.LeakyReLU(0.2, inplace=True),
-            nn.Conv2d(ndf * 2, 1, 4, 1, 1))
+        layers: list[nn.Module] = [nn.Conv2d(3 if use_coords else 1, ndf, 4, 2, 1), nn.LeakyReLU(0.2, True)]
+        mult = 1
+        for n in range(1, n_layers + 1):
+            prev, mult = mult, min(2 ** n, 8)
+            stride = 2 if n < n_layers else 1
+            layers += [nn.Conv2d(ndf * prev, ndf * mult, 4, stride, 1, bias=False),
+                       nn.InstanceNorm2d(ndf * mult, affine=True), nn.LeakyReLU(0.2, True)]
+        layers.append(nn.Conv2d(ndf * mult, 1, 4, 1, 1))
+        self.net = nn.Sequential(*layers)
 
-    def forward(self, depth: torch.Tensor) -> torch.Tensor:
-        x = mean_normalise(depth)
-        if self.use_coords:
-            x = torch.cat([coordinate_image(depth), x], 1)
-        return self.net(x)
+    def forward(self, disp: torch.Tensor) -> torch.Tensor:
+        return self.net(discriminator_input(disp, self.use_coords))
 
 
-def mean_normalise(depth: torch.Tensor) -> torch.Tensor:
-    """mu(D) = D / avg(D), the average taken over each map's spatial dimensions. (B, 1, H, W)."""
-    return depth / depth.mean(dim=(2, 3), keepdim=True).clamp_min(1e-7)
+def mean_normalise(disp: torch.Tensor) -> torch.Tensor:
+    """mu(d) = d / avg(d), the average over each map's spatial dimensions (B, 1, H, W); removes the scale."""
+    return disp / disp.mean(dim=(2, 3), keepdim=True)
 
 
 def coordinate_image(like: torch.Tensor) -> torch.Tensor:
-    """I_p: (B, 2, H, W) with channel 0 = x / (W-1), channel 1 = y / (H-1), both in [0, 1]."""
+    """I_p: (B, 2, H, W) with channel 0 = y / (H-1), channel 1 = x / (W-1), both in [0, 1] (RNW's height_map,
+    width_map, in that order)."""
     b, _, h, w = like.shape
-    ys = torch.linspace(0, 1, h, dtype=like.dtype, device=like.device)
-    xs = torch.linspace(0, 1, w, dtype=like.dtype, device=like.device)
+    ys = torch.arange(h, dtype=like.dtype, device=like.device) / (h - 1)
+    xs = torch.arange(w, dtype=like.dtype, device=like.device) / (w - 1)
     gy, gx = torch.meshgrid(ys, xs, indexing="ij")
-    return torch.stack([gx, gy]).unsqueeze(0).expand(b, 2, h, w)
+    return torch.stack([gy, gx]).unsqueeze(0).expand(b, 2, h, w)
+
+
+def discriminator_input(disp: torch.Tensor, use_coords: bool = True) -> torch.Tensor:
+    """(B, 1, H, W) disparity -> (B, 3, H, W) cat(y, x, mu(disp)), or (B, 1, H, W) mu(disp)."""
+    x = mean_normalise(disp)
+    return torch.cat([coordinate_image(disp), x], 1) if use_coords else x
+
+
+def receptive_field(net: nn.Module) -> int:
+    """Receptive field in input pixels of a chain of convolutions (kernel k, stride s): r += (k - 1) * jump."""
+    r, jump = 1, 1
+    for m in net.modules():
+        if isinstance(m, nn.Conv2d):
+            r += (m.kernel_size[0] - 1) * jump
+            jump *= m.stride[0]
+    return r
 
 
 class ImagePool:

@@ -1,21 +1,39 @@
-"""Losses of the RNW baseline: photometric (SSIM + L1), minimum reprojection with auto-mask and SBM,
-edge-aware smoothness, and the LSGAN losses of PBR."""
+"""Losses of the RNW baseline as its released ``models/rnw.py`` computes them: photometric error
+(0.85 SSIM + 0.15 robust L1), minimum reprojection with auto-mask and SBM, edge-aware smoothness of the
+mean-normalised disparity, and PBR's LSGAN terms."""
 
 from __future__ import annotations
 
 import torch
-from kornia.metrics import ssim
+import torch.nn.functional as F
 
-ALPHA = 0.85
+SSIM_WEIGHT = 0.85
+ROBUST_EPS = 1e-3
+C1, C2 = 0.01 ** 2, 0.03 ** 2
+
+
+def ssim_distance(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """clamp((1 - SSIM) / 2, 0, 1) per pixel and channel (B, C, H, W): 3x3 mean filters on reflect-padded images
+    (RNW's ``models/layers.py`` SSIM, as monodepth2)."""
+    x, y = F.pad(x, (1, 1, 1, 1), mode="reflect"), F.pad(y, (1, 1, 1, 1), mode="reflect")
+    mu_x, mu_y = F.avg_pool2d(x, 3, 1), F.avg_pool2d(y, 3, 1)
+    sigma_x = F.avg_pool2d(x * x, 3, 1) - mu_x ** 2
+    sigma_y = F.avg_pool2d(y * y, 3, 1) - mu_y ** 2
+    sigma_xy = F.avg_pool2d(x * y, 3, 1) - mu_x * mu_y
+    n = (2 * mu_x * mu_y + C1) * (2 * sigma_xy + C2)
+    d = (mu_x ** 2 + mu_y ** 2 + C1) * (sigma_x + sigma_y + C2)
+    return torch.clamp((1 - n / d) / 2, 0, 1)
+
+
+def robust_l1(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """sqrt((pred - target)^2 + 1e-3^2) per pixel and channel (a differentiable L1)."""
+    return torch.sqrt((pred - target) ** 2 + ROBUST_EPS ** 2)
 
 
 def photometric_error(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """L_pe = alpha/2 * (1 - SSIM) + (1 - alpha) * |pred - target|, averaged over channels -> (B, 1, H, W).
-
-    SSIM is kornia's with a 3x3 window (monodepth2 uses 3x3 too)."""
-    l1 = (pred - target).abs().mean(1, keepdim=True)
-    s = ssim(pred, target, 3, padding="same").mean(1, keepdim=True)
-    return ALPHA * (1 - s) / 2 + (1 - ALPHA) * l1
+    """L_pe = 0.85 * clamp((1 - SSIM) / 2) + 0.15 * robust L1, each averaged over channels -> (B, 1, H, W)."""
+    return (SSIM_WEIGHT * ssim_distance(pred, target).mean(1, keepdim=True)
+            + (1 - SSIM_WEIGHT) * robust_l1(pred, target).mean(1, keepdim=True))
 
 
 def min_reprojection(reprojection: list[torch.Tensor], identity: list[torch.Tensor] | None,
@@ -24,7 +42,7 @@ def min_reprojection(reprojection: list[torch.Tensor], identity: list[torch.Tens
     """Per-pixel minimum over sources of the reprojection errors, with auto-mask: the identity errors (unwarped
     sources) compete in the same minimum. SBM: where ``identity_masks`` is 0, the identity term is zeroed so the
     minimum (0) removes the pixel. Returns (loss map (B, 1, H, W), mask of pixels won by a reprojection term).
-    ``noise`` (shape of the identity stack) breaks ties as monodepth2 does (1e-5 * randn)."""
+    ``noise`` (shape of the identity stack) breaks ties: 1e-5 * randn, added before the SBM mask as in RNW."""
     rep = torch.cat(reprojection, 1)
     if identity is None:
         loss, _ = rep.min(1, keepdim=True)
@@ -40,10 +58,9 @@ def min_reprojection(reprojection: list[torch.Tensor], identity: list[torch.Tens
 
 
 def smoothness(disp: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
-    """Edge-aware smoothness on mean-normalised disparity: |dx d| exp(-|dx I|) + |dy d| exp(-|dy I|).
-
-    disp (B, 1, H, W), image (B, 3, H, W) at the same resolution -> scalar."""
-    d = disp / disp.mean(dim=(2, 3), keepdim=True).clamp_min(1e-7)
+    """Edge-aware smoothness of d = disp / (mean(disp) + 1e-7): mean |dx d| exp(-|dx I|) + mean |dy d| exp(-|dy I|),
+    image gradients averaged over channels. disp (B, 1, H, W), image (B, 3, H, W) at the same resolution -> scalar."""
+    d = disp / (disp.mean(dim=(2, 3), keepdim=True) + 1e-7)
     dx = (d[..., :, :-1] - d[..., :, 1:]).abs()
     dy = (d[..., :-1, :] - d[..., 1:, :]).abs()
     ix = (image[..., :, :-1] - image[..., :, 1:]).abs().mean(1, keepdim=True)
@@ -52,10 +69,10 @@ def smoothness(disp: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
 
 
 def lsgan_d_loss(score_real: torch.Tensor, score_fake: torch.Tensor) -> torch.Tensor:
-    """L_D = 1/2 E[(D(real) - 1)^2] + 1/2 E[D(fake)^2] (real = reference depth D_r, fake = D_t)."""
-    return 0.5 * ((score_real - 1) ** 2).mean() + 0.5 * (score_fake ** 2).mean()
+    """L_D = E[(D(real) - 1)^2] + E[D(fake)^2] (pix2pix GANLoss('lsgan'): mean squared error to 1 and 0)."""
+    return ((score_real - 1) ** 2).mean() + (score_fake ** 2).mean()
 
 
 def lsgan_g_loss(score_fake: torch.Tensor) -> torch.Tensor:
-    """L_G = 1/2 E[(D(fake) - 1)^2]."""
-    return 0.5 * ((score_fake - 1) ** 2).mean()
+    """L_G = E[(D(fake) - 1)^2]."""
+    return ((score_fake - 1) ** 2).mean()

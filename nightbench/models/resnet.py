@@ -1,7 +1,13 @@
 """ResNet-18/34/50 encoders written in plain torch with torchvision's parameter names.
 
-The fully-connected head is removed; ``load_pretrained`` reads an ImageNet ``state_dict`` saved by torchvision
-(``torch.save(resnet50(weights=...).state_dict(), PATH)``) from a local file. Nothing is ever downloaded.
+Two variants share one class:
+- ``rnw=False`` (pose encoder): torchvision's trunk (7x7/2 stem, max-pool, ReLU), monodepth2's pose encoder.
+- ``rnw=True`` (depth encoder, RNW's ``models/disp_encoder.py``): no max-pool; instead layer1..layer4 all have
+  stride 2, and the residual blocks use LeakyReLU(0.01). ResNet-50 keeps torchvision's parameter shapes, so
+  ImageNet weights load unchanged; ResNet-18/34 gain one strided 1x1 shortcut in layer1 that ImageNet weights do
+  not have (it starts from random initialisation).
+
+The fully-connected head is removed. ``load_pretrained`` reads an ImageNet ``state_dict`` saved by torchvision.
 """
 
 from __future__ import annotations
@@ -13,9 +19,15 @@ from torch import nn
 
 from nightbench.errors import NightbenchError
 
+LEAKY_SLOPE = 0.01  # nn.LeakyReLU's default, which RNW's encoder and decoder use
+
 
 def _conv3x3(cin: int, cout: int, stride: int = 1) -> nn.Conv2d:
     return nn.Conv2d(cin, cout, 3, stride, 1, bias=False)
+
+
+def _activation(leaky: bool) -> nn.Module:
+    return nn.LeakyReLU(LEAKY_SLOPE, inplace=True) if leaky else nn.ReLU(inplace=True)
 
 
 class BasicBlock(nn.Module):
@@ -23,11 +35,12 @@ class BasicBlock(nn.Module):
 
     expansion = 1
 
-    def __init__(self, cin: int, planes: int, stride: int = 1, downsample: nn.Module | None = None):
+    def __init__(self, cin: int, planes: int, stride: int = 1, downsample: nn.Module | None = None,
+                 leaky: bool = False):
         super().__init__()
         self.conv1 = _conv3x3(cin, planes, stride)
         self.bn1 = nn.BatchNorm2d(planes)
-        self.relu = nn.ReLU(inplace=True)
+        self.relu = _activation(leaky)
         self.conv2 = _conv3x3(planes, planes)
         self.bn2 = nn.BatchNorm2d(planes)
         self.downsample = downsample
@@ -44,7 +57,8 @@ class Bottleneck(nn.Module):
 
     expansion = 4
 
-    def __init__(self, cin: int, planes: int, stride: int = 1, downsample: nn.Module | None = None):
+    def __init__(self, cin: int, planes: int, stride: int = 1, downsample: nn.Module | None = None,
+                 leaky: bool = False):
         super().__init__()
         self.conv1 = nn.Conv2d(cin, planes, 1, bias=False)
         self.bn1 = nn.BatchNorm2d(planes)
@@ -52,7 +66,7 @@ class Bottleneck(nn.Module):
         self.bn2 = nn.BatchNorm2d(planes)
         self.conv3 = nn.Conv2d(planes, planes * 4, 1, bias=False)
         self.bn3 = nn.BatchNorm2d(planes * 4)
-        self.relu = nn.ReLU(inplace=True)
+        self.relu = _activation(leaky)
         self.downsample = downsample
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -67,25 +81,25 @@ LAYERS = {18: (BasicBlock, [2, 2, 2, 2]), 34: (BasicBlock, [3, 4, 6, 3]), 50: (B
 
 
 class ResNetEncoder(nn.Module):
-    """ResNet trunk returning five feature maps at strides 2, 4, 8, 16, 32.
+    """ResNet trunk returning five feature maps f0..f4 at strides 2, 4, 8, 16, 32.
 
-    ``in_channels`` = 3 for the depth net, 6 for the pose net (two stacked RGB frames). Input: (B, C, H, W)
-    normalised as ImageNet ((x - 0.45) / 0.225, as monodepth2). ``num_ch_enc`` lists the feature channels.
+    ``in_channels`` = 3 for the depth net, 6 for the pose net (two stacked frames). Input: (B, C, H, W), already
+    normalised by the caller. ``num_ch_enc`` lists the feature channels; ``rnw`` selects the depth variant
+    (module docstring).
     """
 
-    def __init__(self, num_layers: int = 18, in_channels: int = 3):
+    def __init__(self, num_layers: int = 18, in_channels: int = 3, rnw: bool = False):
         super().__init__()
         if num_layers not in LAYERS:
             raise NightbenchError(f"unsupported ResNet depth {num_layers} (choose 18, 34 or 50)")
         block, counts = LAYERS[num_layers]
-        self.num_layers = num_layers
-        self.in_channels = in_channels
+        self.num_layers, self.in_channels, self.rnw = num_layers, in_channels, rnw
         self._cin = 64
         self.conv1 = nn.Conv2d(in_channels, 64, 7, 2, 3, bias=False)
         self.bn1 = nn.BatchNorm2d(64)
         self.relu = nn.ReLU(inplace=True)
-        self.maxpool = nn.MaxPool2d(3, 2, 1)
-        self.layer1 = self._make_layer(block, 64, counts[0])
+        self.maxpool = None if rnw else nn.MaxPool2d(3, 2, 1)
+        self.layer1 = self._make_layer(block, 64, counts[0], 2 if rnw else 1)
         self.layer2 = self._make_layer(block, 128, counts[1], 2)
         self.layer3 = self._make_layer(block, 256, counts[2], 2)
         self.layer4 = self._make_layer(block, 512, counts[3], 2)
@@ -102,14 +116,22 @@ class ResNetEncoder(nn.Module):
         if stride != 1 or self._cin != planes * block.expansion:
             downsample = nn.Sequential(nn.Conv2d(self._cin, planes * block.expansion, 1, stride, bias=False),
                                        nn.BatchNorm2d(planes * block.expansion))
-        layers = [block(self._cin, planes, stride, downsample)]
+        layers = [block(self._cin, planes, stride, downsample, self.rnw)]
         self._cin = planes * block.expansion
-        layers += [block(self._cin, planes) for _ in range(1, blocks)]
+        layers += [block(self._cin, planes, leaky=self.rnw) for _ in range(1, blocks)]
         return nn.Sequential(*layers)
+
+    @property
+    def keys_without_imagenet(self) -> set[str]:
+        """state_dict keys that torchvision's ResNet lacks (layer1's strided shortcut of ResNet-18/34 in the
+        depth variant); they keep their random initialisation when ImageNet weights are loaded."""
+        if self.rnw and LAYERS[self.num_layers][0] is BasicBlock:
+            return {k for k in self.state_dict() if k.startswith("layer1.0.downsample.")}
+        return set()
 
     def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
         f0 = self.relu(self.bn1(self.conv1(x)))
-        f1 = self.layer1(self.maxpool(f0))
+        f1 = self.layer1(f0 if self.maxpool is None else self.maxpool(f0))
         f2 = self.layer2(f1)
         f3 = self.layer3(f2)
         f4 = self.layer4(f3)
@@ -131,15 +153,18 @@ def load_pretrained(encoder: ResNetEncoder, path: str | Path) -> None:
         raise NightbenchError(f"cannot read pretrained weights ({type(exc).__name__}: {exc})", path) from None
     if isinstance(state, dict) and "state_dict" in state and isinstance(state["state_dict"], dict):
         state = state["state_dict"]
+    if not isinstance(state, dict):
+        raise NightbenchError("pretrained weights file does not hold a state_dict", path)
     state = {k: v for k, v in state.items() if not k.startswith("fc.")}
     w = state.get("conv1.weight")
     if w is not None and w.shape[1] == 3 and encoder.in_channels != 3:
         reps = encoder.in_channels // 3
         state["conv1.weight"] = torch.cat([w] * reps, 1) / reps
     own = encoder.state_dict()
-    missing = [k for k in own if k not in state]
+    fresh = encoder.keys_without_imagenet
+    missing = [k for k in own if k not in state and k not in fresh]
     bad = [k for k in own if k in state and state[k].shape != own[k].shape]
     if missing or bad:
         what = f"missing {missing[:3]}" if missing else f"shape mismatch at {bad[:3]}"
         raise NightbenchError(f"not a torchvision ResNet-{encoder.num_layers} state_dict ({what})", path)
-    encoder.load_state_dict({k: state[k] for k in own})
+    encoder.load_state_dict({k: state[k] if k in state else own[k] for k in own})

@@ -1,8 +1,11 @@
-"""Statistics-Based Mask (SBM): remove pixels whose target/source difference is below a running threshold.
+"""Statistics-Based Mask (SBM), as RNW's released ``models/rnw.py`` (compute_disp_losses, get_static_mask).
 
-Per source frame, d_ts = per-pixel mean over channels of |I_t - I_s| (B, 1, H, W). The epsilon-th percentile of
-d_ts per image, averaged over the batch (and the source frames, and the processes of a distributed run), updates
-an EWMA (beta = 0.98; the first observation initialises it). Pixels with d_ts below the EWMA are masked.
+Per source frame, d_ts = per-pixel mean over channels of |I_t - I_s| (B, 1, H, W), on the MCIE-enhanced frames
+when MCIE is on. At every loss scale and for every source frame, the epsilon-th percentile of d_ts per image,
+averaged over the batch, updates an EWMA (momentum beta = 0.98; the first observation initialises it); each
+process of a distributed run keeps its own EWMA, as the released code does. Pixels with d_ts below the EWMA are
+masked. With five scales and two sources that is ten updates per iteration, so the value of the previous
+iteration keeps weight beta^10 = 0.817 (an effective per-iteration momentum of 0.817).
 """
 
 from __future__ import annotations
@@ -35,9 +38,11 @@ class StatisticsBasedMask:
         self.value = statistic if self.value is None else self.beta * self.value + (1 - self.beta) * statistic
         return self.value
 
-    def statistic(self, diffs: list[torch.Tensor]) -> torch.Tensor:
-        """Batch statistic of this step over all source frames' d_ts."""
-        return torch.stack([batch_percentile(d, self.epsilon) for d in diffs]).mean()
+    def observe(self, diffs: list[torch.Tensor]) -> float:
+        """One update per source frame's d_ts, in order (one scale of one iteration); returns the new value."""
+        for d in diffs:
+            self.update(float(batch_percentile(d, self.epsilon)))
+        return float(self.value)
 
     def masks(self, diffs: list[torch.Tensor]) -> list[torch.Tensor]:
         """Per source, (B, 1, H, W) float mask: 1 where d_ts > the running threshold, 0 where removed."""

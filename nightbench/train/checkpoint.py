@@ -1,8 +1,10 @@
 """Checkpoints: plain dicts of tensors, numbers and strings (``torch.load(path, weights_only=True)`` reads
 them without nightbench), and the predictor that turns a checkpoint into an RGB -> depth function.
 
-Keys: format, nightbench_version, mode ('day'|'rnw'), recipe, input ({crop, width, height}), step, epoch,
-batch_in_epoch, models {depth, pose[, disc]}, optimizers {g[, d]}, scaler, sbm, pool, rng, day_model.
+Keys: format, nightbench_version, architecture, mode ('day'|'rnw'), recipe, input ({crop, width, height,
+source_size}), step, epoch, batch_in_epoch, models {depth, pose[, disc]}, optimizers {g[, d]}, scaler, sbm, pool,
+rng, day_model. ``architecture`` names the network definitions the weights belong to; checkpoints of an earlier
+definition are refused with a one-line error instead of a state_dict mismatch.
 """
 
 from __future__ import annotations
@@ -18,11 +20,12 @@ from nightbench.errors import NightbenchError
 from nightbench.io.atomic import atomic_path
 
 FORMAT = "nightbench-checkpoint"
+ARCHITECTURE = "rnw-release-2021"  # depth net, pose net and discriminator as RNW's released code
 
 
 def save_checkpoint(path: str | Path, state: dict[str, Any]) -> None:
     """Atomically write a checkpoint dict (temp file, then rename)."""
-    state = {"format": FORMAT, "nightbench_version": __version__, **state}
+    state = {"format": FORMAT, "nightbench_version": __version__, "architecture": ARCHITECTURE, **state}
     with atomic_path(path) as tmp:
         torch.save(state, tmp)
 
@@ -41,21 +44,36 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
                               path) from None
     if not isinstance(state, dict) or state.get("format") != FORMAT:
         raise NightbenchError("not a nightbench checkpoint (no 'format': 'nightbench-checkpoint')", path)
+    if state.get("architecture") != ARCHITECTURE:
+        raise NightbenchError(f"checkpoint holds networks of another definition ({state.get('architecture')!r}, "
+                              f"written by nightbench {state.get('nightbench_version')}); this nightbench trains "
+                              f"{ARCHITECTURE!r}: retrain the model", path)
     return state
 
 
 def build_depth_net(recipe: dict[str, Any]):
     from nightbench.models.depth_net import DepthNet
 
-    scales = tuple(int(s) for s in recipe.get("scales", (0, 1, 2, 3)))
+    scales = tuple(int(s) for s in recipe["scales"])
     return DepthNet(int(recipe["encoder_layers"]), float(recipe["min_depth"]), float(recipe["max_depth"]),
-                    scales=scales)
+                    scales=scales, input_order=str(recipe["input_order"]))
 
 
 def build_pose_net(recipe: dict[str, Any]):
     from nightbench.models.pose_net import PoseNet
 
-    return PoseNet(int(recipe["pose_layers"]), float(recipe["pose_scale"]))
+    return PoseNet(int(recipe["pose_layers"]), float(recipe["pose_scale"]), str(recipe["input_order"]))
+
+
+def load_depth_net(state: dict[str, Any], path: str | Path):
+    """The depth network of a loaded checkpoint (CPU, eval mode); a mismatch is a one-line error naming ``path``."""
+    net = build_depth_net(state["recipe"])
+    try:
+        net.load_state_dict(state["models"]["depth"])
+    except (RuntimeError, KeyError) as exc:
+        raise NightbenchError(f"depth weights do not fit the recipe's network ({str(exc).splitlines()[0]})",
+                              path) from None
+    return net.eval()
 
 
 class CheckpointPredictor:
@@ -74,9 +92,7 @@ class CheckpointPredictor:
         self.crop = self.input.get("crop")
         self.source_size = self.input.get("source_size")
         self.device = torch.device(device)
-        self.net = build_depth_net(self.recipe)
-        self.net.load_state_dict(state["models"]["depth"])
-        self.net.to(self.device).eval()
+        self.net = load_depth_net(state, path).to(self.device)
 
     def prepare(self, rgb: np.ndarray) -> np.ndarray:
         from nightbench.train.data import prepare_image

@@ -58,15 +58,6 @@ def unwrap(model: nn.Module) -> nn.Module:
     return model.module if isinstance(model, nn.parallel.DistributedDataParallel) else model
 
 
-def mean_across(value: torch.Tensor, ctx: Context) -> torch.Tensor:
-    """Average a tensor over all processes (identity for one process)."""
-    if not ctx.distributed:
-        return value
-    value = value.detach().clone().to(ctx.device)
-    dist.all_reduce(value, op=dist.ReduceOp.SUM)
-    return value / ctx.world
-
-
 def barrier(ctx: Context) -> None:
     if ctx.distributed:
         dist.barrier()

@@ -1,9 +1,12 @@
 """The training loop of the RNW baseline (day model and RNW), single process or DDP under torchrun.
 
-One iteration: depth of frame t, poses (t->t-1, t->t+1), view synthesis of t from both sources at four scales,
-photometric loss (MCIE-enhanced when on) with minimum reprojection, auto-mask and SBM, edge-aware smoothness,
-and with PBR the LSGAN generator term; then one discriminator step on daytime references vs pooled maps.
-Outputs in RUN_DIR: recipe.yaml, scalars.csv, previews/step_<n>.png, last.pt (periodic), best.pt and run.json.
+One iteration, as RNW's released ``models/rnw.py`` training_step: disparity of frame t at five scales, poses
+(t->t-1, t->t+1), view synthesis of t from both sources (MCIE-enhanced when on) through each scale's disparity
+upsampled to full resolution, photometric loss with minimum reprojection, auto-mask and SBM, edge-aware smoothness
+on the (enhanced) target, and with PBR the LSGAN generator term; then one discriminator step on the day model's
+disparities of daytime frames vs pooled night disparities.
+Outputs in RUN_DIR: recipe.yaml, scalars.csv, previews/step_<n>.png, last.pt (periodic), epoch_<NNN>.pt (every
+``epoch_checkpoint_every`` epochs, 0-based NNN as the released checkpoints), best.pt and run.json.
 ``best.pt`` is the final model (self-supervised training has no ground truth to select on; the paper reports the
 model after the last epoch).
 """
@@ -30,6 +33,7 @@ from nightbench.io import atomic
 from nightbench.io.hashing import sha256_file
 from nightbench.models.depth_net import disp_to_depth
 from nightbench.models.discriminator import ImagePool, PatchDiscriminator
+from nightbench.models.imagenet import resolve_pretrained, warn_scratch
 from nightbench.models.losses import lsgan_d_loss, lsgan_g_loss, min_reprojection, photometric_error, smoothness
 from nightbench.models.mcie import apply_mapping, mcie_mapping
 from nightbench.models.pose_net import pose_matrix
@@ -38,7 +42,13 @@ from nightbench.models.sbm import StatisticsBasedMask, frame_difference
 from nightbench.models.warping import warp_source
 from nightbench.provenance import provenance
 from nightbench.train import distributed as dist_
-from nightbench.train.checkpoint import build_depth_net, build_pose_net, load_checkpoint, save_checkpoint
+from nightbench.train.checkpoint import (
+    build_depth_net,
+    build_pose_net,
+    load_checkpoint,
+    load_depth_net,
+    save_checkpoint,
+)
 from nightbench.train.data import (
     FrameDataset,
     TripletDataset,
@@ -51,7 +61,7 @@ from nightbench.train.data import (
 SCALAR_COLUMNS = ["step", "epoch", "lr", "loss", "photometric", "smoothness", "g_loss", "d_loss",
                   "sbm_threshold", "mask_share", "seconds"]
 RUN_CONTROL_KEYS = {"max_steps", "epochs", "log_every", "preview_every", "checkpoint_every", "num_workers",
-                    "image_cache_mb"}
+                    "image_cache_mb", "epoch_checkpoint_every"}
 
 
 def grad_scaler(enabled: bool) -> torch.cuda.amp.GradScaler:
@@ -75,7 +85,8 @@ class Trainer:
     """Holds networks, optimisers and running state; ``run()`` trains until epochs or max_steps are done."""
 
     def __init__(self, recipe: dict[str, Any], dataset: Dataset, out: Path, ctx: dist_.Context,
-                 day_dataset: Dataset | None = None, day_model: str | Path | None = None, progress: bool = True):
+                 day_dataset: Dataset | None = None, day_model: str | Path | None = None, progress: bool = True,
+                 initialise: bool = True):
         self.recipe, self.dataset, self.out, self.ctx, self.progress = recipe, dataset, Path(out), ctx, progress
         r = recipe
         self.mode = r["mode"]
@@ -88,11 +99,15 @@ class Trainer:
         cache_mb = float(r.get("image_cache_mb") or 0)
         self.data = TripletDataset(dataset, train_split_name(dataset, night), self.width, self.height,
                                    bool(r["flip"]), self.seed, cache_mb)
+        self.pbr = bool(r["pbr"])
+        self.day_model_path = str(day_model) if day_model else None
+        if self.pbr:  # checked before anything costly (ImageNet weights) happens
+            if day_dataset is None or day_model is None:
+                raise NightbenchError("PBR needs --day-dataset and --day-model (or switch it off: --set pbr=false)")
+            self.day_net = self._load_day_model(day_model)
         depth, pose = build_depth_net(r), build_pose_net(r)
-        if r.get("pretrained"):
-            load_pretrained(depth.encoder, r["pretrained"])
-        if r.get("pose_pretrained"):
-            load_pretrained(pose.encoder, r["pose_pretrained"])
+        if initialise:  # a resumed run takes every weight from last.pt
+            self._initialise(depth.encoder, pose.encoder)
         self.depth = dist_.wrap(depth.to(self.dev), ctx)
         self.pose = dist_.wrap(pose.to(self.dev), ctx)
         self.optim_g = torch.optim.Adam(list(self.depth.parameters()) + list(self.pose.parameters()),
@@ -100,14 +115,9 @@ class Trainer:
         self.scaler_g = grad_scaler(self.amp)
         self.sbm = StatisticsBasedMask(float(r["sbm_epsilon"]), float(r["sbm_beta"])) if r["sbm"] else None
         self.noise = torch.Generator().manual_seed(self.seed + 4242)
-        self.pbr = bool(r["pbr"])
-        self.day_model_path = str(day_model) if day_model else None
         if self.pbr:
-            if day_dataset is None or day_model is None:
-                raise NightbenchError("PBR needs --day-dataset and --day-model (or switch it off: --set pbr=false)")
             self.day_data = FrameDataset(day_dataset, train_split_name(day_dataset, "day"), self.width, self.height,
                                          bool(r["flip"]), self.seed, cache_mb)
-            self.day_net = self._load_day_model(day_model)
             self.disc = dist_.wrap(PatchDiscriminator(bool(r["pbr_coords"])).to(self.dev), ctx)
             self.optim_d = torch.optim.Adam(self.disc.parameters(), lr=learning_rate(r, 0, 0), foreach=True)
             self.scaler_d = grad_scaler(self.amp)
@@ -116,13 +126,42 @@ class Trainer:
         self.rows: list[dict[str, Any]] = []
         self.input_spec = {"crop": self.data.crop, "width": self.width, "height": self.height,
                            "source_size": _source_size(dataset, self.data.items[0][1])}
+        published = r.get("published_world_size")
+        if ctx.is_main and published and int(published) != ctx.world:
+            bs = int(r["batch_size"])
+            print(f"note: {ctx.world} process(es) x batch {bs} = {ctx.world * bs} images per iteration; the published "
+                  f"run used {published} GPUs x {bs} = {int(published) * bs}", file=sys.stderr)
 
     # --- state ---------------------------------------------------------------------------------
+    def _initialise(self, depth_encoder: torch.nn.Module, pose_encoder: torch.nn.Module) -> None:
+        """ImageNet (or a local file, or nothing) for both encoders, as the recipe's (pose_)pretrained say."""
+        r, scratch = self.recipe, []
+        for what, key, encoder, layers in (("the depth encoder", "pretrained", depth_encoder, r["encoder_layers"]),
+                                           ("the pose encoder", "pose_pretrained", pose_encoder, r["pose_layers"])):
+            path = resolve_pretrained(r.get(key), int(layers), self.progress and self.ctx.is_main)
+            if path is None:
+                scratch.append(what)
+            else:
+                load_pretrained(encoder, path)
+        if scratch and self.ctx.is_main:
+            warn_scratch(" and ".join(scratch))
+
     def _load_day_model(self, path: str | Path) -> torch.nn.Module:
+        """The frozen day model for PBR's references; refused unless it is a day model trained at this run's
+        resolution and crop (its disparities are what the discriminator calls real)."""
         state = load_checkpoint(path)
-        net = build_depth_net(state["recipe"])
-        net.load_state_dict(state["models"]["depth"])
-        net.to(self.dev).eval()
+        if state.get("mode") != "day":
+            raise NightbenchError(f"--day-model must be a day model (nightbench train day), this checkpoint is a "
+                                  f"'{state.get('mode')}' model", path)
+        spec = state.get("input") or {}
+        have = (spec.get("width"), spec.get("height"), spec.get("crop"))
+        want = (self.width, self.height, self.data.crop)
+        if have != want:
+            raise NightbenchError(f"day model was trained at {have[0]}x{have[1]} with crop {have[2]}, this run trains "
+                                  f"at {want[0]}x{want[1]} with crop {want[2]}: train the day model with the same "
+                                  "resolution and crop", path)
+        with torch.random.fork_rng(devices=[]):  # building it must not move the seed of the trained networks
+            net = load_depth_net(state, path).to(self.dev)
         for p in net.parameters():
             p.requires_grad_(False)
         return net
@@ -194,47 +233,44 @@ class Trainer:
         T_src_tgt = [pose_matrix(axisangle[:b], translation[:b], invert=True),
                      pose_matrix(axisangle[b:], translation[b:], invert=False)]
         sources = [prev, nxt]
-        if r["mcie"]:
+        if r["mcie"]:  # one mapping from the target, applied to target and sources; network inputs stay raw
             gamma = mcie_mapping(cur, float(r["mcie_sigma"]))
             cur_p, src_p = apply_mapping(cur, gamma), [apply_mapping(s, gamma) for s in sources]
         else:
             cur_p, src_p = cur, sources
         identity = [photometric_error(s, cur_p) for s in src_p] if r["automask"] else None
-        masks, threshold = None, float("nan")
-        if self.sbm is not None:
-            diffs = [frame_difference(cur, s) for s in sources]
-            stat = dist_.mean_across(self.sbm.statistic(diffs), self.ctx)
-            threshold = self.sbm.update(float(stat))
-            masks = self.sbm.masks(diffs)
-            if identity is None:  # SBM without auto-mask: a removed pixel still needs a zero term to win
-                identity = [torch.full_like(m, 1e4) for m in masks]
+        diffs = [frame_difference(cur_p, s) for s in src_p] if self.sbm is not None else None
+        scales = [int(s) for s in r["scales"]]
         photometric, smooth_total = 0.0, 0.0
-        won = None
-        for s in r["scales"]:
-            s = int(s)
+        won, threshold = None, float("nan")
+        for s in scales:
             disp = disps[s].float()
             disp_full = disp if s == 0 else F.interpolate(disp, (h, w), mode="bilinear", align_corners=False)
             depth = disp_to_depth(disp_full, float(r["min_depth"]), float(r["max_depth"]))
             reps = [photometric_error(warp_source(sp, depth, T, K), cur_p) for sp, T in zip(src_p, T_src_tgt)]
-            noise = None
+            idt, masks, noise = identity, None, None
+            if self.sbm is not None:  # the released code updates the EWMA at every scale, once per source
+                threshold = self.sbm.observe(diffs)
+                masks = self.sbm.masks(diffs)
+                if idt is None:  # SBM without auto-mask: a removed pixel still needs a zero term to win
+                    idt = [torch.full_like(m, 1e4) for m in masks]
             if identity is not None:
                 noise = 1e-5 * torch.randn((b, len(identity), h, w), generator=self.noise).to(dev)
-            loss_map, won_s = min_reprojection(reps, identity, masks, noise)
+            loss_map, won_s = min_reprojection(reps, idt, masks, noise)
             if s == 0:
                 won = won_s
-            color = cur if s == 0 else F.interpolate(cur, disp.shape[-2:], mode="area")
-            sm = smoothness(disp, color)
-            photometric = photometric + loss_map.mean() / len(r["scales"])
-            smooth_total = smooth_total + float(r["smoothness"]) * sm / 2 ** s / len(r["scales"])
+            color = cur_p if s == 0 else F.interpolate(cur_p, disp.shape[-2:], mode="area")
+            photometric = photometric + loss_map.mean() / len(scales)
+            smooth_total = smooth_total + float(r["smoothness"]) * smoothness(disp, color) / 2 ** s / len(scales)
         loss = photometric + smooth_total
         out = {"lr": lr, "photometric": float(photometric.detach()), "smoothness": float(smooth_total.detach()),
                "sbm_threshold": threshold, "mask_share": float(1 - won.mean()), "g_loss": float("nan"),
                "d_loss": float("nan")}
-        depth0 = disp_to_depth(disps[0].float(), float(r["min_depth"]), float(r["max_depth"]))
+        disp0 = disps[0].float()
         if self.pbr:
-            ref = self._reference_depth(b)
+            ref = self._reference_disparity(b)
             with torch.autocast(device_type=dev.type, enabled=self.amp):
-                g_loss = lsgan_g_loss(self.disc(depth0).float())
+                g_loss = lsgan_g_loss(self.disc(disp0).float())
             loss = loss + float(r["g_weight"]) * g_loss
             out["g_loss"] = float(g_loss.detach())
         self.optim_g.zero_grad(set_to_none=True)
@@ -242,7 +278,7 @@ class Trainer:
         self.scaler_g.step(self.optim_g)
         self.scaler_g.update()
         if self.pbr:
-            fake = self.pool.query(depth0.detach())
+            fake = self.pool.query(disp0.detach())
             with torch.autocast(device_type=dev.type, enabled=self.amp):
                 scores = self.disc(torch.cat([ref, fake], 0)).float()
             d_loss = lsgan_d_loss(scores[: ref.shape[0]], scores[ref.shape[0]:])
@@ -256,11 +292,11 @@ class Trainer:
         return out
 
     @torch.no_grad()
-    def _reference_depth(self, batch_size: int) -> torch.Tensor:
-        """PBR's D_r: the frozen day model's depth on unpaired daytime frames (B, 1, H, W) metres."""
+    def _reference_disparity(self, batch_size: int) -> torch.Tensor:
+        """PBR's real samples: the frozen day model's scale-0 disparity (B, 1, H, W) on unpaired daytime frames."""
         idx = reference_batch(len(self.day_data), batch_size, self.step, self.seed, self.ctx.rank)
         images = torch.stack([self.day_data[i]["image"] for i in idx]).to(self.dev)
-        return self.day_net.depth(self.day_net(images)[0].float())
+        return self.day_net(images)[0].float()
 
     # --- the loop ------------------------------------------------------------------------------
     def run(self) -> Path:
@@ -301,6 +337,9 @@ class Trainer:
             if self.batch_in_epoch >= len(batches):
                 self.epoch += 1
                 self.batch_in_epoch = 0
+                every = int(r.get("epoch_checkpoint_every") or 0)
+                if ctx.is_main and every > 0 and self.epoch % every == 0:  # as Lightning's every_n_epochs
+                    save_checkpoint(self.out / f"epoch_{self.epoch - 1:03d}.pt", self.model_state())
                 if int(r["checkpoint_every"]) > 0:
                     self._save("last.pt")
         bar.close()
@@ -402,7 +441,8 @@ def train(mode: str, dataset: str | Path | None, out: str | Path, recipe: dict[s
         if ctx.is_main:
             out.mkdir(parents=True, exist_ok=True)
             atomic.write_text(out / "recipe.yaml", yaml.safe_dump(recipe, sort_keys=True))
-        trainer = Trainer(recipe, ds, out, ctx, day_ds, day_model if recipe["pbr"] else None, progress)
+        trainer = Trainer(recipe, ds, out, ctx, day_ds, day_model if recipe["pbr"] else None, progress,
+                          initialise=state is None)
         if state is not None:
             trainer.load_state_dict(state)
         return trainer.run()

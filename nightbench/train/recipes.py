@@ -1,7 +1,8 @@
 """Training recipes: YAML files (``recipes/rc.yaml``, ``recipes/ns.yaml``) plus ``key=value`` overrides.
 
-The two training stages switch components: ``day`` trains the plain self-supervised model (MCIE, SBM and PBR
-off); ``rnw`` trains with the components the recipe enables, and ``ABLATIONS`` names the paper's ablation rows.
+The two training stages: ``day`` trains the released ``mono2_*_day`` model (MCIE as the recipe says, SBM and PBR
+off, the recipe's ``day`` keys applied); ``rnw`` trains with the components the recipe enables, and ``ABLATIONS``
+names the paper's ablation rows.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ ABLATIONS: dict[str, dict[str, bool]] = {
     "pbr+mcie": {"pbr": True, "mcie": True, "sbm": False, "pbr_coords": True},
     "no-coords": {"pbr": True, "mcie": True, "sbm": True, "pbr_coords": False},
 }
-DAY_SWITCHES = {"pbr": False, "mcie": False, "sbm": False}
+DAY_SWITCHES = {"pbr": False, "sbm": False}  # mono2_*_day.yaml: use_equ True, no static mask, no GAN
 
 
 def available() -> list[str]:
@@ -81,9 +82,13 @@ def apply_overrides(recipe: dict[str, Any], overrides: list[str] | tuple[str, ..
 
 def resolve(name_or_path: str, overrides: list[str] | tuple[str, ...] = (), mode: str = "rnw",
             ablation: str | None = None) -> dict[str, Any]:
-    """Recipe + overrides + stage switches. ``mode`` 'day' forces MCIE/SBM/PBR off; ``ablation`` (rnw only)
-    applies one of ``ABLATIONS`` before the overrides, so ``--set`` still wins."""
+    """Recipe + overrides + stage switches. ``mode`` 'day' applies the recipe's ``day`` keys before the overrides
+    and forces SBM/PBR off after them; ``ablation`` (rnw only) applies one of ``ABLATIONS`` before the overrides,
+    so ``--set`` still wins."""
     recipe = load_recipe(name_or_path)
+    day_keys = recipe.pop("day", None) or {}
+    if not isinstance(day_keys, dict):
+        raise NightbenchError("the recipe's 'day' entry must be a mapping of keys for the day stage")
     if mode not in ("day", "rnw"):
         raise NightbenchError(f"unknown training mode '{mode}' (day or rnw)")
     if ablation is not None:
@@ -92,6 +97,11 @@ def resolve(name_or_path: str, overrides: list[str] | tuple[str, ...] = (), mode
         if ablation not in ABLATIONS:
             raise NightbenchError(f"unknown ablation '{ablation}' (choose {', '.join(ABLATIONS)})")
         recipe.update(ABLATIONS[ablation])
+    if mode == "day":
+        unknown = sorted(set(day_keys) - set(recipe))
+        if unknown:
+            raise NightbenchError(f"unknown recipe key(s) in the 'day' entry: {', '.join(unknown)}")
+        recipe.update(day_keys)
     recipe = apply_overrides(recipe, overrides)
     if mode == "day":
         recipe.update(DAY_SWITCHES)

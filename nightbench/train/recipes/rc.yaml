@@ -1,45 +1,55 @@
-# RobotCar-Night recipe (paper, Implementation Detail and Supp.): 576x320, batch 8, 20 epochs.
+# RobotCar-Night recipe = RNW's released configs/rnw_rc.yaml (the RNW stage) and mono2_rc_day (the day stage).
+# Every key that changes results cites the released config; docs/baseline.md lists where the paper's text differs.
 name: rc
-width: 576
-height: 320
-batch_size: 8
-epochs: 20
-# Adam; learning rate warmed linearly from lr_start to lr over warmup_iters iterations, multiplied by
-# lr_decay at each epoch listed in lr_decay_epochs (0-based epoch index at which the decay starts).
+width: 576                # rnw_rc.yaml dataset.width (down_scale: True halves the 1152x640 crop)
+height: 320               # rnw_rc.yaml dataset.height
+batch_size: 8             # rnw_rc.yaml imgs_per_gpu: batch per process (per GPU)
+published_world_size: 4   # GPUs of the published run (paper: four RTX 2080 Ti); a different count changes the global batch
+epochs: 20                # rnw_rc.yaml total_epochs
+# Adam (betas 0.9, 0.999) for depth+pose and for the discriminator, both at lr (models/rnw.py configure_optimizers),
+# multiplied by lr_decay at each 0-based epoch in lr_decay_epochs (MultiStepLR milestones [15], gamma 0.5, stepped
+# per epoch). The released code has no warm-up; the paper's text describes one (3e-5 -> 1e-4 over 500 iterations):
+# --set warmup_iters=500 reproduces that text.
 lr_start: 3.0e-5
-lr: 1.0e-4
-warmup_iters: 500
+lr: 1.0e-4                # rnw_rc.yaml learning_rate
+warmup_iters: 0
 lr_decay_epochs: [15]
 lr_decay: 0.5
-# networks
+# networks (rnw_rc.yaml depth_num_layers, pose_num_layers, scales, min_depth, max_depth)
 encoder_layers: 50
 pose_layers: 18
 pose_scale: 0.01
 min_depth: 0.1
 max_depth: 100.0
-scales: [0, 1, 2, 3]
-pretrained: null          # local torchvision ImageNet state_dict for the depth encoder (never downloaded)
-pose_pretrained: null     # local torchvision ResNet-18 state_dict for the pose encoder
-flip: true
+scales: [0, 1, 2, 3, 4]   # five disparity scales, losses averaged over them
+input_order: bgr          # the released loaders feed cv2.imread's BGR images to the networks
+pretrained: imagenet      # depth encoder: imagenet (torch hub), none, or a local torchvision state_dict file
+pose_pretrained: imagenet # pose encoder, likewise
+flip: true                # RandomHorizontalFlipWithIntrinsic(0.5)
 # losses
-smoothness: 1.0e-3        # eta, divided by 2^scale
-automask: true
-mcie: true
-mcie_sigma: 0.008
-sbm: true
-sbm_epsilon: 10
-sbm_beta: 0.98
+smoothness: 1.0e-3        # rnw_rc.yaml disparity_smoothness (eta), divided by 2^scale, on mean-normalised disparity
+automask: true            # rnw_rc.yaml automask
+mcie: true                # rnw_rc.yaml use_equ
+mcie_sigma: 0.008         # rnw_rc.yaml equ_limit
+sbm: true                 # rnw_rc.yaml use_static_mask
+sbm_epsilon: 10           # rnw_rc.yaml static_mask_quantile 0.1, in percent
+sbm_beta: 0.98            # models/rnw.py EWMA(momentum=0.98), updated per scale and per source frame
 pbr: true
-pbr_coords: true          # concatenate I_p to the discriminator input
-g_weight: 2.5e-4          # xi
-d_weight: 2.5e-4          # tau
-pool_size: 50
+pbr_coords: true          # rnw_rc.yaml use_position_map: cat(y, x, disparity / mean) into the discriminator
+g_weight: 2.5e-4          # rnw_rc.yaml G_weight (xi)
+d_weight: 2.5e-4          # rnw_rc.yaml D_weight (tau)
+pool_size: 50             # models/rnw.py ImagePool(50)
+# the day stage (nightbench train day) = mono2_rc_day: these keys replace the ones above for `train day`.
+# mono2_rc_day.yaml is not in the published repository snapshot; its mono2_ns_day sibling differs from rnw_ns only
+# in the batch (8 vs 4), and rnw_rc already trains 8 per GPU, so nothing changes here.
+day: {}
 # run control
 seed: 0
 max_steps: null           # stop after this many iterations in total (quick runs); null = all epochs
-num_workers: 2
+num_workers: 4            # rnw_rc.yaml workers_per_gpu
 image_cache_mb: 1024      # MiB of prepared frames kept in memory per process (0 = none); loader workers keep theirs for one epoch
 log_every: 10
 preview_every: 250
-checkpoint_every: 500      # iterations between last.pt saves (also saved at each epoch end); 0 = only at the end
+checkpoint_every: 500     # iterations between last.pt saves (also saved at each epoch end); 0 = only at the end
+epoch_checkpoint_every: 2 # rnw_rc.yaml checkpoint_epoch_interval: epoch_NNN.pt (0-based NNN) after every 2nd epoch
 amp: true                 # mixed precision, used only on CUDA
