@@ -1,4 +1,5 @@
-"""SBM: EWMA update, percentile statistic, mask share responding to epsilon, combination with auto-mask."""
+"""SBM: EWMA update (once per source frame and scale, as the released code), percentile statistic, mask share
+responding to epsilon, combination with auto-mask."""
 
 from __future__ import annotations
 
@@ -21,6 +22,18 @@ def test_ewma_update_hand_computed():
     assert other.value == pytest.approx(0.98 * 1.02) and other.epsilon == 10
 
 
+def test_observe_updates_once_per_source_in_order():
+    a, b = torch.full((2, 1, 4, 4), 0.2), torch.full((2, 1, 4, 4), 0.6)
+    sbm = StatisticsBasedMask(epsilon=10, beta=0.9)
+    assert sbm.observe([a, b]) == pytest.approx(0.9 * 0.2 + 0.1 * 0.6)
+    for _ in range(4):  # five scales of one iteration: ten updates
+        sbm.observe([a, b])
+    v = 0.2
+    for x in [0.6] + [0.2, 0.6] * 4:
+        v = 0.9 * v + 0.1 * x
+    assert sbm.value == pytest.approx(v)
+
+
 def test_frame_difference_and_batch_percentile_match_numpy():
     g = torch.Generator().manual_seed(0)
     t, s = torch.rand(3, 3, 20, 30, generator=g), torch.rand(3, 3, 20, 30, generator=g)
@@ -36,7 +49,7 @@ def test_mask_share_follows_epsilon(epsilon):
     t, s = torch.rand(2, 3, 40, 50, generator=g), torch.rand(2, 3, 40, 50, generator=g)
     sbm = StatisticsBasedMask(epsilon)
     diffs = [frame_difference(t, s)]
-    sbm.update(float(sbm.statistic(diffs)))
+    sbm.observe(diffs)
     removed = 1 - float(sbm.masks(diffs)[0].mean())
     assert removed == pytest.approx(epsilon / 100, abs=0.02)
 

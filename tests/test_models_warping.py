@@ -1,5 +1,6 @@
-"""View synthesis: identity pose + depth reproduces the target; a true forward motion + true depth of the
-analytic corridor reconstructs the target from the next frame far better than the unwarped frame."""
+"""View synthesis as the released code: the sampling position of RNW's projection (normalised by W - 1, sampled
+with align_corners=False), border padding at the image edge, and a true forward motion + true depth of the
+analytic corridor reconstructing the target from the next frame far better than the unwarped frame."""
 
 from __future__ import annotations
 
@@ -19,12 +20,38 @@ def _t(a: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(a)).float()
 
 
-def test_identity_pose_reproduces_target():
-    w, h = 64, 32
-    img, depth = render(2.0, 0.0, _K(w, h), w, h)
-    src = _t(img).permute(2, 0, 1)[None]
-    out = warp_source(src, _t(depth)[None, None], torch.eye(4)[None], _t(_K(w, h))[None])
-    torch.testing.assert_close(out, src, atol=1e-5, rtol=0)
+def _ramps(w: int, h: int) -> torch.Tensor:
+    """(1, 2, h, w): channel 0 = x pixel index, channel 1 = y pixel index (bilinear sampling returns positions)."""
+    ys, xs = torch.meshgrid(torch.arange(h, dtype=torch.float64), torch.arange(w, dtype=torch.float64), indexing="ij")
+    return torch.stack([xs, ys])[None]
+
+
+def test_identity_pose_samples_where_the_released_projection_does():
+    """Identity motion: pixel (x, y) is sampled at x W/(W-1) - 1/2, y H/(H-1) - 1/2, clamped to the image."""
+    w, h = 16, 8
+    K = torch.from_numpy(_K(w, h))[None]
+    out = warp_source(_ramps(w, h), torch.full((1, 1, h, w), 5.0, dtype=torch.float64),
+                      torch.eye(4, dtype=torch.float64)[None], K)
+    x_expected = np.clip(np.arange(w) * w / (w - 1) - 0.5, 0, w - 1)
+    y_expected = np.clip(np.arange(h) * h / (h - 1) - 0.5, 0, h - 1)
+    np.testing.assert_allclose(out[0, 0].numpy(), np.broadcast_to(x_expected, (h, w)), atol=1e-9)
+    np.testing.assert_allclose(out[0, 1].numpy(), np.broadcast_to(y_expected[:, None], (h, w)), atol=1e-9)
+
+
+def test_points_leaving_the_source_take_the_border_pixel():
+    """Every point moved 100 m sideways leaves the source image: border padding gives the edge column's value
+    (zero padding would give 0)."""
+    w, h = 16, 8
+    src = _ramps(w, h) + 1.0
+    T = torch.eye(4, dtype=torch.float64)
+    T[0, 3] = 100.0  # target points land far right of the source image
+    out = warp_source(src, torch.full((1, 1, h, w), 5.0, dtype=torch.float64), T[None],
+                      torch.from_numpy(_K(w, h))[None])
+    np.testing.assert_allclose(out[0, 0].numpy(), float(w), atol=1e-9)  # value of the last column (x = w - 1, +1)
+    T[0, 3] = -100.0
+    out = warp_source(src, torch.full((1, 1, h, w), 5.0, dtype=torch.float64), T[None],
+                      torch.from_numpy(_K(w, h))[None])
+    np.testing.assert_allclose(out[0, 0].numpy(), 1.0, atol=1e-9)  # first column
 
 
 def test_true_pose_and_depth_reconstruct_target():
@@ -40,7 +67,9 @@ def test_true_pose_and_depth_reconstruct_target():
     inner = (slice(8, -8), slice(16, -16))  # pixels that stay inside the source view
     err_warped = np.abs(rec - tgt)[inner].mean()
     err_unwarped = np.abs(nxt - tgt)[inner].mean()
-    assert err_warped < 0.3 * err_unwarped
+    # (the released projection's W/(W-1) stretch, test above, leaves a sub-pixel misalignment: 0.30x of the
+    # unwarped error here, where sampling at the exact projected position would do better)
+    assert err_warped < 0.4 * err_unwarped
     # the wrong direction of motion does not reconstruct it
     T_wrong = T_source_target.clone()
     T_wrong[:3, 3] *= -1

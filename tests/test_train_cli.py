@@ -51,7 +51,8 @@ def test_train_day_outputs(runs):
     assert [r["step"] for r in rows] == ["1", "2"] and all(float(r["loss"]) > 0 for r in rows)
     assert all(r["g_loss"] == "nan" and r["sbm_threshold"] == "nan" for r in rows)
     state = load_checkpoint(run / "best.pt")
-    assert state["mode"] == "day" and not state["recipe"]["mcie"] and "optimizers" not in state
+    assert state["mode"] == "day" and state["recipe"]["mcie"] and not state["recipe"]["sbm"]
+    assert "optimizers" not in state
 
 
 @pytest.mark.parametrize("ablation", [None, "pbr-only", "mcie-only", "sbm-only", "pbr+mcie", "no-coords"])

@@ -113,15 +113,28 @@ def test_recipes_and_overrides():
     assert [rc[k] for k in keys] == [576, 320, 8, 0.008, 10]
     assert [ns[k] for k in keys] == [768, 384, 4, 0.004, 20]
     assert rc["g_weight"] == rc["d_weight"] == 2.5e-4 and ns["g_weight"] == 4e-4
-    assert (rc["lr_start"], rc["lr"], rc["warmup_iters"], rc["lr_decay_epochs"], rc["epochs"]) == (3e-5, 1e-4, 500,
-                                                                                                   [15], 20)
+    # every result-changing key of the released configs (configs/rnw_rc.yaml, rnw_ns.yaml, mono2_ns_day.yaml)
+    assert (rc["lr"], rc["warmup_iters"], rc["lr_decay_epochs"], rc["lr_decay"], rc["epochs"]) == (1e-4, 0, [15],
+                                                                                                  0.5, 20)
+    for r in (rc, ns):
+        assert (r["encoder_layers"], r["pose_layers"], r["scales"], r["min_depth"], r["max_depth"]) == (
+            50, 18, [0, 1, 2, 3, 4], 0.1, 100.0)
+        assert (r["smoothness"], r["mcie"], r["sbm"], r["pbr"], r["pbr_coords"], r["automask"]) == (
+            1e-3, True, True, True, True, True)
+        assert (r["pool_size"], r["sbm_beta"], r["input_order"], r["pretrained"], r["pose_pretrained"]) == (
+            50, 0.98, "bgr", "imagenet", "imagenet")
+        assert (r["published_world_size"], r["epoch_checkpoint_every"], r["num_workers"]) == (4, 2, 4)
+    assert ns["day"] == {"batch_size": 8} and rc["day"] == {}
     r = apply_overrides(rc, ["width=192", "epochs=1", "lr=1e-3", "flip=false", "max_steps=5"])
     assert (r["width"], r["epochs"], r["lr"], r["flip"], r["max_steps"]) == (192, 1, 1e-3, False, 5)
     for bad in ["nokey=1", "width=abc", "flip=3", "width"]:
         with pytest.raises(NightbenchError):
             apply_overrides(rc, [bad])
-    day = resolve("rc", ["mcie=true"], mode="day")
-    assert not (day["mcie"] or day["sbm"] or day["pbr"])
+    day = resolve("rc", [], mode="day")  # mono2_*_day: MCIE on, no SBM, no PBR
+    assert day["mcie"] and not (day["sbm"] or day["pbr"]) and "day" not in day
+    assert resolve("ns", [], mode="day")["batch_size"] == 8 and resolve("ns", [], mode="rnw")["batch_size"] == 4
+    assert resolve("ns", ["batch_size=2"], mode="day")["batch_size"] == 2  # --set wins over the day keys
+    assert not resolve("rc", ["mcie=false"], mode="day")["mcie"]
     for name, switches in ABLATIONS.items():
         r = resolve("ns", [], mode="rnw", ablation=name)
         assert all(r[k] == v for k, v in switches.items())
@@ -186,11 +199,13 @@ def test_rnw_nuscenes_layout_picks_the_stage_split(tmp_path):
 def test_learning_rate_schedule():
     from nightbench.train.loop import learning_rate
 
-    rc = load_recipe("rc")
-    assert learning_rate(rc, 0, 0) == pytest.approx(3e-5)
-    assert learning_rate(rc, 250, 0) == pytest.approx(6.5e-5)
-    assert learning_rate(rc, 500, 0) == pytest.approx(1e-4) == learning_rate(rc, 10_000, 14)
+    rc = load_recipe("rc")  # the released schedule: 1e-4, halved from the 0-based epoch 15 on, no warm-up
+    assert learning_rate(rc, 0, 0) == pytest.approx(1e-4) == learning_rate(rc, 10_000, 14)
     assert learning_rate(rc, 10_000, 15) == pytest.approx(5e-5) == learning_rate(rc, 10_000, 19)
+    paper = apply_overrides(rc, ["warmup_iters=500"])  # the paper's text: 3e-5 warmed linearly to 1e-4
+    assert learning_rate(paper, 0, 0) == pytest.approx(3e-5)
+    assert learning_rate(paper, 250, 0) == pytest.approx(6.5e-5)
+    assert learning_rate(paper, 500, 0) == pytest.approx(1e-4) == learning_rate(paper, 10_000, 14)
 
 
 def test_image_cache_serves_the_same_frames_within_its_budget(tmp_path, monkeypatch):

@@ -61,5 +61,5 @@ def resolve_pretrained(spec: str | None, num_layers: int, progress: bool = True)
 
 def warn_scratch(what: str) -> None:
     """The one warning a run from scratch prints: the released code never trains without ImageNet weights."""
-    print(f"warning: {what} trains from scratch (pretrained: {SCRATCH}); RNW's released code always starts from "
+    print(f"warning: training {what} from scratch (pretrained: {SCRATCH}); RNW's released code always starts from "
           "ImageNet weights, so results are not comparable to the paper's", file=sys.stderr)
