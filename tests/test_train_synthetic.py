@@ -59,9 +59,10 @@ def _truth_warp_errors(raw, ds, flip: bool) -> tuple[float, float, float]:
     absolute error of the reconstruction, of the unwarped next frame and of a warp with the inverse motion, over
     pixels with a surface."""
     import cv2
+    import torch.nn.functional as nnf
 
     from nightbench.geometry.transforms import inv_se3
-    from nightbench.models.warping import warp_source
+    from nightbench.models.warping import source_coordinates
     from nightbench.synth import load_truth
     from nightbench.train.data import TripletDataset, flip_intrinsics
 
@@ -88,8 +89,12 @@ def _truth_warp_errors(raw, ds, flip: bool) -> tuple[float, float, float]:
     inner[:8], inner[-8:], inner[:, :8], inner[:, -8:] = False, False, False, False
 
     def error(T: np.ndarray) -> float:
-        out = warp_source(images[2][None], torch.from_numpy(depth)[None, None], torch.from_numpy(T).float()[None],
-                          torch.from_numpy(K).float()[None])[0]
+        """Samples at exactly the projected positions (align_corners=True with a (W - 1) normalisation): this checks
+        the data, not the training warp, whose released convention stretches by W / (W - 1)."""
+        xy = source_coordinates(torch.from_numpy(depth)[None, None], torch.from_numpy(T).float()[None],
+                                torch.from_numpy(K).float()[None])
+        grid = torch.stack([xy[..., 0] / (SYN_W - 1), xy[..., 1] / (SYN_H - 1)], -1) * 2 - 1
+        out = nnf.grid_sample(images[2][None], grid, align_corners=True)[0]
         return float((out - images[1]).abs().mean(0).numpy()[inner].mean())
 
     return error(T_next_cur), error(np.eye(4)), error(inv_se3(T_next_cur))
