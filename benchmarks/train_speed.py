@@ -74,7 +74,8 @@ def main() -> None:
     steps = args.steps or (20 if args.device.startswith("cuda") else 2)
     recipe = resolve(args.recipe, [], mode="rnw")
     w, h = int(recipe["width"]), int(recipe["height"])
-    overrides = ["num_workers=0", "pretrained=none", "pose_pretrained=none"]  # speed does not depend on the init
+    # speed does not depend on the initialisation; the main rows use mixed precision on CUDA, fp32 follows
+    overrides = ["num_workers=0", "pretrained=none", "pose_pretrained=none", "amp=true"]
     if args.batch:
         overrides.append(f"batch_size={args.batch}")
     if args.encoder:

@@ -79,8 +79,8 @@ def load_depth_net(state: dict[str, Any], path: str | Path):
 class CheckpointPredictor:
     """RGB uint8 (H, W, 3) -> depth (height, width) float32 metres at the recipe's resolution.
 
-    The image is prepared as in training: the training crop is applied when the image has the size it was
-    taken from (``input.source_size``), then it is resized to the recipe's width x height.
+    The image is prepared as RNW's test scripts do: the training crop is applied when the image has the size it
+    was taken from (``input.source_size``), then it is resized bilinearly to the recipe's width x height.
     """
 
     def __init__(self, path: str | Path, device: str = "cpu"):
@@ -95,6 +95,8 @@ class CheckpointPredictor:
         self.net = load_depth_net(state, path).to(self.device)
 
     def prepare(self, rgb: np.ndarray) -> np.ndarray:
+        import cv2
+
         from nightbench.train.data import prepare_image
 
         if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
@@ -104,7 +106,8 @@ class CheckpointPredictor:
         if crop is not None and self.source_size is not None and \
                 [rgb.shape[1], rgb.shape[0]] != [int(v) for v in self.source_size]:
             crop = None  # the image is not the stored full frame (e.g. already cropped): resize only
-        image, _ = prepare_image(rgb, np.eye(3), crop, self.width, self.height)
+        # bilinear, as RNW's test_robotcar_disp.py / test_nuscenes_disp.py resize the test images
+        image, _ = prepare_image(rgb, np.eye(3), crop, self.width, self.height, interpolation=cv2.INTER_LINEAR)
         return image
 
     @torch.no_grad()

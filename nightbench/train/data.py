@@ -23,9 +23,10 @@ from nightbench.errors import NightbenchError
 
 
 def prepare_image(rgb: np.ndarray, K: np.ndarray, crop: dict | None, width: int, height: int,
-                  path: object = None) -> tuple[np.ndarray, np.ndarray]:
-    """Crop (x, y, width, height of the stored image) then resize an RGB uint8 image; returns
-    (image (height, width, 3) uint8, K (3, 3) float64 of the result)."""
+                  path: object = None, interpolation: int = cv2.INTER_AREA) -> tuple[np.ndarray, np.ndarray]:
+    """Crop (x, y, width, height of the stored image) then resize an RGB uint8 image (OpenCV ``interpolation``:
+    area for training, bilinear for prediction as RNW's test scripts); returns (image (height, width, 3) uint8,
+    K (3, 3) float64 of the result)."""
     K = np.array(K, dtype=np.float64, copy=True)
     if crop is not None:
         x, y, cw, ch = int(crop["x"]), int(crop["y"]), int(crop["width"]), int(crop["height"])
@@ -37,7 +38,7 @@ def prepare_image(rgb: np.ndarray, K: np.ndarray, crop: dict | None, width: int,
         K[1, 2] -= y
     h0, w0 = rgb.shape[:2]
     if (w0, h0) != (width, height):
-        rgb = cv2.resize(rgb, (width, height), interpolation=cv2.INTER_AREA)
+        rgb = cv2.resize(rgb, (width, height), interpolation=interpolation)
         sx, sy = width / w0, height / h0
         K[0, 0] *= sx
         K[1, 1] *= sy

@@ -51,4 +51,4 @@ log_every: 10
 preview_every: 250
 checkpoint_every: 500     # iterations between last.pt saves (also saved at each epoch end); 0 = only at the end
 epoch_checkpoint_every: 2 # rnw_ns.yaml checkpoint_epoch_interval: epoch_NNN.pt (0-based NNN) after every 2nd epoch
-amp: true                 # mixed precision, used only on CUDA
+amp: false                # fp32 as the release (Lightning's default precision); true = mixed precision on CUDA
