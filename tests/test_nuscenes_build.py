@@ -14,7 +14,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from test_nuscenes_fixtures import VERSION, synthetic_dataroot, synthetic_nusc, synthetic_truth
+from support.nuscenes import VERSION, synthetic_dataroot, synthetic_nusc, synthetic_truth
 
 from nightbench.builders.nuscenes import RNW_MARKER, build_nuscenes, frame_gt
 from nightbench.builders.nuscenes_gt import RNW_CROP

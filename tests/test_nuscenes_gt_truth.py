@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
-from test_nuscenes_fixtures import VERSION, synthetic_dataroot, synthetic_nusc, synthetic_truth
+from support.nuscenes import VERSION, synthetic_dataroot, synthetic_nusc, synthetic_truth
 
 from nightbench.builders.nuscenes import frame_gt
 from nightbench.builders.nuscenes_gt import OCCLUSION, RNW_CROP, Crop, crop_intrinsics, project_sweeps, visible

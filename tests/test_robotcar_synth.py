@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from synth_fixtures import synth_robotcar_root  # noqa: F401  (session fixture)
+from support.synth import synth_robotcar_root  # noqa: F401  (session fixture)
 
 from cli.main import cli
 from nightbench.builders.robotcar import PRESETS, BuildOptions, build_robotcar

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 from nuscenes.nuscenes import NuScenes
-from synth_fixtures import synth_nuscenes_root  # noqa: F401
+from support.synth import synth_nuscenes_root  # noqa: F401
 
 from nightbench.errors import NightbenchError
 from nightbench.geometry.transforms import se3_from_quat
@@ -45,10 +45,10 @@ def test_tables_scenes_and_logs(synth_nuscenes_root, nusc):
     for name in TABLES:
         rows = json.loads((root / "v1.0-mini" / f"{name}.json").read_text())
         assert isinstance(rows, list) and all("token" in r for r in rows), name
-    assert [s["name"] for s in nusc.scene] == ["scene-0001", "scene-0002", "scene-0003"]
+    assert [s["name"] for s in nusc.scene] == ["scene-0001", "scene-0002", "scene-0003", "scene-0004"]
     desc = [s["description"] for s in nusc.scene]
     assert "night" not in desc[0].lower() and "rain" not in desc[0].lower()
-    assert desc[1].startswith("Night, ") and desc[2].startswith("Rain, ")
+    assert desc[1].startswith("Night, ") and desc[2].startswith("Night, ") and desc[3].startswith("Rain, ")
     for log in nusc.log:
         assert re.fullmatch(r"n\d{3}-\d{4}-\d\d-\d\d-\d\d-\d\d-\d\d[+-]\d{4}", log["logfile"])
     night_log = nusc.get("log", nusc.scene[1]["log_token"])["logfile"]
@@ -164,15 +164,20 @@ def test_devkit_projection_depths_agree_with_analytic_depth(synth_nuscenes_root,
 
 
 def test_night_and_rain_look_different(synth_nuscenes_root, nusc):
-    lum = {}
+    lum: dict[str, list[list[float]]] = {}  # condition -> per scene, the mean luminance of each CAM_FRONT frame
     for scene in nusc.scene:
         rows = _channel_rows(nusc, scene, "CAM_FRONT")
-        lum[scene["description"].split(",")[0]] = [
-            cv2.imread(str(synth_nuscenes_root / r["filename"]), cv2.IMREAD_GRAYSCALE).mean() for r in rows]
-    day, night = np.mean(lum["Day"]), np.mean(lum["Night"])
-    assert night < 0.5 * day
-    assert np.median(np.abs(np.diff(np.log(lum["Night"])))) > 3 * np.median(np.abs(np.diff(np.log(lum["Day"]))))
-    assert abs(np.mean(lum["Rain"]) - day) > 5
+        lum.setdefault(scene["description"].split(",")[0], []).append([
+            cv2.imread(str(synth_nuscenes_root / r["filename"]), cv2.IMREAD_GRAYSCALE).mean() for r in rows])
+
+    def flicker(series: list[float]) -> float:
+        return float(np.median(np.abs(np.diff(np.log(series)))))
+
+    day = np.mean(lum["Day"][0])
+    assert all(np.mean(night) < 0.5 * day for night in lum["Night"])
+    # mean over the night scenes of their median frame-to-frame change of log luminance
+    assert np.mean([flicker(night) for night in lum["Night"]]) > 3 * flicker(lum["Day"][0])
+    assert abs(np.mean(lum["Rain"][0]) - day) > 5
 
 
 def test_refuses_foreign_or_finished_dataroot(tmp_path, synth_nuscenes_root):

@@ -8,7 +8,7 @@ import json
 import cv2
 import numpy as np
 import pytest
-from synth_fixtures import RC_FRAMES, synth_robotcar_root  # noqa: F401
+from support.synth import RC_FRAMES, synth_robotcar_root  # noqa: F401
 
 from nightbench.errors import NightbenchError
 from nightbench.geometry.transforms import interpolate_poses, se3_from_xyzrpy

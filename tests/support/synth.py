@@ -1,14 +1,15 @@
 """Session-scoped synthetic-world fixtures shared by the synth tests (import the fixture names you use).
 
 Small on purpose: 16 stereo frames per RobotCar sequence (day and night in one ROOT, about 30 s of LMS and INS
-logs in all), and three 0.5 s nuScenes scenes (day, night, rain).
+logs in all); nuScenes is the session's one dataroot of ``support.nuscenes`` (day, two night, rain scenes).
 """
 
 from __future__ import annotations
 
 import pytest
 
-from nightbench.synth import write_nuscenes_logs, write_robotcar_logs
+from nightbench.synth import write_robotcar_logs
+from support.nuscenes import synthetic_dataroot
 
 RC_FRAMES = 16
 
@@ -23,9 +24,6 @@ def synth_robotcar_root(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
-def synth_nuscenes_root(tmp_path_factory):
-    """A v1.0-mini dataroot: scene-0001 day, scene-0002 night, scene-0003 rain, 2 key frames each."""
-    root = tmp_path_factory.mktemp("synth_nuscenes")
-    write_nuscenes_logs(root, version="v1.0-mini", day_scenes=1, night_scenes=1, rain_scenes=1,
-                        seconds_per_scene=0.5, seed=0, progress=False)
-    return root
+def synth_nuscenes_root():
+    """The shared v1.0-mini dataroot (support.nuscenes): scene-0001 day, 0002-0003 night, 0004 rain."""
+    return synthetic_dataroot()

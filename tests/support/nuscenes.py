@@ -1,0 +1,40 @@
+"""The one synthetic nuScenes dataroot of the test run: generated once per session (cached helpers, so every test
+module shares one copy): scene-0001 day, scene-0002 and scene-0003 night (one to train on, one to test),
+scene-0004 rain, 1 s each. Test modules use these helpers directly or through the ``synth_nuscenes_root`` fixture."""
+
+from __future__ import annotations
+
+import atexit
+import functools
+import shutil
+import tempfile
+from pathlib import Path
+
+VERSION = "v1.0-mini"
+SYNTH = {"day_scenes": 1, "night_scenes": 2, "rain_scenes": 1, "seconds_per_scene": 1.0, "seed": 0}
+
+
+@functools.lru_cache(maxsize=1)
+def synthetic_dataroot() -> Path:
+    """Write the synthetic nuScenes once (removed at exit) and return its dataroot."""
+    from nightbench.synth import write_nuscenes_logs
+
+    tmp = Path(tempfile.mkdtemp(prefix="nightbench-ns-"))
+    atexit.register(shutil.rmtree, tmp, True)
+    return Path(write_nuscenes_logs(tmp / "nuscenes", version=VERSION, progress=False, **SYNTH))
+
+
+@functools.lru_cache(maxsize=1)
+def synthetic_nusc():
+    """The devkit's NuScenes over :func:`synthetic_dataroot` (loaded once)."""
+    from nightbench.readers.nuscenes import open_nuscenes
+
+    return open_nuscenes(synthetic_dataroot(), VERSION)
+
+
+@functools.lru_cache(maxsize=1)
+def synthetic_truth():
+    """The synthetic world's analytic truth for :func:`synthetic_dataroot`."""
+    from nightbench.synth import load_truth
+
+    return load_truth(synthetic_dataroot())
