@@ -40,6 +40,12 @@ def set_pred(t, fid, arr):
     np.save(t / "pred" / f"{fid}.npy", arr)
 
 
+def _f64(value, count):
+    p = np.full((12, 16), 5.0, np.float64)
+    p.flat[:count] = value
+    return p
+
+
 def pred_with(value, count=2):
     p = np.full((12, 16), 5.0, np.float32)
     p.flat[:count] = value
@@ -106,6 +112,43 @@ def case_negative(t):
 def case_disparity_zero(t):
     set_pred(t, "f000", pred_with(0.0, 4))
     return base_args(t) + ["--pred-type", "disparity"], r"'f000' has 4 zero/negative disparity pixel"
+
+
+def case_float64_overflowing_float32(t):
+    set_pred(t, "f002", _f64(1e300, 2))
+    return base_args(t), r"f002.npy: prediction for 'f002' has 2 depth value\(s\) outside float32's normal range"
+
+
+def case_float64_underflowing_float32(t):
+    set_pred(t, "f001", _f64(1e-300, 3))
+    return base_args(t), r"prediction for 'f001' has 3 depth value\(s\) outside float32's normal range"
+
+
+def case_stacked_float64_overflow(t):
+    stack = np.stack([_f64(5.0, 0)] * 4)
+    stack[2, 0, 0] = 1e300
+    np.save(t / "stk.npy", stack)
+    return base_args(t, **{"--pred": t / "stk.npy"}), r"stk.npy: prediction for 'f002' has 1 depth value"
+
+
+def case_int16_without_scale(t):
+    set_pred(t, "f000", np.full((12, 16), 1280, np.int16))
+    return base_args(t), r"prediction for 'f000' is an integer array \(int16\); give --pred-scale S"
+
+
+def case_uint8_without_scale(t):
+    set_pred(t, "f003", np.full((12, 16), 7, np.uint8))
+    return base_args(t), r"'f003' is an integer array \(uint8\)"
+
+
+def case_int64_npz_without_scale(t):
+    (t / "pred" / "f001.npy").unlink()
+    np.savez(t / "pred" / "f001.npz", depth=np.full((12, 16), 9, np.int64))
+    return base_args(t), r"f001.npz: prediction for 'f001' is an integer array \(int64\)"
+
+
+def case_pred_scale_not_positive(t):
+    return base_args(t) + ["--pred-scale", "0"], r"--pred-scale must be a finite number > 0, got 0.0"
 
 
 def case_truncated_pred(t):

@@ -2,7 +2,9 @@
 
 Order (each step pinned by tests/test_metrics_protocol_rules.py):
 1. crop the GT with the protocol's ``gt_crop`` (centre crop, e.g. 1152x640 of 1280x960);
-2. check the prediction: 2-D, every pixel finite and > 0, aspect ratio within 1 % of the cropped GT's;
+2. check the prediction: 2-D; integer arrays only with an explicit ``pred_scale`` (metres = value / scale); every
+   pixel finite and > 0 before and after the float32 conversion the scorer uses (float64 values beyond float32's
+   normal range are refused, not turned into inf or 0); aspect ratio within 1 % of the cropped GT's;
 3. turn it into depth (``1 / disparity`` for disparity predictions) and resize it to the cropped GT size with the
    protocol's interpolation, on depth or on disparity (OpenCV ``cv2.resize``, as RNW's script does);
 4. valid pixels: ``min_depth < gt < max_depth``;
@@ -48,6 +50,32 @@ def check_values(pred: np.ndarray, frame_id: str, path: str | Path | None, kind:
         parts = [f"{n} {what}" for n, what in ((n_nan, "NaN"), (n_inf, "inf"), (n_nonpos, "zero/negative")) if n]
         raise NightbenchError(f"prediction for '{frame_id}' has {', '.join(parts)} {kind} pixel(s) of {p.size} "
                               f"(every pixel must be finite and > 0)", path)
+
+
+FLOAT32 = np.finfo(np.float32)
+
+
+def scored_values(pred: np.ndarray, frame_id: str, path: str | Path | None, kind: str = "depth",
+                  pred_scale: float | None = None) -> np.ndarray:
+    """The float32 map the scorer uses: ``pred / pred_scale`` when a scale is given; integer arrays need one (they
+    are never read as metres). One-line errors for bad pixels and for values that float32 cannot hold."""
+    p = np.asarray(pred)
+    if np.issubdtype(p.dtype, np.integer) or p.dtype == np.bool_:
+        if pred_scale is None:
+            raise NightbenchError(f"prediction for '{frame_id}' is an integer array ({p.dtype}); give --pred-scale S "
+                                  "(metres = value / S, e.g. 256 for KITTI-style 16-bit maps): integer values are "
+                                  "never read as metres", path)
+        p = p.astype(np.float64)
+    check_values(p, frame_id, path, kind)
+    if pred_scale is not None:
+        p = p.astype(np.float64) / float(pred_scale)
+    with np.errstate(over="ignore", under="ignore"):
+        p32 = p.astype(np.float32)
+        bad = int(np.count_nonzero(~np.isfinite(p32) | (p32 < FLOAT32.tiny)))
+    if bad:
+        raise NightbenchError(f"prediction for '{frame_id}' has {bad} {kind} value(s) outside float32's normal range "
+                              f"[{FLOAT32.tiny:.2e}, {FLOAT32.max:.2e}] (the scorer works in float32)", path)
+    return p32
 
 
 def check_aspect(pred_hw: tuple[int, int], gt_hw: tuple[int, int], frame_id: str, path: str | Path | None,
@@ -103,15 +131,14 @@ def sample_prediction(depth: np.ndarray, rows: np.ndarray, cols: np.ndarray, wid
 
 def align(gt_full: np.ndarray, pred: np.ndarray, protocol: Protocol, frame_id: str,
           pred_type: str = "depth", gt_path: str | Path | None = None,
-          pred_path: str | Path | None = None) -> Aligned | None:
+          pred_path: str | Path | None = None, pred_scale: float | None = None) -> Aligned | None:
     """Run steps 1-6 above; None when the GT has no valid pixel under the protocol (the caller reports it)."""
     H, W = gt_full.shape
     x, y, w, h = protocol.crop_box(W, H, gt_path)
     gt = gt_full[y:y + h, x:x + w]
     pred = as_2d_prediction(pred, frame_id, pred_path)
-    check_values(pred, frame_id, pred_path, pred_type)
-    check_aspect(pred.shape, gt.shape, frame_id, pred_path, protocol)
-    p = pred.astype(np.float32)
+    p = scored_values(pred, frame_id, pred_path, pred_type, pred_scale)
+    check_aspect(p.shape, gt.shape, frame_id, pred_path, protocol)
     depth = 1.0 / p if pred_type == "disparity" else p
     flat = gt.ravel()
     with np.errstate(invalid="ignore"):

@@ -87,12 +87,14 @@ def read_luma(path: Path) -> np.ndarray:
     return img
 
 
-def score_frame(task: tuple[str, str, str, Entry], protocol: Protocol, pred_type: str) -> ImageResult:
+def score_frame(task: tuple[str, str, str, Entry], protocol: Protocol, pred_type: str,
+                pred_scale: float | None = None) -> ImageResult:
     """Load and score one frame (runs in a worker process when ``workers > 1``)."""
     frame_id, gt_path, image_path, entry = task
     gt = load_depth_npy(Path(gt_path))
     pred, sha = load_entry(entry)
-    aligned = align(gt, pred, protocol, frame_id, pred_type, gt_path=gt_path, pred_path=entry.path)
+    aligned = align(gt, pred, protocol, frame_id, pred_type, gt_path=gt_path, pred_path=entry.path,
+                    pred_scale=None if entry.path.suffix.lower() == ".png" else pred_scale)
     crop = aligned.crop if aligned is not None else protocol.crop_box(gt.shape[1], gt.shape[0], gt_path)
     lum = mean_luminance(read_luma(Path(image_path)), crop, gt.shape)
     if aligned is None:
@@ -115,8 +117,10 @@ def check_protocol_fits(dataset: Dataset, protocol: Protocol) -> None:
 
 
 def evaluate(dataset: Dataset, split: str, pred_path: str | Path, protocol: Protocol, pred_type: str = "depth",
-             workers: int = 1, progress: bool = True) -> Evaluation:
-    """Score every frame of ``split``; errors (missing/extra ids, bad values, bad files) stop before any write."""
+             workers: int = 1, progress: bool = True, pred_scale: float | None = None) -> Evaluation:
+    """Score every frame of ``split``; errors (missing/extra ids, bad values, bad files) stop before any write.
+
+    ``pred_scale`` divides .npy/.npz predictions (required for integer arrays); 16-bit PNGs keep depth x 256."""
     from tqdm import tqdm
 
     if pred_type not in ("depth", "disparity"):
@@ -130,9 +134,11 @@ def evaluate(dataset: Dataset, split: str, pred_path: str | Path, protocol: Prot
     if no_gt:
         raise NightbenchError(f"{len(no_gt)} frame(s) of split '{split}' have no ground truth, e.g. '{no_gt[0]}'",
                               dataset.root)
+    if pred_scale is not None and not (np.isfinite(pred_scale) and pred_scale > 0):
+        raise NightbenchError(f"--pred-scale must be a finite number > 0, got {pred_scale}")
     pset = open_predictions(pred_path, ids)
     tasks = [(f.id, str(f.gt_path), str(f.image_path), e) for f, e in zip(frames, pset.entries)]
-    fn = functools.partial(score_frame, protocol=protocol, pred_type=pred_type)
+    fn = functools.partial(score_frame, protocol=protocol, pred_type=pred_type, pred_scale=pred_scale)
     bar = functools.partial(tqdm, total=len(tasks), desc=f"eval {protocol.id}", unit="img", disable=not progress)
     if workers <= 1:
         results = list(bar(map(fn, tasks)))
