@@ -22,16 +22,19 @@ import click
 @click.option("--pred-scale", type=float, default=None, metavar="S",
               help="Divide .npy/.npz predictions by S to get metres (required for integer arrays, e.g. 256 for "
                    "KITTI-style 16-bit values; 16-bit PNGs always hold depth x 256).")
+@click.option("--allow-modified", is_flag=True,
+              help="Score GT / split files that differ from the build manifest; results.json lists them and names "
+                   "the data actually read.")
 @click.option("--device", default="cpu", show_default=True, help="Device for --model checkpoints.")
 @click.option("--force", is_flag=True, help="Overwrite results already in OUT.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def eval_cmd(dataset_dir, pred, model, protocol, split, out_dir, workers, pred_type, pred_scale, device, force,
-             quiet):
+def eval_cmd(dataset_dir, pred, model, protocol, split, out_dir, workers, pred_type, pred_scale, allow_modified,
+             device, force, quiet):
     """Score predictions: writes OUT/results.json and OUT/per_image.csv and prints the table."""
     from nightbench.metrics.run import format_results, run_eval
 
     results = run_eval(dataset_dir, protocol, pred=pred, model=model, split=split, out_dir=out_dir,
                        workers=workers, pred_type=pred_type, force=force, device=device, progress=not quiet,
-                       pred_scale=pred_scale)
+                       pred_scale=pred_scale, allow_modified=allow_modified)
     click.echo(format_results(results))
     click.echo(f"\nwrote {results['_out_dir']}/results.json and per_image.csv")

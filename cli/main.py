@@ -17,6 +17,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "splits": ("cli.splits:splits", "Import and convert published split files."),
     "eval": ("cli.eval:eval_cmd", "Score depth predictions under a named protocol."),
     "compare": ("cli.compare:compare", "Paired bootstrap test between two results.json files."),
+    "verify": ("cli.verify:verify", "Check a dataset's files against its build manifest or a shared manifest."),
+    "manifest": ("cli.manifest:manifest", "Write a shareable manifest (paths, sizes, SHA-256; no data)."),
     "leaderboard": ("cli.leaderboard:leaderboard", "Add, show and export leaderboard rows."),
     "protocols": ("cli.protocols:protocols", "List and show the evaluation protocols."),
     "train": ("cli.train:train", "Train the bundled RNW baseline (day model, then RNW)."),

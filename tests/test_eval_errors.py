@@ -201,7 +201,8 @@ def case_image_truncated(t):
 def case_no_valid_gt_anywhere(t):
     for p in (t / "ds" / "gt").glob("*.npy"):
         np.save(p, np.zeros((24, 32), np.float32))
-    return base_args(t), r"no image of split 'test' has a valid GT pixel under protocol rnw-nuscenes@1"
+    pattern = r"no image of split 'test' has a valid GT pixel under protocol rnw-nuscenes@1"
+    return base_args(t) + ["--allow-modified"], pattern
 
 
 def case_unknown_protocol(t):
@@ -281,7 +282,7 @@ def test_gt_without_valid_pixel_is_reported_excluded_and_listed(env):
     np.save(env / "ds" / "gt" / "f001.npy", np.where(sparse_gt(24, 32, 1) > 0, 75.0, 0).astype(np.float32))
     np.save(env / "ds" / "gt" / "f003.npy", np.zeros((24, 32), np.float32))
     shutil.rmtree(env / "out")
-    r = CliRunner().invoke(cli, ["eval", *base_args(env)])
+    r = CliRunner().invoke(cli, ["eval", *base_args(env), "--allow-modified"])  # GT edited after the build
     assert r.exit_code == 0, r.output
     assert "warning: 2 image(s) without a valid GT pixel were excluded from the means: f001, f003" in r.output
     res = json.loads((env / "out" / "results.json").read_text())

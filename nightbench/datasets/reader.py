@@ -72,16 +72,23 @@ class Dataset:
     def manifest_hash(self) -> str:
         """SHA-256 naming the dataset's content: the builder's manifest, or (RNW layouts) one computed
         over the split files and every GT map of the test splits."""
+        return self.content_hash()
+
+    def content_hash(self, known: dict[Path, str] | None = None) -> str:
+        """:attr:`manifest_hash`, taking the SHA-256 of files in ``known`` (absolute path -> hash, e.g. of the
+        bytes eval already read) instead of reading them again."""
         if "manifest_hash" in self.meta:
             return self.meta["manifest_hash"]
+        known = known or {}
         files = sorted({f.gt_path for f in self._frames.values() if f.gt_path is not None})
         files += sorted(self.root.glob("*split*.txt")) + sorted(self.root.glob("splits/*.txt"))
-        return manifest_hash({p.relative_to(self.root).as_posix(): sha256_file(p) for p in files})
+        return manifest_hash({p.relative_to(self.root).as_posix(): known.get(p) or sha256_file(p) for p in files})
 
-    def identity(self) -> dict:
-        """What a result file records about the dataset it was scored on."""
+    def identity(self, content_hash: str | None = None) -> dict:
+        """What a result file records about the dataset it was scored on (``content_hash`` overrides the recorded
+        manifest hash, e.g. for files scored after they were modified)."""
         return {"name": self.name, "kind": self.kind, "layout": self.layout,
-                "root": str(self.root), "manifest_hash": self.manifest_hash}
+                "root": str(self.root), "manifest_hash": content_hash or self.manifest_hash}
 
     # --- frames and splits ----------------------------------------------------------------------
     @property
@@ -144,12 +151,13 @@ def read_rgb(path: Path) -> np.ndarray:
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
-def load_depth_npy(path: Path) -> np.ndarray:
-    """Load a 2-D depth map from .npy as float32; one-line errors for missing, truncated or malformed files."""
-    if not path.is_file():
+def load_depth_npy(path: Path, data: bytes | None = None) -> np.ndarray:
+    """Load a 2-D depth map from .npy as float32 (from ``data``, its bytes, when already read); one-line errors
+    for missing, truncated or malformed files."""
+    if data is None and not path.is_file():
         raise NightbenchError("ground-truth file is missing", path)
     try:
-        arr = np.load(path, allow_pickle=False)
+        arr = np.load(path if data is None else io.BytesIO(data), allow_pickle=False)
     except Exception as exc:  # numpy raises ValueError/EOFError/OSError for corrupt files
         raise NightbenchError(f"cannot read depth map ({type(exc).__name__}: {exc})", path) from None
     if arr.ndim != 2:

@@ -14,8 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
+from nightbench.datasets.integrity import compare, data_files, recorded_manifest
 from nightbench.datasets.reader import Dataset, load_depth_npy
 from nightbench.errors import NightbenchError
+from nightbench.io.hashing import manifest_hash, sha256_bytes, sha256_file
 from nightbench.metrics.align import align
 from nightbench.metrics.core import METRIC_NAMES, binned_metrics
 from nightbench.predictors.files import Entry, PredictionSet, load_entry, open_predictions, predictions_hash
@@ -38,15 +40,19 @@ class ImageResult:
     bin_metrics: dict[str, list[float]] = field(default_factory=dict)
     bin_counts: list[int] = field(default_factory=list)
     pred_sha256: str | None = None
+    gt_sha256: str = ""
 
 
 @dataclass
 class Evaluation:
-    """Everything ``nightbench eval`` measured, in split order."""
+    """Everything ``nightbench eval`` measured, in split order, and what it found of the data it read:
+    ``integrity`` (the comparison with the build manifest) and the dataset identity of what was scored."""
 
     images: list[ImageResult]
     predictions: PredictionSet
     predictions_sha256: str
+    integrity: dict = field(default_factory=dict)
+    dataset_identity: dict = field(default_factory=dict)
 
     @property
     def scored(self) -> list[ImageResult]:
@@ -91,14 +97,21 @@ def score_frame(task: tuple[str, str, str, Entry], protocol: Protocol, pred_type
                 pred_scale: float | None = None) -> ImageResult:
     """Load and score one frame (runs in a worker process when ``workers > 1``)."""
     frame_id, gt_path, image_path, entry = task
-    gt = load_depth_npy(Path(gt_path))
+    try:
+        data = Path(gt_path).read_bytes()  # read once: hashed and decoded from the same bytes
+    except FileNotFoundError:
+        raise NightbenchError("ground-truth file is missing", gt_path) from None
+    except OSError as exc:
+        raise NightbenchError(f"cannot read ground-truth file ({exc.strerror})", gt_path) from None
+    gt = load_depth_npy(Path(gt_path), data)
+    gt_sha = sha256_bytes(data)
     pred, sha = load_entry(entry)
     aligned = align(gt, pred, protocol, frame_id, pred_type, gt_path=gt_path, pred_path=entry.path,
                     pred_scale=None if entry.path.suffix.lower() == ".png" else pred_scale)
     crop = aligned.crop if aligned is not None else protocol.crop_box(gt.shape[1], gt.shape[0], gt_path)
     lum = mean_luminance(read_luma(Path(image_path)), crop, gt.shape)
     if aligned is None:
-        return ImageResult(frame_id, None, 0, None, lum, pred_sha256=sha)
+        return ImageResult(frame_id, None, 0, None, lum, pred_sha256=sha, gt_sha256=gt_sha)
     edges = np.asarray(protocol.depth_bins)
     labels = np.digitize(aligned.gt, edges) - 1
     per_bin, counts = binned_metrics(aligned.gt, aligned.pred, labels, len(edges) - 1)
@@ -106,7 +119,7 @@ def score_frame(task: tuple[str, str, str, Entry], protocol: Protocol, pred_type
     metrics = {k: float(overall[k][0]) for k in METRIC_NAMES}
     bins = {k: [float(v) for v in per_bin[k]] for k in METRIC_NAMES}
     return ImageResult(frame_id, metrics, int(aligned.gt.size), aligned.scale, lum, bins,
-                       [int(c) for c in counts], sha)
+                       [int(c) for c in counts], sha, gt_sha)
 
 
 def check_protocol_fits(dataset: Dataset, protocol: Protocol) -> None:
@@ -117,10 +130,13 @@ def check_protocol_fits(dataset: Dataset, protocol: Protocol) -> None:
 
 
 def evaluate(dataset: Dataset, split: str, pred_path: str | Path, protocol: Protocol, pred_type: str = "depth",
-             workers: int = 1, progress: bool = True, pred_scale: float | None = None) -> Evaluation:
+             workers: int = 1, progress: bool = True, pred_scale: float | None = None,
+             allow_modified: bool = False) -> Evaluation:
     """Score every frame of ``split``; errors (missing/extra ids, bad values, bad files) stop before any write.
 
-    ``pred_scale`` divides .npy/.npz predictions (required for integer arrays); 16-bit PNGs keep depth x 256."""
+    ``pred_scale`` divides .npy/.npz predictions (required for integer arrays); 16-bit PNGs keep depth x 256.
+    The GT maps scored and the split / frame tables are compared with the build manifest: a difference is an
+    error unless ``allow_modified`` (then recorded, with the identity of what was actually read)."""
     from tqdm import tqdm
 
     if pred_type not in ("depth", "disparity"):
@@ -150,4 +166,36 @@ def evaluate(dataset: Dataset, split: str, pred_path: str | Path, protocol: Prot
                 pool.shutdown(wait=True, cancel_futures=True)
                 raise
     file_hashes = {r.id: r.pred_sha256 for r in results if r.pred_sha256 is not None}
-    return Evaluation(results, pset, predictions_hash(pset, file_hashes))
+    integrity, identity = check_integrity(dataset, frames, results, allow_modified)
+    return Evaluation(results, pset, predictions_hash(pset, file_hashes), integrity, identity)
+
+
+def check_integrity(dataset: Dataset, frames: list, results: list[ImageResult],
+                    allow_modified: bool) -> tuple[dict, dict]:
+    """(integrity record, dataset identity) of a scoring pass, from the GT hashes of the bytes it read."""
+    root = dataset.root
+    read = {Path(f.gt_path): r.gt_sha256 for f, r in zip(frames, results)}
+    expected = recorded_manifest(dataset)
+    if expected is None:
+        return ({"verified": False, "reason": "no build manifest (a dataset not built by nightbench)"},
+                dataset.identity(dataset.content_hash(read)))
+    actual = {p.relative_to(root).as_posix(): h for p, h in read.items()}
+    tables = sorted(p for p in expected if p == "frames.csv" or p.startswith("splits/") or p.endswith("split.txt"))
+    present = {t for t in tables if (root / t).is_file()}
+    actual.update({t: sha256_file(root / t) for t in present})
+    folders = {p.rsplit("/", 1)[0] for p in actual if "/" in p and not p.startswith("splits/")}
+    for folder in folders:  # files in the scored GT folders that the manifest does not list are reported too
+        present |= {f"{folder}/{x}" for x in data_files(root / folder)}
+    diff = compare(expected, actual, present | set(actual), folders | set(tables))
+    record = {"verified": True, "against": "build manifest", "modified": not diff.ok, **diff.as_dict()}
+    if diff.ok:
+        return record, dataset.identity()
+    if not allow_modified:
+        raise NightbenchError(f"{diff.count} file(s) differ from the build manifest ({diff.summary()}); first: "
+                              f"{diff.first()}; nightbench verify lists them, --allow-modified scores them anyway",
+                              root)
+    scored = {p: h for p, h in expected.items() if p not in diff.missing}
+    scored.update(actual)
+    scored.update({p: sha256_file(root / p) for p in diff.extra})
+    record["recorded_manifest_hash"] = dataset.meta.get("manifest_hash")
+    return record, dataset.identity(manifest_hash(scored))

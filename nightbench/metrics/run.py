@@ -24,7 +24,7 @@ def default_out_dir(dataset_name: str, protocol_id: str, split: str) -> Path:
 def run_eval(dataset_dir: str | Path, protocol: str, pred: str | Path | None = None, model: str | None = None,
              split: str = "test", out_dir: str | Path | None = None, workers: int = 1, pred_type: str = "depth",
              force: bool = False, device: str = "cpu", progress: bool = True,
-             pred_scale: float | None = None) -> dict[str, Any]:
+             pred_scale: float | None = None, allow_modified: bool = False) -> dict[str, Any]:
     """Score ``pred`` (or the predictions of ``model``, written to OUT/pred) and write OUT/results.json +
     OUT/per_image.csv. Returns the results dict (with ``_out_dir``)."""
     if (pred is None) == (model is None):
@@ -42,9 +42,10 @@ def run_eval(dataset_dir: str | Path, protocol: str, pred: str | Path | None = N
         pred = predict_split(model, dataset, split, out / "pred", device=device, force=force, progress=progress)
         pred_type = "depth"
     ev = evaluate(dataset, split, pred, proto, pred_type=pred_type, workers=workers, progress=progress,
-                  pred_scale=pred_scale)
+                  pred_scale=pred_scale, allow_modified=allow_modified)
     parameters = {"dataset": str(Path(dataset_dir)), "protocol": proto.id, "split": split,
-                  "predictions": str(pred), "pred_type": pred_type, "model": model, "pred_scale": pred_scale}
+                  "predictions": str(pred), "pred_type": pred_type, "model": model, "pred_scale": pred_scale,
+                  "allow_modified": allow_modified}
     results = build_results(ev, proto, dataset, split, pred, pred_type, parameters)
     write_results(out, results, ev)
     results["_out_dir"] = str(out)
