@@ -13,10 +13,8 @@ benchmarks/train_synthetic.py (median scaling, GT in (0, 40) m over the 1152x640
 
 from __future__ import annotations
 
-import argparse
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -24,38 +22,21 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from train_synthetic import abs_rel  # noqa: E402
+from train_synthetic import abs_rel, common_arguments, run_cli  # noqa: E402
 
 BUILD = ["--window", "4", "--test-gap", "0.3", "--test-fraction", "0.3", "--test-spacing", "1",
          "--min-gt-points", "100"]
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=96)
-    ap.add_argument("--steps", type=int, default=150)
-    ap.add_argument("--width", type=int, default=128)
-    ap.add_argument("--height", type=int, default=64)
-    ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--workdir", default=None, help="keep the data and runs here (default: a temp dir)")
-    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                    help="recipe override for every run (repeatable), e.g. --set seed=1")
-    args = ap.parse_args()
+    args = common_arguments(__doc__, frames=96).parse_args()
     import torch
-    from click.testing import CliRunner
 
-    from cli.main import cli
     from nightbench.datasets.reader import open_dataset
     from nightbench.train.checkpoint import predictor_from_checkpoint
 
     torch.set_num_threads(args.threads)
-
-    def run(cmd: list[str]) -> float:
-        t = time.perf_counter()
-        res = CliRunner().invoke(cli, cmd)
-        if res.exit_code != 0:
-            sys.exit(f"failed: nightbench {' '.join(cmd)}\n{res.output}")
-        return time.perf_counter() - t
+    run = run_cli
 
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(args.workdir or tmp)

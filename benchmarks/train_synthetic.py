@@ -34,31 +34,45 @@ def abs_rel(pred: np.ndarray, gt: np.ndarray, crop: dict) -> float:
     return float(np.mean(np.abs(p - gt[m]) / gt[m]))
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=64)
+def common_arguments(doc: str, frames: int) -> argparse.ArgumentParser:
+    """The options both synthetic-world training benchmarks take."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=frames)
     ap.add_argument("--steps", type=int, default=150)
     ap.add_argument("--width", type=int, default=128)
     ap.add_argument("--height", type=int, default=64)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--workdir", default=None, help="keep the data and runs here (default: a temp dir)")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                    help="recipe override passed to train day (repeatable, wins over the defaults), e.g. --set lr=1e-4")
-    ap.add_argument("--tag", default="", help="suffix of the run folders in --workdir (to keep several settings)")
-    args = ap.parse_args()
-    import torch
+                    help="recipe override for every training run (repeatable, wins over the defaults), e.g. "
+                         "--set lr=1e-4")
+    return ap
+
+
+def run_cli(cmd: list[str]) -> float:
+    """Run one nightbench command in-process; exit with its output when it fails; returns its seconds."""
     from click.testing import CliRunner
 
     from cli.main import cli
+
+    t = time.perf_counter()
+    res = CliRunner().invoke(cli, cmd)
+    if res.exit_code != 0:
+        sys.exit(f"failed: nightbench {' '.join(cmd)}\n{res.output}")
+    return time.perf_counter() - t
+
+
+def main() -> None:
+    ap = common_arguments(__doc__, frames=64)
+    ap.add_argument("--tag", default="", help="suffix of the run folders in --workdir (to keep several settings)")
+    args = ap.parse_args()
+    import torch
+
     from nightbench.datasets.reader import open_dataset
     from nightbench.train.checkpoint import predictor_from_checkpoint
 
     torch.set_num_threads(args.threads)
-
-    def run(cmd: list[str]) -> None:
-        res = CliRunner().invoke(cli, cmd)
-        if res.exit_code != 0:
-            sys.exit(f"failed: nightbench {' '.join(cmd)}\n{res.output}")
+    run = run_cli
 
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(args.workdir or tmp)
