@@ -65,10 +65,9 @@ def scored_values(pred: np.ndarray, frame_id: str, path: str | Path | None, kind
             raise NightbenchError(f"prediction for '{frame_id}' is an integer array ({p.dtype}); give --pred-scale S "
                                   "(metres = value / S, e.g. 256 for KITTI-style 16-bit maps): integer values are "
                                   "never read as metres", path)
-        p = p.astype(np.float64)
     check_values(p, frame_id, path, kind)
     if pred_scale is not None:
-        p = p.astype(np.float64) / float(pred_scale)
+        p = p.astype(np.float64, copy=False) / float(pred_scale)
     with np.errstate(over="ignore", under="ignore"):
         p32 = p.astype(np.float32)
         bad = int(np.count_nonzero(~np.isfinite(p32) | (p32 < FLOAT32.tiny)))

@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from nightbench.datasets.integrity import compare, data_files, recorded_manifest
-from nightbench.datasets.reader import Dataset, load_depth_npy
+from nightbench.datasets.reader import Dataset, read_depth_hashed
 from nightbench.errors import NightbenchError
-from nightbench.io.hashing import manifest_hash, sha256_bytes, sha256_file
+from nightbench.io.hashing import manifest_hash, sha256_file
 from nightbench.metrics.align import align
 from nightbench.metrics.core import METRIC_NAMES, binned_metrics
 from nightbench.predictors.files import Entry, PredictionSet, load_entry, open_predictions, predictions_hash
@@ -97,14 +97,7 @@ def score_frame(task: tuple[str, str, str, Entry], protocol: Protocol, pred_type
                 pred_scale: float | None = None) -> ImageResult:
     """Load and score one frame (runs in a worker process when ``workers > 1``)."""
     frame_id, gt_path, image_path, entry = task
-    try:
-        data = Path(gt_path).read_bytes()  # read once: hashed and decoded from the same bytes
-    except FileNotFoundError:
-        raise NightbenchError("ground-truth file is missing", gt_path) from None
-    except OSError as exc:
-        raise NightbenchError(f"cannot read ground-truth file ({exc.strerror})", gt_path) from None
-    gt = load_depth_npy(Path(gt_path), data)
-    gt_sha = sha256_bytes(data)
+    gt, gt_sha = read_depth_hashed(Path(gt_path))
     pred, sha = load_entry(entry)
     aligned = align(gt, pred, protocol, frame_id, pred_type, gt_path=gt_path, pred_path=entry.path,
                     pred_scale=None if entry.path.suffix.lower() == ".png" else pred_scale)
