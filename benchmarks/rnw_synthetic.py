@@ -17,12 +17,10 @@ import sys
 import tempfile
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from train_synthetic import abs_rel, common_arguments, run_cli  # noqa: E402
+from train_synthetic import common_arguments, run_cli, score_runs  # noqa: E402
 
 BUILD = ["--window", "4", "--test-gap", "0.3", "--test-fraction", "0.3", "--test-spacing", "1",
          "--min-gt-points", "100"]
@@ -33,7 +31,6 @@ def main() -> None:
     import torch
 
     from nightbench.datasets.reader import open_dataset
-    from nightbench.train.checkpoint import predictor_from_checkpoint
 
     torch.set_num_threads(args.threads)
     run = run_cli
@@ -67,15 +64,9 @@ def main() -> None:
             if not (runs[name] / "best.pt").is_file():
                 seconds[name] = run([*cmd, "--out", str(runs[name])])
         ds = open_dataset(data["night"])
-        ids = ds.split_ids("test")
-        gts = [ds.load_gt(i) for i in ids]
-        score = {}
-        for name, run_dir in runs.items():
-            pred = predictor_from_checkpoint(run_dir / "best.pt")
-            score[name] = np.mean([abs_rel(pred(ds.load_image(i)), g, ds.train_crop) for i, g in zip(ids, gts)])
-        score["constant"] = np.mean([abs_rel(np.ones((args.height, args.width), np.float32), g, ds.train_crop)
-                                     for g in gts])
-        print(f"synthetic night world: {len(ds.split_ids('train'))} training frames, {len(ids)} test frames; "
+        score = score_runs(ds, runs, args.width, args.height)
+        print(f"synthetic night world: {len(ds.split_ids('train'))} training frames, {len(ds.split_ids('test'))} "
+              "test frames; "
               f"{args.steps} iterations at {args.width}x{args.height}, batch 4, ResNet-18")
         for name, v in score.items():
             took = f"   ({seconds[name]:.0f} s)" if name in seconds else ""

@@ -34,6 +34,21 @@ def abs_rel(pred: np.ndarray, gt: np.ndarray, crop: dict) -> float:
     return float(np.mean(np.abs(p - gt[m]) / gt[m]))
 
 
+def score_runs(ds, runs: dict[str, Path], width: int, height: int) -> dict[str, float]:
+    """Mean AbsRel over the test split of each run's best.pt, and of a constant depth ("constant")."""
+    from nightbench.train.checkpoint import predictor_from_checkpoint
+
+    ids = ds.split_ids("test")
+    gts = [ds.load_gt(i) for i in ids]
+    score = {}
+    for name, run_dir in runs.items():
+        pred = predictor_from_checkpoint(run_dir / "best.pt")
+        score[name] = float(np.mean([abs_rel(pred(ds.load_image(i)), g, ds.train_crop) for i, g in zip(ids, gts)]))
+    score["constant"] = float(np.mean([abs_rel(np.ones((height, width), np.float32), g, ds.train_crop)
+                                       for g in gts]))
+    return score
+
+
 def common_arguments(doc: str, frames: int) -> argparse.ArgumentParser:
     """The options both synthetic-world training benchmarks take."""
     ap = argparse.ArgumentParser(description=doc.splitlines()[0])
@@ -69,7 +84,6 @@ def main() -> None:
     import torch
 
     from nightbench.datasets.reader import open_dataset
-    from nightbench.train.checkpoint import predictor_from_checkpoint
 
     torch.set_num_threads(args.threads)
     run = run_cli
@@ -97,15 +111,9 @@ def main() -> None:
                      "--set", f"max_steps={steps}"])
         t2 = time.perf_counter()
         ds = open_dataset(day)
-        ids = ds.split_ids("test")
-        gts = [ds.load_gt(i) for i in ids]
-        score = {}
-        for name in ("trained", "untrained"):
-            pred = predictor_from_checkpoint(runs[name] / "best.pt")
-            score[name] = np.mean([abs_rel(pred(ds.load_image(i)), g, ds.train_crop) for i, g in zip(ids, gts)])
-        score["constant"] = np.mean([abs_rel(np.ones((args.height, args.width), np.float32), g, ds.train_crop)
-                                     for g in gts])
-        print(f"synthetic world: {len(ds.split_ids('train'))} training frames, {len(ids)} test frames; "
+        score = score_runs(ds, {"trained": runs["trained"], "untrained": runs["untrained"]}, args.width, args.height)
+        print(f"synthetic world: {len(ds.split_ids('train'))} training frames, {len(ds.split_ids('test'))} test "
+              "frames; "
               f"data {t1 - t0:.0f} s, training {t2 - t1:.0f} s ({args.steps} steps at {args.width}x{args.height})")
         for k, v in score.items():
             print(f"  AbsRel {k:9s} {v:.4f}")
