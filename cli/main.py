@@ -62,6 +62,11 @@ class LazyGroup(click.Group):
             return super().invoke(ctx)
         except NightbenchError as exc:
             raise UserError(str(exc)) from None
+        except BrokenPipeError:
+            raise
+        except OSError as exc:  # a file-system refusal (read-only, missing folder, disk full): one line, no traceback
+            where = f"{exc.filename}: " if exc.filename else ""
+            raise UserError(f"{where}{exc.strerror or exc}") from None
 
     def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
         with formatter.section("Commands"):

@@ -26,3 +26,18 @@ def test_every_command_is_importable():
     for name in COMMANDS:
         result = runner.invoke(cli, [name, "--help"])
         assert result.exit_code == 0, f"{name}: {result.output}"
+
+
+def test_file_system_refusal_is_one_line(tmp_path):
+    """An OSError (here: writing under a regular file) becomes `error: <path>: <reason>`, exit 2, no traceback."""
+    from click.testing import CliRunner
+    from test_eval_helpers import make_nightbench
+
+    make_nightbench(tmp_path / "ds", n=2)
+    (tmp_path / "afile").write_text("x")
+    r = CliRunner().invoke(cli, ["manifest", str(tmp_path / "ds"), "--out", str(tmp_path / "afile" / "m.json"),
+                                 "--quiet"])
+    assert r.exit_code == 2 and "Traceback" not in r.output
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: {tmp_path / 'afile'}"), lines
+    assert (tmp_path / "afile").read_text() == "x"
