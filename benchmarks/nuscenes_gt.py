@@ -22,8 +22,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from nightbench.builders.nuscenes import frame_gt  # noqa: E402
-from nightbench.builders.nuscenes_gt import RNW_CROP  # noqa: E402
-from nightbench.builders.nuscenes_plan import gt_sweeps, planned_frame  # noqa: E402
+from nightbench.builders.nuscenes.gt import RNW_CROP  # noqa: E402
+from nightbench.builders.nuscenes.plan import gt_sweeps, planned_frame  # noqa: E402
 from nightbench.readers import nuscenes as nsr  # noqa: E402
 
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import bisect
 import csv
+import multiprocessing
 import shutil
 import sys
 import tempfile
@@ -31,11 +32,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from nightbench.builders.common import parallel_map  # noqa: E402
 from nightbench.builders.robotcar import BuildOptions, build_robotcar  # noqa: E402
-from nightbench.builders.robotcar_frames import SelectionParams  # noqa: E402
-from nightbench.builders.robotcar_gt import GtParams, frame_gt, scans_in_window  # noqa: E402
-from nightbench.builders.robotcar_sequence import load_sequence  # noqa: E402
+from nightbench.builders.robotcar.frames import SelectionParams  # noqa: E402
+from nightbench.builders.robotcar.gt import GtParams, frame_gt, scans_in_window  # noqa: E402
+from nightbench.builders.robotcar.sequence import load_sequence  # noqa: E402
+from nightbench.builders.runner import Execution  # noqa: E402
 from nightbench.geometry.projection import depth_image, project_points  # noqa: E402
 from nightbench.geometry.transforms import euler_to_matrix  # noqa: E402
 from nightbench.readers.robotcar import read_extrinsics  # noqa: E402
@@ -124,7 +125,7 @@ def _gt_task(t: int):
 
 def accuracy(root: Path, step: int = 8) -> None:
     """Print the GT-vs-truth table for every sequence under a synthetic ROOT."""
-    from nightbench.builders.robotcar_truthcheck import check_frame, summarize
+    from nightbench.builders.robotcar.truthcheck import check_frame, summarize
     from nightbench.synth import load_truth
 
     truth = load_truth(root)
@@ -167,8 +168,12 @@ def main() -> None:
     gt_fps = {}
     for workers in (1, 2):
         t = time.perf_counter()
-        parallel_map(_gt_task, frames, [str(f) for f in frames], workers=workers, initializer=_init,
-                     initargs=(seq,), desc="gt")
+        if workers == 1:
+            _init(seq)
+            [_gt_task(f) for f in frames]
+        else:
+            with multiprocessing.get_context("fork").Pool(workers, initializer=_init, initargs=(seq,)) as pool:
+                pool.map(_gt_task, frames, chunksize=4)
         dt = time.perf_counter() - t
         gt_fps[workers] = len(frames) / dt
         print(f"GT stage (+-4 s, 400 scans/frame), --workers {workers}: {gt_fps[workers]:.2f} frames/s "
@@ -189,7 +194,8 @@ def main() -> None:
     for workers in (1, 2):
         out = work / f"build_w{workers}"
         t = time.perf_counter()
-        res = build_robotcar(BuildOptions(raw=root, calib=root, out=out, preset="rc-night", workers=workers,
+        res = build_robotcar(BuildOptions(raw=root, calib=root, out=out, preset="rc-night",
+                                          execution=Execution(workers=workers),
                                           force=True, selection=sel))
         dt = time.perf_counter() - t
         n = res["train"] + res["test"]

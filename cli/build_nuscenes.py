@@ -6,6 +6,8 @@ import json
 
 import click
 
+from cli.build_options import build_execution_options
+
 
 @click.command("nuscenes")
 @click.option("--dataroot", required=True, type=click.Path(file_okay=False), help="nuScenes root (tables, samples/, "
@@ -32,33 +34,29 @@ import click
               help="nightbench's layout (dataset.json, frames.csv) or what RNW's code reads.")
 @click.option("--scale", type=click.FloatRange(min=0, min_open=True, max=1), default=1.0, show_default=True,
               help="Resize training images after the 1536x768 crop (0.5 gives RNW's 768x384).")
-@click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True, help="Worker processes.")
-@click.option("--resume", is_flag=True, help="Continue an interrupted build in OUT (keeps finished files).")
-@click.option("--force", is_flag=True, help="Empty OUT first, even if it holds a finished dataset.")
 @click.option("--counts", is_flag=True, help="Only print the scenes/frames per condition and the planned build "
               "(from the tables alone: no image or LiDAR file is opened), then exit.")
-@click.option("--quiet", is_flag=True, help="No progress bar.")
+@build_execution_options
 def build_nuscenes(dataroot, version, preset, out, train_scenes, test_split, lidar_sweeps, min_dist, occlusion, layout,
-                   scale, workers, resume, force, counts, quiet) -> None:
+                   scale, counts, execution, resume, force) -> None:
     """Build NS-Night / NS-Day from raw nuScenes with projected LIDAR_TOP ground truth."""
     from nightbench.builders.nuscenes import build_nuscenes as build
-    from nightbench.builders.nuscenes_plan import plan_build, table_counts
+    from nightbench.builders.nuscenes.plan import planned_counts
     from nightbench.errors import NightbenchError
-    from nightbench.readers.nuscenes import open_nuscenes
 
-    nusc = open_nuscenes(dataroot, version)
     if counts:
-        click.echo(json.dumps({"version": version, "conditions": table_counts(nusc),
-                               "plan": plan_build(nusc, preset, train_scenes, test_split, lidar_sweeps).summary()},
+        click.echo(json.dumps(planned_counts(dataroot, version, preset, train_scenes, test_split, lidar_sweeps),
                               indent=2))
         return
     if out is None:
         raise NightbenchError("--out is required (unless --counts)")
     meta = build(dataroot, version, preset, out, train_scenes=train_scenes, test_split=test_split,
                  lidar_sweeps=lidar_sweeps, min_dist=min_dist, occlusion=occlusion, layout=layout, scale=scale,
-                 workers=workers, resume=resume, force=force, progress=not quiet, nusc=nusc)
+                 execution=execution, resume=resume, force=force)
     plan, summary = meta["plan"], meta["stats_summary"]
     click.echo(f"{out}: {preset} ({layout} layout): {plan['train_scenes']} training scenes, "
                f"{plan['train_frames']} training frames, {plan['test_frames']} test frames "
                f"(mean {summary.get('valid_pixels_mean', 0)} GT pixels per frame); "
                f"manifest {meta['manifest_hash'][:12]}")
+    if meta.get("skipped_frames"):
+        click.echo(f"skipped {len(meta['skipped_frames'])} bad frame(s), listed in skipped_frames.csv", err=True)

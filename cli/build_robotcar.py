@@ -6,6 +6,8 @@ from pathlib import Path
 
 import click
 
+from cli.build_options import build_execution_options
+
 
 @click.command("robotcar")
 @click.option("--raw", "raw", required=True, type=click.Path(file_okay=False, path_type=Path),
@@ -29,10 +31,6 @@ import click
               help="Training frames (RNW's train_split.txt: runs separated by dash lines) instead of nightbench's.")
 @click.option("--layout", type=click.Choice(["nightbench", "rnw"]), default="nightbench", show_default=True,
               help="nightbench's layout (dataset.json, frames.csv) or RNW's (OUT/<sequence>/rgb, depth, splits).")
-@click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True, help="Worker processes.")
-@click.option("--resume", is_flag=True, help="Continue an interrupted build (finished frames are kept).")
-@click.option("--force", is_flag=True, help="Empty OUT first, even if it holds a finished dataset.")
-@click.option("--skip-bad", is_flag=True, help="Report per-frame errors (skipped_frames.csv) instead of stopping.")
 @click.option("--min-speed", type=click.FloatRange(min=0), default=0.5, show_default=True,
               help="Frames slower than this (m/s) are static and dropped from training.")
 @click.option("--test-fraction", type=click.FloatRange(min=0, max=1, min_open=True), default=0.2, show_default=True,
@@ -45,22 +43,23 @@ import click
 @click.option("--min-gt-points", type=click.IntRange(min=0), default=500, show_default=True,
               help="Own test selection: reject frames with fewer GT pixels.")
 @click.option("--no-occlusion", is_flag=True, help="Skip the visibility filter (GT as the SDK makes it).")
+@build_execution_options
 def build_robotcar(raw, calib, preset, out, sequence, pose, pose_interp, window, test_split, train_split, layout,
-                   workers, resume, force, skip_bad, min_speed, test_fraction, test_spacing, test_gap,
+                   execution, resume, force, min_speed, test_fraction, test_spacing, test_gap,
                    min_gt_points, no_occlusion) -> None:
     """Build RC-Night / RC-Day from raw Oxford RobotCar logs with projected front-LMS ground truth."""
     from dataclasses import replace
 
     from nightbench.builders.robotcar import BuildOptions
     from nightbench.builders.robotcar import build_robotcar as build
-    from nightbench.builders.robotcar_frames import SelectionParams
-    from nightbench.builders.robotcar_gt import GtParams
+    from nightbench.builders.robotcar.frames import SelectionParams
+    from nightbench.builders.robotcar.gt import GtParams
 
     selection = replace(SelectionParams(), min_speed=min_speed, test_fraction=test_fraction, spacing=test_spacing,
                         min_gt_points=min_gt_points, gap_s=window if test_gap is None else test_gap)
     opts = BuildOptions(raw=raw, calib=calib, out=out, preset=preset, sequence=sequence, pose=pose, window=window,
                         pose_interp=pose_interp, test_split=test_split, train_split=train_split, layout=layout,
-                        workers=workers, resume=resume, force=force, skip_bad=skip_bad, selection=selection,
+                        execution=execution, resume=resume, force=force, selection=selection,
                         gt=GtParams(occlusion=not no_occlusion))
     res = build(opts)
     segs = f"{res['segments']} segment" + ("" if res["segments"] == 1 else "s")

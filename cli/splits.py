@@ -19,7 +19,7 @@ def splits() -> None:
 @click.option("--force", is_flag=True, help="Redo an import already in OUT.")
 def import_rnw(rnw_split_dir: Path, out: Path, force: bool) -> None:
     """Convert RNW_SPLIT_DIR (robotcar/<sequence>/{train,test}_split.txt, nuscenes/*_split.txt)."""
-    from nightbench.splits_io import import_rnw as run
+    from nightbench.datasets.splits import import_rnw as run
 
     meta = run(rnw_split_dir, out, force=force)
     for key, n in sorted(meta["counts"].items()):

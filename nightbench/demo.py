@@ -39,6 +39,7 @@ QUICK = DemoScale(robotcar_frames=64, nuscenes_seconds=1.0, train_steps=2, rc_si
                   ns_size=(128, 64), encoder_layers=18, batch_size=1)
 
 RC_SEQUENCES = {"rc-day": ("2014-12-09-13-21-02", False), "rc-night": ("2014-12-16-18-44-24", True)}
+DEMO_NUSCENES_SCENES = {"day_scenes": 2, "night_scenes": 2, "rain_scenes": 0}  # scene-0001.. day, then night
 
 
 def run_demo(out: str | Path = "nightbench-demo", quick: bool = False, seed: int = 0, progress: bool = True,
@@ -145,33 +146,33 @@ def _synth_robotcar(root: Path, scale: DemoScale, seed: int, progress: bool) -> 
 def _synth_nuscenes(root: Path, scale: DemoScale, seed: int, progress: bool) -> Path:
     from nightbench.synth import write_nuscenes_logs
 
-    return write_nuscenes_logs(root, version="v1.0-mini", day_scenes=2, night_scenes=2, rain_scenes=0,
+    return write_nuscenes_logs(root, version="v1.0-mini", **DEMO_NUSCENES_SCENES,
                                seconds_per_scene=scale.nuscenes_seconds, seed=seed, resume=True, progress=progress)
 
 
 def _build_robotcar(raw: Path, out: Path, preset: str, progress: bool) -> Path:
     from nightbench.builders.robotcar import BuildOptions, build_robotcar
+    from nightbench.builders.runner import Execution
 
     if not (out / "dataset.json").is_file():
-        build_robotcar(BuildOptions(raw=raw, calib=raw, out=out, preset=preset, resume=out.exists()))
+        build_robotcar(BuildOptions(raw=raw, calib=raw, out=out, preset=preset, resume=out.exists(),
+                                    execution=Execution(progress=progress)))
     return out
 
 
 def _build_nuscenes(dataroot: Path, out: Path, preset: str, progress: bool) -> Path:
-    """First scene of the condition trains, the other is the test scene (synthetic scene names are not the
-    devkit's official mini split)."""
+    """The first scene of the condition trains, the other is the test scene (synthetic scene names are not the
+    devkit's official mini split). The synthetic world numbers its scenes day first, then night."""
     from nightbench.builders.nuscenes import build_nuscenes
-    from nightbench.readers.nuscenes import open_nuscenes, scenes_by_condition
+    from nightbench.builders.runner import Execution
 
     if (out / "dataset.json").is_file():
         return out
-    nusc = open_nuscenes(dataroot, "v1.0-mini")
-    condition = "night" if preset == "ns-night" else "day"
-    scenes = scenes_by_condition(nusc, condition)
+    first = 1 if preset == "ns-day" else 1 + DEMO_NUSCENES_SCENES["day_scenes"]
     train_file = out.parent / f"{preset}_train_scenes.txt"
-    write_text(train_file, f"{scenes[0]['token']}\n")
+    write_text(train_file, f"scene-{first:04d}\n")
     build_nuscenes(dataroot, "v1.0-mini", preset, out, train_scenes=train_file, resume=out.exists(),
-                   progress=progress, nusc=nusc)
+                   execution=Execution(progress=progress))
     return out
 
 

@@ -1,17 +1,20 @@
 """The nightbench dataset layout round-trips through DatasetWriter and open_dataset; layouts are detected."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from nightbench.datasets import open_dataset
-from nightbench.datasets.writer import DatasetWriter, prepare_output_dir
+from nightbench.datasets.writer import DatasetWriter
 from nightbench.errors import NightbenchError
 
 
 def _write_tiny(root):
-    w = DatasetWriter(prepare_output_dir(root, resume=False, force=False))
+    root = Path(root)
+    root.mkdir(parents=True)
+    w = DatasetWriter(root)
     frames = []
     for k, split in enumerate(["train", "train", "train", "test"]):
         fid = str(1000 + k)
@@ -42,19 +45,15 @@ def test_round_trip(tmp_path):
     assert set(on_disk["manifest"]) >= {"frames.csv", "gt/1003.npy", "splits/test.txt"}
 
 
-def test_rebuild_is_byte_identical_and_overwrite_rules(tmp_path):
-    a = _write_tiny(tmp_path / "a")["manifest_hash"]
-    b = _write_tiny(tmp_path / "b")["manifest_hash"]
-    assert a == b
-    with pytest.raises(NightbenchError, match="--force"):
-        prepare_output_dir(tmp_path / "a", resume=False, force=False)
-    (tmp_path / "c").mkdir()
-    (tmp_path / "c" / "partial.png").write_bytes(b"x")
-    with pytest.raises(NightbenchError, match="--resume"):
-        prepare_output_dir(tmp_path / "c", resume=False, force=False)
-    assert (prepare_output_dir(tmp_path / "c", resume=True, force=False) / "partial.png").exists()
-    prepare_output_dir(tmp_path / "a", resume=False, force=True)
-    assert not any((tmp_path / "a").iterdir())
+def test_rebuild_is_byte_identical(tmp_path):
+    a = _write_tiny(tmp_path / "a")
+    b = _write_tiny(tmp_path / "b")
+    assert a["manifest_hash"] == b["manifest_hash"]
+    assert (tmp_path / "a" / "dataset.json").read_bytes() == (tmp_path / "b" / "dataset.json").read_bytes()
+    # the manifest reuses the hashes of the bytes written: they equal the files read back
+    from nightbench.io.hashing import sha256_file
+
+    assert a["manifest"] == {rel: sha256_file(tmp_path / "a" / rel) for rel in a["manifest"]}
 
 
 def test_rnw_layouts_detected(tmp_path):

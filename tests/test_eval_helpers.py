@@ -11,7 +11,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from nightbench.datasets.writer import DatasetWriter, prepare_output_dir
+from nightbench.datasets.writer import DatasetWriter
 
 
 def sparse_gt(h: int, w: int, seed: int, lo: float = 2.0, hi: float = 38.0, density: float = 0.2) -> np.ndarray:
@@ -30,7 +30,8 @@ def make_nightbench(root: Path, n: int = 4, h: int = 24, w: int = 32, kind: str 
                     gts: list[np.ndarray] | None = None, levels: list[int] | None = None,
                     name: str = "tiny") -> tuple[list[str], list[np.ndarray]]:
     """A nightbench-layout dataset with ``n`` test frames; returns (ids, GT maps)."""
-    wr = DatasetWriter(prepare_output_dir(root, resume=False, force=False))
+    root.mkdir(parents=True)
+    wr = DatasetWriter(root)
     gts = gts if gts is not None else [sparse_gt(h, w, seed=k) for k in range(n)]
     levels = levels if levels is not None else [5 + 30 * k for k in range(n)]
     frames, ids = [], []

@@ -17,8 +17,9 @@ import pytest
 from support.nuscenes import VERSION, synthetic_dataroot, synthetic_nusc, synthetic_truth
 
 from nightbench.builders.nuscenes import RNW_MARKER, build_nuscenes, frame_gt
-from nightbench.builders.nuscenes_gt import RNW_CROP
-from nightbench.builders.nuscenes_plan import plan_build
+from nightbench.builders.nuscenes.gt import RNW_CROP
+from nightbench.builders.nuscenes.plan import plan_build
+from nightbench.builders.runner import Execution
 from nightbench.datasets import open_dataset
 from nightbench.errors import NightbenchError
 from nightbench.readers import nuscenes as nsr
@@ -34,8 +35,8 @@ def _train_file(tmp: Path) -> Path:
 
 
 def _build(out: Path, layout: str = "nightbench", **kw) -> dict:
-    return build_nuscenes(synthetic_dataroot(), VERSION, "ns-night", out, layout=layout, progress=False,
-                          nusc=synthetic_nusc(), **kw)
+    kw.setdefault("execution", Execution(progress=False))
+    return build_nuscenes(synthetic_dataroot(), VERSION, "ns-night", out, layout=layout, nusc=synthetic_nusc(), **kw)
 
 
 def _tree(root: Path) -> dict[str, bytes]:
@@ -50,7 +51,7 @@ def built(tmp_path_factory):
     nb = tmp / "nb"
     _build(nb, train_scenes=train)
     rnw = tmp / "rnw"
-    _build(rnw, layout="rnw", train_scenes=train, scale=0.5, workers=2)
+    _build(rnw, layout="rnw", train_scenes=train, scale=0.5, execution=Execution(workers=2, progress=False))
     return {"tmp": tmp, "train": train, "nb": nb, "rnw": rnw}
 
 
@@ -148,15 +149,26 @@ def test_eval_scores_a_prediction_in_both_layouts(built, layout, tmp_path):
 
 
 @pytest.mark.slow
-def test_byte_identical_rebuild_resume_and_no_overwrite(built, tmp_path):
+def test_byte_identical_rebuild_resume_and_no_overwrite(built, tmp_path, monkeypatch):
+    import nightbench.builders.nuscenes.build as builder
+
     again = tmp_path / "again"
-    _build(again, train_scenes=built["train"], workers=2)
+    _build(again, train_scenes=built["train"], execution=Execution(workers=2, progress=False))
     assert _tree(again) == _tree(built["nb"])
-    # interrupted build: drop the finishing file and some outputs, resume gives the same bytes
-    (again / "dataset.json").unlink()
-    for p in sorted((again / "gt").glob("*.npy"))[:2] + sorted((again / "images").rglob("*.jpg"))[:3]:
-        p.unlink()
-    (again / "frames.csv").unlink()
+    # an interrupted build (Ctrl-C at the fifth frame) resumes to the same bytes
+    real, calls = builder.load_cropped_image, {"n": 0}
+
+    def interrupted(*args, **kw):
+        calls["n"] += 1
+        if calls["n"] == 5:
+            raise KeyboardInterrupt
+        return real(*args, **kw)
+
+    monkeypatch.setattr(builder, "load_cropped_image", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        _build(again, train_scenes=built["train"], force=True)
+    monkeypatch.setattr(builder, "load_cropped_image", real)
+    assert not (again / "dataset.json").exists() and len(list((again / ".nightbench-build" / "frames").iterdir())) == 4
     with pytest.raises(NightbenchError, match="--resume"):
         _build(again, train_scenes=built["train"])
     _build(again, train_scenes=built["train"], resume=True)
@@ -182,11 +194,11 @@ def test_clear_errors_for_broken_inputs(built, tmp_path):
     data = lidar.read_bytes()
     lidar.unlink()
     lidar.write_bytes(data[:-7])
-    kw = {"train_scenes": built["train"], "progress": False}
+    kw = {"train_scenes": built["train"], "execution": Execution(progress=False)}
     with pytest.raises(NightbenchError, match=r"pcd\.bin: LiDAR file is truncated: .* not a multiple of 20"):
         build_nuscenes(root, VERSION, "ns-night", tmp_path / "o1", **kw)
     with pytest.raises(NightbenchError, match=r"pcd\.bin: LiDAR file is truncated"):  # from a worker process too
-        build_nuscenes(root, VERSION, "ns-night", tmp_path / "o1w", workers=2, **kw)
+        build_nuscenes(root, VERSION, "ns-night", tmp_path / "o1w", **{**kw, "execution": Execution(workers=2)})
     lidar.unlink()
     with pytest.raises(NightbenchError, match=r"pcd\.bin: LiDAR file is missing"):
         build_nuscenes(root, VERSION, "ns-night", tmp_path / "o2", **kw)
@@ -283,7 +295,7 @@ def test_day_preset_train_only_rnw_layout(tmp_path):
     train.write_text(day["name"] + "\n")  # a scene name works as well as a token
     out = tmp_path / "day"
     meta = build_nuscenes(synthetic_dataroot(), VERSION, "ns-day", out, train_scenes=train, layout="rnw",
-                          progress=False, nusc=nusc)
+                          execution=Execution(progress=False), nusc=nusc)
     assert meta["plan"]["test_frames"] == 0 and meta["scenes"]["train"] == [{"token": day["token"],
                                                                             "name": day["name"]}]
     ds = open_dataset(out)

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from nightbench.builders.nuscenes_gt import (
+from nightbench.builders.nuscenes.gt import (
     RNW_CROP,
     Crop,
     crop_intrinsics,

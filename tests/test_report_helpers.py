@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from nightbench.datasets.writer import DatasetWriter, prepare_output_dir
+from nightbench.datasets.writer import DatasetWriter
 
 CAM_HEIGHT = 1.5
 WALL_Z = 30.0
@@ -61,7 +61,8 @@ def night_image(depth: np.ndarray, level: int, seed: int) -> np.ndarray:
 def make_scene_dataset(root: Path, n: int = 5, w: int = 256, h: int = 128, kind: str = "nuscenes",
                        name: str = "ns-night", density: float = 0.08, empty_gt: int | None = None) -> dict:
     """A nightbench-layout test split of ``n`` frames; returns ids, analytic depths/labels, K, GT maps."""
-    wr = DatasetWriter(prepare_output_dir(root, resume=False, force=False))
+    root.mkdir(parents=True)
+    wr = DatasetWriter(root)
     fx, fy, cx, cy = intrinsics(w, h)
     frames, ids, depths, labels, gts = [], [], [], [], []
     for k in range(n):

@@ -22,7 +22,8 @@ from click.testing import CliRunner
 
 from cli.main import cli
 from nightbench.builders.robotcar import BuildOptions, build_robotcar
-from nightbench.builders.robotcar_frames import SelectionParams
+from nightbench.builders.robotcar.frames import SelectionParams
+from nightbench.builders.runner import Execution
 from nightbench.datasets import open_dataset
 from nightbench.errors import NightbenchError
 from nightbench.geometry.transforms import inv_se3, se3_from_xyzrpy, xyzrpy_from_se3
@@ -239,7 +240,7 @@ def test_rnw_layout_read_back(tiny, tmp_path):
     root = tmp_path / "rnw" / SEQ
     for name in ("intrinsic.npy", "train_split.txt", "test_split.txt", "nightbench_provenance.json"):
         assert (root / name).is_file()
-    assert not (root / "_partial").exists()
+    assert not (root / ".nightbench-build").exists()
     text = (root / "train_split.txt").read_text().splitlines()
     assert text[0].startswith("#") and any(set(ln) == {"-"} for ln in text)
     ds = open_dataset(root)
@@ -254,7 +255,7 @@ def test_rnw_layout_read_back(tiny, tmp_path):
 
 @pytest.mark.slow
 def test_byte_identical_rebuild_and_no_overwrite(tiny, own, tmp_path):
-    a = build_robotcar(opts(tiny, tmp_path / "a", workers=2))
+    a = build_robotcar(opts(tiny, tmp_path / "a", execution=Execution(workers=2)))
     assert a["manifest_hash"] == own[0]["manifest_hash"]
     assert (tmp_path / "a" / "frames.csv").read_bytes() == (own[1] / "frames.csv").read_bytes()
     with pytest.raises(NightbenchError, match="use --force"):
@@ -265,7 +266,7 @@ def test_byte_identical_rebuild_and_no_overwrite(tiny, own, tmp_path):
 
 @pytest.mark.slow
 def test_resume_after_interruption(tiny, own, tmp_path, monkeypatch):
-    import nightbench.builders.robotcar as builder
+    import nightbench.builders.robotcar.build as builder
 
     out = tmp_path / "r"
     real = builder.read_image
@@ -286,7 +287,7 @@ def test_resume_after_interruption(tiny, own, tmp_path, monkeypatch):
         build_robotcar(opts(tiny, out))
     with pytest.raises(NightbenchError, match=r"used other parameters \(gt, window\)"):
         build_robotcar(opts(tiny, out, resume=True, window=0.5))
-    assert len(list((out / "_partial").glob("*.json"))) >= 11
+    assert len(list((out / ".nightbench-build" / "frames").glob("*.json"))) >= 11
     assert len(list(out.glob("images/*/*.png"))) == 11
     counted = {"n": 0}
 
@@ -298,7 +299,7 @@ def test_resume_after_interruption(tiny, own, tmp_path, monkeypatch):
     res = build_robotcar(opts(tiny, out, resume=True))
     assert counted["n"] == res["train"] + res["test"] - 11  # finished frames are not redone
     assert res["manifest_hash"] == own[0]["manifest_hash"]
-    assert not (out / "_partial").exists()
+    assert not (out / ".nightbench-build").exists() and not (out / ".nightbench-build.lock").exists()
 
 
 def test_split_files_drive_the_build(tiny, own, tmp_path):
@@ -351,7 +352,7 @@ def test_bad_raw_data_errors_and_skip_bad(tiny, own, tmp_path):
     with pytest.raises(NightbenchError, match="image listed in stereo.timestamps is missing") as e:
         build_robotcar(o)
     assert victim.name in str(e.value)
-    res = build_robotcar(opts((bad / "raw", bad / "calib"), tmp_path / "o2", skip_bad=True))
+    res = build_robotcar(opts((bad / "raw", bad / "calib"), tmp_path / "o2", execution=Execution(skip_bad=True)))
     assert test_ids[0] in res["errors"] and test_ids[0] not in open_dataset(tmp_path / "o2").split_ids("test")
     assert (tmp_path / "o2" / "skipped_frames.csv").read_text().count(victim.name) == 1
     assert len(list((tmp_path / "o2" / "images").rglob("*.png"))) == res["train"] + res["test"]  # no orphans

@@ -17,10 +17,10 @@ from support.synth import synth_robotcar_root  # noqa: F401  (session fixture)
 
 from cli.main import cli
 from nightbench.builders.robotcar import PRESETS, BuildOptions, build_robotcar
-from nightbench.builders.robotcar_frames import SelectionParams
-from nightbench.builders.robotcar_gt import GtParams
-from nightbench.builders.robotcar_sequence import load_sequence
-from nightbench.builders.robotcar_truthcheck import check_frame, summarize
+from nightbench.builders.robotcar.frames import SelectionParams
+from nightbench.builders.robotcar.gt import GtParams
+from nightbench.builders.robotcar.sequence import load_sequence
+from nightbench.builders.robotcar.truthcheck import check_frame, summarize
 from nightbench.datasets import open_dataset
 from nightbench.errors import NightbenchError
 from nightbench.synth import load_truth

@@ -9,8 +9,8 @@ import pytest
 from click.testing import CliRunner
 
 from cli.main import cli
+from nightbench.datasets.splits import format_rnw_train_split, import_rnw, read_robotcar_split
 from nightbench.errors import NightbenchError
-from nightbench.splits_io import format_rnw_train_split, import_rnw, read_robotcar_split
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared" / "reference" / "rnw_splits"

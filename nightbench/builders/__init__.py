@@ -1,1 +1,3 @@
-"""Builders that turn raw logs into benchmark datasets."""
+"""Builders that turn raw logs into benchmark datasets: one subpackage per source (``robotcar/``, ``nuscenes/``)
+over the shared frame runner (``runner.py``: local processes or Dask), the output directory's lock, resume record
+and finishing order (``session.py``) and the GT statistics report (``gt_report.py``)."""

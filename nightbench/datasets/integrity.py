@@ -16,13 +16,13 @@ from pathlib import Path
 from typing import Any
 
 from nightbench import __version__
-from nightbench.datasets.reader import RNW_BUILD_RECORDS, Dataset, open_dataset
+from nightbench.datasets.layouts import data_files
+from nightbench.datasets.reader import Dataset, open_dataset
 from nightbench.errors import NightbenchError
 from nightbench.io import atomic
 from nightbench.io.hashing import manifest_hash, sha256_file
 from nightbench.io.structured import read_json
 
-MARKERS = ("dataset.json", *RNW_BUILD_RECORDS)
 MANIFEST_FORMAT = "nightbench-manifest"
 
 
@@ -62,16 +62,6 @@ def recorded_manifest(dataset: Dataset) -> dict[str, str] | None:
     """The {relative path: SHA-256} manifest the dataset's build recorded, or None (not built by nightbench)."""
     manifest = dataset.meta.get("manifest")
     return manifest if isinstance(manifest, dict) else None
-
-
-def data_files(root: Path) -> list[str]:
-    """Every file of a dataset that a manifest covers (markers and hidden files excluded), relative, sorted."""
-    out = []
-    for p in root.rglob("*"):
-        rel = p.relative_to(root)
-        if p.is_file() and p.name not in MARKERS and not any(part.startswith(".") for part in rel.parts):
-            out.append(rel.as_posix())
-    return sorted(out)
 
 
 def compare(expected: dict[str, str], actual: dict[str, str], present: set[str], scope: set[str]) -> ManifestDiff:

@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from nightbench.datasets import layouts
+from nightbench.datasets.splits import read_id_lines, read_robotcar_split
 from nightbench.errors import NightbenchError
 from nightbench.io.hashing import manifest_hash, sha256_bytes, sha256_file
 from nightbench.io.structured import read_json, read_text
@@ -176,29 +178,30 @@ def read_depth_hashed(path: Path, hashed: bool = True) -> tuple[np.ndarray, str]
 
 # --- layout detection ---------------------------------------------------------------------------
 def open_dataset(path: str | Path) -> Dataset:
-    """Open a dataset directory in nightbench's layout or one of RNW's; error if it is neither."""
+    """Open a dataset directory in nightbench's layout or one of RNW's; error if it is neither, or if it is a
+    nightbench build that has not finished."""
     root = Path(path)
     if not root.is_dir():
         raise NightbenchError("dataset directory does not exist", root)
     root = root.resolve()  # results record the root; an absolute path stays valid from any directory
-    if (root / "dataset.json").is_file():
+    if layouts.unfinished_build(root):
+        raise NightbenchError("an unfinished nightbench build (it has build state and no finishing record); "
+                              "finish it with the same build command and --resume", root)
+    layout = layouts.detect(root)
+    if layout is layouts.NIGHTBENCH:
         return _open_nightbench(root)
-    if (root / "test_split.txt").is_file() and (root / "depth").is_dir():
+    if layout is layouts.RNW_ROBOTCAR:
         return _open_rnw_robotcar(root)
-    if (root / "splits").is_dir() and list((root / "splits").glob("*_split.txt")) and (root / "test").is_dir():
+    if layout is layouts.RNW_NUSCENES:
         return _open_rnw_nuscenes(root)
     raise NightbenchError(
         "not a dataset: expected nightbench's layout (dataset.json), RNW's RobotCar layout "
         "(test_split.txt + depth/) or RNW's nuScenes layout (splits/*_split.txt + test/)", root)
 
 
-# Written last by nightbench's builders beside an RNW layout: provenance, name and manifest of the build.
-RNW_BUILD_RECORDS = ("nightbench_build.json", "nightbench_provenance.json")
-
-
 def _rnw_build_meta(root: Path) -> dict:
     """The build record of an RNW-layout directory written by nightbench (empty for third-party downloads)."""
-    for name in RNW_BUILD_RECORDS:
+    for name in layouts.RNW_BUILD_RECORDS:
         path = root / name
         if path.is_file():
             return read_json(path, "build record")
@@ -206,7 +209,7 @@ def _rnw_build_meta(root: Path) -> dict:
 
 
 def _read_lines(path: Path) -> list[str]:
-    return [ln.strip() for ln in read_text(path, "split file").splitlines() if ln.strip() and not ln.startswith("#")]
+    return read_id_lines(path, allow_empty=True)
 
 
 def _open_nightbench(root: Path) -> Dataset:
@@ -243,31 +246,22 @@ def _intrinsic_matrix(path: Path) -> np.ndarray | None:
 
 
 def _open_rnw_robotcar(root: Path) -> Dataset:
-    K = _intrinsic_matrix(root / "intrinsic.npy")
+    K = _intrinsic_matrix(root / layouts.RC_INTRINSIC)
     K = np.eye(3) if K is None else K
-    test_ids = _read_lines(root / "test_split.txt")
-    test_ids = [ln.split()[0] for ln in test_ids]
-    splits = {"test": test_ids}
-    frames: dict[str, Frame] = {}
-    for i in test_ids:
-        frames[i] = Frame(id=i, sequence=root.name, timestamp=_int_or_zero(i), image_path=root / "rgb" / f"{i}.png",
-                          width=0, height=0, K=K, split="test", gt_path=root / "depth" / f"{i}_depth.npy")
-    train_file = root / "train_split.txt"
-    if train_file.is_file():
-        train_ids, segment = [], 0
-        for ln in read_text(train_file, "split file").splitlines():
-            ln = ln.strip()
-            if not ln or ln.startswith("#"):
-                continue
-            if set(ln) <= {"-"}:
-                segment += 1
-                continue
-            fid = ln.split()[0]
-            train_ids.append(fid)
-            frames.setdefault(fid, Frame(id=fid, sequence=root.name, timestamp=_int_or_zero(fid),
-                                         image_path=root / "rgb" / f"{fid}.png", width=0, height=0,
-                                         K=K, segment=segment, split="train"))
-        splits["train"] = train_ids
+
+    def frame(t: int, split: str, segment: int = -1) -> Frame:
+        return Frame(id=str(t), sequence=root.name, timestamp=t, image_path=root / layouts.rc_image(t), width=0,
+                     height=0, K=K, split=split, segment=segment,
+                     gt_path=root / layouts.rc_gt(t) if split == "test" else None)
+
+    test = read_robotcar_split(root / layouts.RC_TEST_SPLIT, allow_empty=True)
+    splits = {"test": [str(t) for t in test.timestamps]}
+    frames = {str(t): frame(t, "test") for t in test.timestamps}
+    if (root / layouts.RC_TRAIN_SPLIT).is_file():
+        train = read_robotcar_split(root / layouts.RC_TRAIN_SPLIT, allow_empty=True)
+        splits["train"] = [str(t) for t in train.timestamps]
+        for t, run in zip(train.timestamps, train.runs):
+            frames.setdefault(str(t), frame(t, "train", run))
     return Dataset(root, "rnw-robotcar", "robotcar", list(frames.values()), splits, _rnw_build_meta(root))
 
 
@@ -281,16 +275,16 @@ def _open_rnw_nuscenes(root: Path) -> Dataset:
             splits[name] = ids
             for i in ids:
                 frames[i] = Frame(id=i, sequence="", timestamp=_timestamp_of_name(i),
-                                  image_path=root / "test" / "color" / f"{i}.jpg", width=0, height=0,
-                                  K=np.eye(3), split=name, gt_path=root / "test" / "gt" / f"{i}.npy")
+                                  image_path=root / layouts.ns_test_image(i), width=0, height=0,
+                                  K=np.eye(3), split=name, gt_path=root / layouts.ns_test_gt(i))
         else:  # train splits list scene tokens; frames come from sequences/<token>/file_list.txt
             train_ids = []
             for seg, token in enumerate(ids):
-                seq_dir = root / "sequences" / token
-                if not (seq_dir / "file_list.txt").is_file():
+                seq_dir = root / layouts.ns_file_list(token).rsplit("/", 1)[0]
+                if not (root / layouts.ns_file_list(token)).is_file():
                     continue
-                K = _intrinsic_matrix(seq_dir / "intrinsic.npy")
-                for fname in _read_lines(seq_dir / "file_list.txt"):
+                K = _intrinsic_matrix(root / layouts.ns_intrinsic(token))
+                for fname in _read_lines(root / layouts.ns_file_list(token)):
                     fid = Path(fname).stem
                     train_ids.append(fid)
                     frames[fid] = Frame(id=fid, sequence=token, timestamp=_timestamp_of_name(fid),
@@ -300,13 +294,9 @@ def _open_rnw_nuscenes(root: Path) -> Dataset:
     return Dataset(root, "rnw-nuscenes", "nuscenes", list(frames.values()), splits, _rnw_build_meta(root))
 
 
-def _int_or_zero(text: str) -> int:
+def _timestamp_of_name(name: str) -> int:
+    """nuScenes file basenames end in ``__<timestamp>`` (0 when not)."""
     try:
-        return int(text)
+        return int(name.rsplit("__", 1)[-1])
     except ValueError:
         return 0
-
-
-def _timestamp_of_name(name: str) -> int:
-    """nuScenes file basenames end in ``__<timestamp>``."""
-    return _int_or_zero(name.rsplit("__", 1)[-1])

@@ -1,78 +1,63 @@
-"""Write a dataset in nightbench's layout: atomic per-file writes, resumable, finished by ``dataset.json``.
+"""Write the files of a dataset in any layout (:mod:`nightbench.datasets.layouts`) and finish it.
 
-A build is finished exactly when ``dataset.json`` exists; it is written last and holds the provenance,
-the parameters and a SHA-256 manifest of every other file. An unfinished directory can be resumed
-(files already written are kept and skipped by the builder through :meth:`DatasetWriter.exists`).
+Every file is written atomically (temp name, fsync, rename) and hashed from the bytes written, so the manifest of
+a fresh build never reads a file back. :meth:`DatasetWriter.finish` is the one place that finishes a layout: it
+writes the layout's record (``dataset.json`` or RNW's ``nightbench_*.json``) last, with the provenance, the
+parameters and the SHA-256 manifest of every other file; its presence means the build finished.
 """
 
 from __future__ import annotations
 
 import csv
 import io
-import shutil
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from nightbench.datasets import layouts
+from nightbench.datasets.layouts import Layout
 from nightbench.datasets.reader import FRAME_COLUMNS
-from nightbench.errors import NightbenchError
 from nightbench.io import atomic
-from nightbench.io.hashing import build_manifest, manifest_hash
+from nightbench.io.hashing import manifest_hash, sha256_bytes, sha256_file
 from nightbench.provenance import provenance
 
-FINISHED_MARKER = "dataset.json"
-
-
-def prepare_output_dir(out: str | Path, resume: bool, force: bool, marker: str = FINISHED_MARKER) -> Path:
-    """Create/validate an output directory under the no-overwrite rules shared by all builders.
-
-    - finished (``marker`` exists): refused unless ``force`` (then emptied);
-    - unfinished, non-empty: refused unless ``resume`` (keep files) or ``force`` (empty it);
-    - missing or empty: created.
-    """
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise NightbenchError("output path exists and is not a directory", out)
-    non_empty = out.is_dir() and any(out.iterdir())
-    if force and non_empty:
-        shutil.rmtree(out)
-    elif (out / marker).exists():
-        raise NightbenchError(f"a finished dataset is already here ({marker}); use --force to rebuild it", out)
-    elif non_empty and not resume:
-        raise NightbenchError("output directory is not empty (an interrupted build?); use --resume to "
-                              "continue it or --force to start over", out)
-    out.mkdir(parents=True, exist_ok=True)
-    return out
+JPEG_QUALITY = 95
 
 
 class DatasetWriter:
-    """Writes files of one dataset under ``root`` and the final ``frames.csv``/``dataset.json``."""
+    """Writes files under ``root``; ``hashes`` maps each written path (relative, POSIX) to the SHA-256 of its
+    bytes, so workers can hand their hashes to the process that finishes the dataset."""
 
     def __init__(self, root: str | Path):
         self.root = Path(root)
+        self.hashes: dict[str, str] = {}
 
-    def path(self, rel: str) -> Path:
-        return self.root / rel
+    def write_bytes(self, rel: str, data: bytes) -> None:
+        atomic.write_bytes(self.root / rel, data)
+        self.hashes[rel] = sha256_bytes(data)
 
-    def exists(self, rel: str) -> bool:
-        """True when ``rel`` was completely written before (atomic writes leave no partial files)."""
-        return (self.root / rel).is_file()
-
-    def write_image(self, rel: str, image_rgb: np.ndarray, jpeg_quality: int = 95) -> None:
-        """Write an RGB uint8 image (PNG lossless, or JPEG at ``jpeg_quality``)."""
+    def write_image(self, rel: str, image: np.ndarray, channels: str = "rgb") -> None:
+        """Write an (H, W, 3) uint8 image, ``channels`` ``rgb`` or ``bgr``: PNG with OpenCV's default settings
+        (lossless), JPEG at quality 95."""
         import cv2
 
-        params = [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality] if rel.lower().endswith((".jpg", ".jpeg")) else \
-            [cv2.IMWRITE_PNG_COMPRESSION, 3]
-        atomic.write_image(self.root / rel, cv2.cvtColor(image_rgb, cv2.COLOR_RGB2BGR), params)
+        bgr = cv2.cvtColor(image, cv2.COLOR_RGB2BGR) if channels == "rgb" else image
+        params = [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY] if rel.lower().endswith((".jpg", ".jpeg")) else []
+        ok, encoded = cv2.imencode(Path(rel).suffix, bgr, params)
+        if not ok:
+            raise OSError(f"{self.root / rel}: OpenCV could not encode the image")
+        self.write_bytes(rel, encoded.tobytes())
 
     def write_npy(self, rel: str, array: np.ndarray) -> None:
-        atomic.write_npy(self.root / rel, array)
+        """One array in .npy format (no pickle)."""
+        buf = io.BytesIO()
+        np.save(buf, np.ascontiguousarray(array), allow_pickle=False)
+        self.write_bytes(rel, buf.getvalue())
 
     def write_text(self, rel: str, text: str) -> None:
-        atomic.write_text(self.root / rel, text)
+        self.write_bytes(rel, text.encode("utf-8"))
 
     def write_csv(self, rel: str, rows: Iterable[dict[str, Any]], columns: list[str]) -> None:
         buf = io.StringIO()
@@ -80,34 +65,41 @@ class DatasetWriter:
         w.writeheader()
         for r in rows:
             w.writerow({k: _fmt(r.get(k, "")) for k in columns})
-        atomic.write_text(self.root / rel, buf.getvalue())
+        self.write_text(rel, buf.getvalue())
+
+    def write_nightbench_tables(self, frames: list[dict[str, Any]], splits: dict[str, list[str]]) -> None:
+        """nightbench's ``frames.csv`` (dicts with the keys of ``FRAME_COLUMNS``, paths relative to the root) and
+        ``splits/<name>.txt`` (one id per line)."""
+        self.write_csv(layouts.FRAMES_CSV, frames, FRAME_COLUMNS)
+        for split, ids in splits.items():
+            self.write_text(layouts.nightbench_split(split), "".join(f"{i}\n" for i in ids))
 
     def finalize(self, *, name: str, kind: str, tool: str, parameters: dict[str, Any],
                  frames: list[dict[str, Any]], splits: dict[str, list[str]],
-                 extra: dict[str, Any] | None = None, marker: str = FINISHED_MARKER) -> dict[str, Any]:
-        """Write ``frames.csv``, ``splits/*.txt`` and finally ``dataset.json`` with the manifest.
+                 extra: dict[str, Any] | None = None) -> dict[str, Any]:
+        """Finish a dataset in nightbench's layout: its tables, then ``dataset.json``."""
+        self.write_nightbench_tables(frames, splits)
+        return self.finish(layouts.NIGHTBENCH, name=name, kind=kind, tool=tool, parameters=parameters,
+                           splits={k: len(v) for k, v in splits.items()}, extra=extra)
 
-        ``frames``: dicts with the keys of ``FRAME_COLUMNS`` (paths relative to the root).
-        Returns the metadata written to ``dataset.json``.
-        """
-        self.write_csv("frames.csv", frames, FRAME_COLUMNS)
-        for split, ids in splits.items():
-            self.write_text(f"splits/{split}.txt", "".join(f"{i}\n" for i in ids))
-        files = [p for p in self.root.rglob("*") if p.is_file() and p.name != marker
-                 and not p.name.startswith(".")]
-        manifest = build_manifest(self.root, files)
+    def finish(self, layout: Layout, *, name: str, kind: str, tool: str, parameters: dict[str, Any],
+               splits: dict[str, int], extra: dict[str, Any] | None = None) -> dict[str, Any]:
+        """Write the layout's record last: provenance, split sizes, the manifest of every data file (hashes of
+        files written through this writer are reused, others are read) and ``extra``. Returns the record."""
+        manifest = {rel: self.hashes.get(rel) or sha256_file(self.root / rel) for rel in layouts.data_files(self.root)}
         meta = {
-            "format": "nightbench-dataset",
+            "format": layout.record_format,
             "format_version": 1,
+            "layout": layout.name,
             "name": name,
             "kind": kind,
             "provenance": provenance(tool, parameters),
-            "splits": {k: len(v) for k, v in splits.items()},
+            "splits": splits,
             "manifest": manifest,
             "manifest_hash": manifest_hash(manifest),
             **(extra or {}),
         }
-        atomic.write_json(self.root / marker, meta)
+        atomic.write_json(self.root / layout.marker, meta)
         return meta
 
 

@@ -222,3 +222,12 @@ def table_counts(nusc) -> list[dict]:
             "official_train_cam_front_frames": sum(cam_frames.get(s["token"], 0) for s in official),
         })
     return rows
+
+
+def planned_counts(dataroot: str | Path, version: str, preset: str, train_scenes: str | Path | None = None,
+                   test_split: str | Path | None = None, lidar_sweeps: int = 1) -> dict:
+    """``nightbench build nuscenes --counts``: the scenes/frames per condition and the plan of a build, from the
+    tables alone (no image or LiDAR file is opened)."""
+    nusc = nsr.open_nuscenes(dataroot, version)
+    return {"version": version, "conditions": table_counts(nusc),
+            "plan": plan_build(nusc, preset, train_scenes, test_split, lidar_sweeps).summary()}

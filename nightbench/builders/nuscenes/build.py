@@ -1,24 +1,21 @@
 """``nightbench build nuscenes``: raw nuScenes (through the devkit) -> NS-Night / NS-Day on disk.
 
-Reads the tables once in the main process (:mod:`nightbench.builders.nuscenes_plan`), turns every frame into a
-self-contained job (source paths, intrinsics, fused float64 transforms) and runs the jobs in a process pool:
-training frames are cropped (and optionally scaled) CAM_FRONT images, test frames add the projected LIDAR_TOP GT
-(:mod:`nightbench.builders.nuscenes_gt`). Every file is written atomically and skipped when already there
-(``--resume``); the finishing file (``dataset.json``, or ``nightbench_build.json`` in RNW's layout) is written last
-with provenance and a SHA-256 manifest, so an identical input gives a byte-identical output.
+Reads the tables once in the main process (:mod:`nightbench.builders.nuscenes.plan`) and turns every frame into a
+self-contained job (source paths, intrinsics, fused float64 transforms), so workers never import the devkit. The
+shared runner (:mod:`nightbench.builders.runner`) writes training frames (cropped, optionally scaled CAM_FRONT
+images) and test frames (plus the projected LIDAR_TOP GT, :mod:`nightbench.builders.nuscenes.gt`) on local
+processes or Dask; the finishing record (``dataset.json``, or ``nightbench_build.json`` in RNW's layout) is written
+last with provenance and a SHA-256 manifest, so an identical input gives a byte-identical output.
 """
 
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
 
-from nightbench.builders.common import check_resume_parameters
-from nightbench.builders.nuscenes_gt import (
+from nightbench.builders.nuscenes.gt import (
     OCCLUSION,
     RNW_CROP,
     Crop,
@@ -26,19 +23,17 @@ from nightbench.builders.nuscenes_gt import (
     gt_from_sweeps,
     scale_intrinsics,
 )
-from nightbench.builders.nuscenes_plan import BuildPlan, PlannedFrame, plan_build
-from nightbench.datasets.writer import DatasetWriter, prepare_output_dir
+from nightbench.builders.nuscenes.plan import BuildPlan, PlannedFrame, plan_build
+from nightbench.builders.runner import Execution, FrameResults, run_frames
+from nightbench.builders.session import BuildDir, input_fingerprint
+from nightbench.datasets import layouts
+from nightbench.datasets.writer import JPEG_QUALITY, DatasetWriter
 from nightbench.errors import NightbenchError
-from nightbench.io import atomic
-from nightbench.io.hashing import build_manifest, manifest_hash, sha256_file
-from nightbench.provenance import provenance
 from nightbench.readers import nuscenes as nsr
 
 TOOL = "nightbench build nuscenes"
-LAYOUTS = ("nightbench", "rnw")
-RNW_MARKER = "nightbench_build.json"
-PARAMS_FILE = ".nightbench-build-parameters.json"  # while a build is unfinished (hidden: not in the manifest)
-JPEG_QUALITY = 95
+LAYOUTS = {"nightbench": layouts.NIGHTBENCH, "rnw": layouts.RNW_NUSCENES}
+RNW_MARKER = layouts.RNW_NUSCENES.marker
 STATS_COLUMNS = ["id", "scene", "scene_token", "timestamp", "key_frame", "lidar_token", "lidar_dt_ms", "sweeps",
                  "points", "points_in_image", "points_occluded", "valid_pixels", "coverage", "depth_min",
                  "depth_median", "depth_max"]
@@ -49,7 +44,6 @@ class FrameJob:
     """One frame to write (plain data, so it can go to a worker process)."""
 
     frame: PlannedFrame
-    root: Path
     image_rel: str
     gt_rel: str | None  # None for training frames
     crop: Crop
@@ -107,82 +101,58 @@ def frame_gt(frame: PlannedFrame, crop: Crop, min_dist: float, occlusion: bool |
     return depth, stats
 
 
-def run_job(job: FrameJob) -> dict | None:
-    """Write one frame's image (and GT for a test frame) unless already there; return the GT statistics.
-
-    The GT is always recomputed (it is cheap and needs no image), so statistics are identical on resume.
-    """
+def _frame_work(root: str, job: FrameJob) -> tuple[dict | None, dict[str, str]]:
+    """Worker: write one frame's image (and GT for a test frame); return its GT statistics (None for a training
+    frame) and the hashes of the files written."""
+    writer = DatasetWriter(root)
     stats = None
     if job.gt_rel is not None:
         depth, stats = frame_gt(job.frame, job.crop, job.min_dist, job.occlusion)
-        if not (job.root / job.gt_rel).is_file():
-            atomic.write_npy(job.root / job.gt_rel, depth)
-    if not (job.root / job.image_rel).is_file():
-        import cv2
-
-        img = load_cropped_image(job.frame.image, (job.frame.width, job.frame.height), job.crop, job.scale)
-        atomic.write_image(job.root / job.image_rel, img, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
-    return stats
-
-
-def run_jobs(jobs: list[FrameJob], workers: int = 1, progress: bool = True) -> list[dict | None]:
-    """Run jobs in order (in this process, or a pool of ``workers`` processes) with a progress bar on stderr."""
-    from tqdm import tqdm
-
-    bar = tqdm(total=len(jobs), desc="nuscenes frames", unit="frame", disable=not progress, leave=False)
-    results: list[dict | None] = []
-    try:
-        if workers <= 1 or len(jobs) < 2:
-            for job in jobs:
-                results.append(run_job(job))
-                bar.update()
-        else:
-            with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-                try:
-                    for res in pool.map(run_job, jobs, chunksize=max(1, min(16, len(jobs) // (4 * workers)))):
-                        results.append(res)
-                        bar.update()
-                except BaseException:  # stop at the first error instead of finishing every queued frame
-                    pool.shutdown(wait=True, cancel_futures=True)
-                    raise
-    finally:
-        bar.close()
-    return results
+        writer.write_npy(job.gt_rel, depth)
+    img = load_cropped_image(job.frame.image, (job.frame.width, job.frame.height), job.crop, job.scale)
+    writer.write_image(job.image_rel, img, channels="bgr")
+    return stats, writer.hashes
 
 
 # --- the build ------------------------------------------------------------------------------------------------
-def _file_hash(path: str | Path | None) -> dict | None:
-    if path is None:
-        return None
-    return {"path": str(Path(path).resolve()), "sha256": sha256_file(path)}
-
-
-def _sources(nusc) -> dict:
-    table_root = Path(nusc.dataroot) / nusc.version
-    return {"dataroot": str(Path(nusc.dataroot).resolve()), "version": nusc.version,
-            "tables": {t: sha256_file(table_root / f"{t}.json") for t in nsr.TABLES}}
-
-
 def _layout_paths(layout: str, frame: PlannedFrame, test: bool) -> tuple[str, str | None]:
     if layout == "nightbench":
-        return f"images/{frame.scene_token}/{frame.id}.jpg", (f"gt/{frame.id}.npy" if test else None)
+        return (layouts.nightbench_image(frame.scene_token, frame.id, "jpg"),
+                layouts.nightbench_gt(frame.id) if test else None)
     if test:
-        return f"test/color/{frame.id}.jpg", f"test/gt/{frame.id}.npy"
-    return f"sequences/{frame.scene_token}/{frame.id}.jpg", None
+        return layouts.ns_test_image(frame.id), layouts.ns_test_gt(frame.id)
+    return layouts.ns_train_image(frame.scene_token, frame.id), None
+
+
+def _inputs(nusc, train_scenes: str | Path | None, test_split: str | Path | None, jobs: list[FrameJob]) -> dict:
+    """The resume key's inputs: SHA-256 of the devkit tables and split files; size+mtime of every planned image
+    and LiDAR sweep."""
+    table_root = Path(nusc.dataroot) / nusc.version
+    hashed = {f"table:{t}": table_root / f"{t}.json" for t in nsr.TABLES}
+    hashed.update({f"split:{k}": Path(p) for k, p in (("train_scenes", train_scenes), ("test_split", test_split))
+                   if p is not None})
+    bulk = [j.frame.image for j in jobs] + [s.path for j in jobs for s in j.frame.sweeps]
+    return input_fingerprint(hashed, bulk)
+
+
+def _file_hash(path: str | Path | None, inputs: dict, label: str) -> dict | None:
+    if path is None:
+        return None
+    return {"path": str(Path(path).resolve()), "sha256": inputs["sha256"][label]["sha256"]}
 
 
 def build_nuscenes(dataroot: str | Path, version: str, preset: str, out: str | Path, *,
                    train_scenes: str | Path | None = None, test_split: str | Path | None = None,
                    lidar_sweeps: int = 1, min_dist: float = 1.0, occlusion: bool | None = None,
-                   layout: str = "nightbench", scale: float = 1.0,
-                   workers: int = 1, resume: bool = False, force: bool = False, progress: bool = True,
-                   nusc=None) -> dict:
+                   layout: str = "nightbench", scale: float = 1.0, execution: Execution | None = None,
+                   resume: bool = False, force: bool = False, nusc=None) -> dict:
     """Build NS-Night / NS-Day at ``out``; returns the metadata written to the finishing JSON file.
 
     ``scale`` resizes the training images after the 1536x768 crop (0.5 gives RNW's 768x384); test images and GT
     stay at 1536x768. ``occlusion`` applies the occlusion test to the GT points (default: when ``lidar_sweeps`` > 1;
-    True also cleans single-sweep GT). ``nusc`` may pass an already loaded devkit instance.
+    True also cleans single-sweep GT). The devkit is opened here unless ``nusc`` passes an already loaded one.
     """
+    execution = execution or Execution()
     if layout not in LAYOUTS:
         raise NightbenchError(f"unknown layout '{layout}' (choose {', '.join(LAYOUTS)})")
     if not 0 < scale <= 1:
@@ -193,40 +163,54 @@ def build_nuscenes(dataroot: str | Path, version: str, preset: str, out: str | P
     plan = plan_build(nusc, preset, train_scenes, test_split, lidar_sweeps)
     if not plan.train_frames and not plan.test_frames:
         raise NightbenchError(f"preset {preset} selects no frames in {version}", dataroot)
-    marker = "dataset.json" if layout == "nightbench" else RNW_MARKER
-    root = prepare_output_dir(out, resume, force, marker=marker)
     crop = RNW_CROP
-
     occlusion = lidar_sweeps > 1 if occlusion is None else bool(occlusion)
+    train_jobs = [FrameJob(f, _layout_paths(layout, f, False)[0], None, crop, scale, min_dist)
+                  for frames in plan.train_frames.values() for f in frames]
+    test_jobs = [FrameJob(f, *_layout_paths(layout, f, True), crop, 1.0, min_dist, occlusion)
+                 for f in plan.test_frames]
+    inputs = _inputs(nusc, train_scenes, test_split, train_jobs + test_jobs)
     parameters = {"dataroot": str(Path(dataroot).resolve()), "version": version, "preset": preset,
-                  "train_scenes": _file_hash(train_scenes), "test_split": _file_hash(test_split),
+                  "train_scenes": _file_hash(train_scenes, inputs, "split:train_scenes"),
+                  "test_split": _file_hash(test_split, inputs, "split:test_split"),
                   "lidar_sweeps": lidar_sweeps, "min_dist": min_dist, "layout": layout, "scale": scale,
                   "crop": crop.as_dict(), "jpeg_quality": JPEG_QUALITY,
-                  "occlusion": OCCLUSION.as_dict() if occlusion else None}
-    check_resume_parameters(root / PARAMS_FILE, parameters, root)
+                  "occlusion": OCCLUSION.as_dict() if occlusion else None, "skip_bad": execution.skip_bad}
+    with BuildDir(out, LAYOUTS[layout], resume=resume, force=force, parameters=parameters, inputs=inputs) as build:
+        jobs = [(f"train-{j.frame.id}", j) for j in train_jobs] + [(f"test-{j.frame.id}", j) for j in test_jobs]
+        frames = run_frames(_frame_work, str(build.root), jobs, build, execution, desc="nuscenes frames")
+        meta = _finish(DatasetWriter(build.root), nusc, plan, layout, train_jobs, test_jobs, frames, parameters,
+                       inputs, occlusion)
+        build.complete()
+    return meta
 
-    train_jobs = [FrameJob(f, root, _layout_paths(layout, f, False)[0], None, crop, scale, min_dist)
-                  for frames in plan.train_frames.values() for f in frames]
-    test_jobs = [FrameJob(f, root, *_layout_paths(layout, f, True), crop, 1.0, min_dist, occlusion)
-                 for f in plan.test_frames]
-    results = run_jobs(train_jobs + test_jobs, workers, progress)
-    stats = list(results[len(train_jobs):])
-    extra = {"train_crop": None, "crop": crop.as_dict(), "sources": _sources(nusc),
+
+def _finish(writer: DatasetWriter, nusc, plan: BuildPlan, layout: str, train_jobs: list[FrameJob],
+            test_jobs: list[FrameJob], frames: FrameResults, parameters: dict, inputs: dict, occlusion: bool) -> dict:
+    """Drop failed frames (``--skip-bad``), write the GT report, the layout's tables and its record."""
+    writer.hashes.update(frames.hashes)
+    train_jobs = [j for j in train_jobs if f"train-{j.frame.id}" in frames.records]
+    test_jobs = [j for j in test_jobs if f"test-{j.frame.id}" in frames.records]
+    stats = [frames.records[f"test-{j.frame.id}"] for j in test_jobs]
+    extra = {"train_crop": None, "crop": RNW_CROP.as_dict(),
+             "sources": {"dataroot": str(Path(nusc.dataroot).resolve()), "version": nusc.version,
+                         "tables": {t: inputs["sha256"][f"table:{t}"]["sha256"] for t in nsr.TABLES}},
              "gt": {"method": "LIDAR_TOP sweep(s) nearest in time, devkit map_pointcloud_to_image chain fused in "
                               "float64, depth > min_dist, nearest point per pixel"
                               + (", occlusion filter" if occlusion else ""),
-                    "lidar_sweeps": lidar_sweeps, "min_dist": min_dist, "test_source": plan.test_source},
+                    "lidar_sweeps": parameters["lidar_sweeps"], "min_dist": parameters["min_dist"],
+                    "test_source": plan.test_source},
              "scenes": {"train": [{"token": s["token"], "name": s["name"]} for s in plan.train_scenes],
                         "test": [{"token": s["token"], "name": s["name"]} for s in plan.test_scenes]},
-             "plan": plan.summary(), "stats_summary": summarize(stats)}
-    writer = DatasetWriter(root)
-    writer.write_csv("gt_stats.csv", stats, STATS_COLUMNS)
+             "plan": plan.summary(), "stats_summary": summarize(stats),
+             "skipped_frames": dict(sorted(frames.errors.items()))}
+    writer.write_csv(layouts.GT_STATS_CSV, stats, STATS_COLUMNS)
+    if frames.errors:
+        writer.write_csv(layouts.SKIPPED_CSV, [{"id": k, "error": v} for k, v in sorted(frames.errors.items())],
+                         ["id", "error"])
     if layout == "nightbench":
-        meta = _finish_nightbench(writer, plan, train_jobs, test_jobs, parameters, extra)
-    else:
-        meta = _finish_rnw(writer, plan, train_jobs, parameters, extra)
-    (root / PARAMS_FILE).unlink(missing_ok=True)
-    return meta
+        return _finish_nightbench(writer, plan, train_jobs, test_jobs, parameters, extra)
+    return _finish_rnw(writer, plan, train_jobs, test_jobs, parameters, extra)
 
 
 def summarize(stats: list[dict]) -> dict:
@@ -258,8 +242,8 @@ def _finish_nightbench(writer: DatasetWriter, plan: BuildPlan, train_jobs: list[
                            splits=splits, extra=extra)
 
 
-def _finish_rnw(writer: DatasetWriter, plan: BuildPlan, train_jobs: list[FrameJob], parameters: dict,
-                extra: dict) -> dict:
+def _finish_rnw(writer: DatasetWriter, plan: BuildPlan, train_jobs: list[FrameJob], test_jobs: list[FrameJob],
+                parameters: dict, extra: dict) -> dict:
     by_scene: dict[str, list[FrameJob]] = {}
     for j in train_jobs:
         by_scene.setdefault(j.frame.scene_token, []).append(j)
@@ -270,19 +254,13 @@ def _finish_rnw(writer: DatasetWriter, plan: BuildPlan, train_jobs: list[FrameJo
                                   "layout holds one intrinsic.npy per scene (use --layout nightbench)")
         K4 = np.eye(4, dtype=np.float32)
         K4[:3, :3] = Ks[0]
-        writer.write_npy(f"sequences/{token}/intrinsic.npy", K4)
-        writer.write_text(f"sequences/{token}/file_list.txt", "".join(f"{Path(j.image_rel).name}\n" for j in jobs))
+        writer.write_npy(layouts.ns_intrinsic(token), K4)
+        writer.write_text(layouts.ns_file_list(token), "".join(f"{Path(j.image_rel).name}\n" for j in jobs))
     cond = plan.condition
-    for sub in ("test/color", "test/gt"):  # RNW's reader (and open_dataset) expect them even with no test frame
+    for sub in (layouts.NS_TEST_COLOR, layouts.NS_TEST_GT):  # RNW's reader (and open_dataset) expect them
         (writer.root / sub).mkdir(parents=True, exist_ok=True)
-    writer.write_text(f"splits/{cond}_train_split.txt", "".join(f"{s['token']}\n" for s in plan.train_scenes))
-    writer.write_text(f"splits/{cond}_test_split.txt", "".join(f"{f.id}\n" for f in plan.test_frames))
-    root = writer.root
-    files = [p for p in root.rglob("*") if p.is_file() and p.name != RNW_MARKER and not p.name.startswith(".")]
-    manifest = build_manifest(root, files)
-    meta = {"format": "nightbench-rnw-build", "format_version": 1, "name": plan.preset, "kind": "nuscenes",
-            "layout": "rnw-nuscenes", "provenance": provenance(TOOL, parameters),
-            "splits": {f"{cond}_train": len(plan.train_scenes), f"{cond}_test": len(plan.test_frames)},
-            "manifest": manifest, "manifest_hash": manifest_hash(manifest), **extra}
-    atomic.write_json(root / RNW_MARKER, meta)
-    return meta
+    train_scenes = [s["token"] for s in plan.train_scenes if s["token"] in by_scene]
+    writer.write_text(layouts.ns_split(cond, "train"), "".join(f"{t}\n" for t in train_scenes))
+    writer.write_text(layouts.ns_split(cond, "test"), "".join(f"{j.frame.id}\n" for j in test_jobs))
+    return writer.finish(layouts.RNW_NUSCENES, name=plan.preset, kind="nuscenes", tool=TOOL, parameters=parameters,
+                         splits={f"{cond}_train": len(train_scenes), f"{cond}_test": len(test_jobs)}, extra=extra)

@@ -1,4 +1,5 @@
-"""Read, write and convert split files: the RNW code's published formats and nightbench's own.
+"""Read, write and convert split files: the RNW code's published formats and nightbench's own. The one parser
+of every split format, used by the builders, the reader and ``nightbench splits import-rnw``.
 
 RNW formats (see ../shared/reference/README.md):
 
@@ -38,11 +39,11 @@ def _is_dash_line(line: str) -> bool:
     return len(line) >= 3 and set(line) <= {"-"}
 
 
-def read_robotcar_split(path: str | Path) -> RobotCarSplit:
+def read_robotcar_split(path: str | Path, allow_empty: bool = False) -> RobotCarSplit:
     """Parse an RNW RobotCar split file (train or test format) or a nightbench id-per-line file.
 
     ``#`` lines are comments, dash lines start a new run; every other line starts with an integer timestamp.
-    Duplicated timestamps are an error.
+    Duplicated timestamps are an error, and so is an empty file unless ``allow_empty``.
     """
     path = Path(path)
     text = read_text(path, "split file")
@@ -65,7 +66,7 @@ def read_robotcar_split(path: str | Path) -> RobotCarSplit:
         ts.append(t)
         chunks.append(chunk)
         runs.append(run)
-    if not ts:
+    if not ts and not allow_empty:
         raise NightbenchError("split file lists no timestamps", path)
     if len(set(ts)) != len(ts):
         seen: set[int] = set()
@@ -89,11 +90,12 @@ def format_rnw_test_split(timestamps: list[int]) -> str:
     return "".join(f"{t}\n" for t in timestamps)
 
 
-def read_id_lines(path: str | Path, what: str = "split file") -> list[str]:
-    """Non-empty, non-comment lines of an id-per-line file (nuScenes tokens or basenames)."""
+def read_id_lines(path: str | Path, what: str = "split file", allow_empty: bool = False) -> list[str]:
+    """Non-empty, non-comment lines of an id-per-line file (nuScenes tokens or basenames, nightbench splits);
+    an empty file is an error unless ``allow_empty``, a repeated id always."""
     path = Path(path)
     ids = [ln.strip() for ln in read_text(path, what).splitlines() if ln.strip() and not ln.startswith("#")]
-    if not ids:
+    if not ids and not allow_empty:
         raise NightbenchError(f"{what} lists nothing", path)
     if len(set(ids)) != len(ids):
         raise NightbenchError("an id is listed twice", path)

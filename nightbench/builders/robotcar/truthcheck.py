@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from nightbench.builders.robotcar_gt import GtParams, central_per_pixel, depth_from_cloud, frame_cloud
-from nightbench.builders.robotcar_sequence import RobotCarSequence
+from nightbench.builders.robotcar.gt import GtParams, central_per_pixel, depth_from_cloud, frame_cloud
+from nightbench.builders.robotcar.sequence import RobotCarSequence
 
 
 def check_frame(seq: RobotCarSequence, truth, t_img: int, params: GtParams, occluded_tol: float = 0.03,

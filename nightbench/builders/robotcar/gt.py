@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from nightbench.builders.robotcar_sequence import RobotCarSequence
+from nightbench.builders.robotcar.sequence import RobotCarSequence
 from nightbench.errors import NightbenchError
 from nightbench.geometry.occlusion import DEFAULT_RADII, visible_mask
 from nightbench.geometry.projection import project_points

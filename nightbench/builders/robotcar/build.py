@@ -2,9 +2,10 @@
 
 Pipeline (docs/builder_robotcar.md): load the sequence once (timestamps, pose log, calibration, undistortion
 maps) -> interpolate poses for every image -> drop static frames, cut training segments -> choose test frames
-(nightbench's own selection or RNW's split files) -> per frame, in a process pool: demosaic + undistort the
-image, accumulate scans into GT, check GT quality -> write nightbench's layout (``dataset.json`` last) or RNW's
-(``<sequence>/nightbench_provenance.json`` last). Interrupted builds resume from per-frame records.
+(nightbench's own selection or RNW's split files) -> per frame, on the shared runner (local processes or Dask):
+demosaic + undistort the image, accumulate scans into GT, check GT quality -> write nightbench's layout
+(``dataset.json`` last) or RNW's (``<sequence>/nightbench_provenance.json`` last). Interrupted builds resume from
+per-frame records, keyed by the content of the inputs.
 """
 
 from __future__ import annotations
@@ -15,14 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from nightbench.builders.common import (
-    FrameRecords,
-    check_resume_parameters,
-    depth_stats,
-    parallel_map,
-    summarize_report,
-)
-from nightbench.builders.robotcar_frames import (
+from nightbench.builders.gt_report import depth_stats, summarize_report
+from nightbench.builders.robotcar.frames import (
     SelectionParams,
     cut_segments,
     quality_status,
@@ -31,16 +26,16 @@ from nightbench.builders.robotcar_frames import (
     speeds,
     test_region_start,
 )
-from nightbench.builders.robotcar_gt import GtParams, clear_scan_cache, frame_gt
-from nightbench.builders.robotcar_sequence import RobotCarSequence, load_sequence
-from nightbench.datasets.writer import DatasetWriter, prepare_output_dir
+from nightbench.builders.robotcar.gt import GtParams, clear_scan_cache, frame_gt, scans_in_window
+from nightbench.builders.robotcar.sequence import RobotCarSequence, load_sequence
+from nightbench.builders.runner import Execution, FrameResults, run_frames
+from nightbench.builders.session import BuildDir, input_fingerprint
+from nightbench.datasets import layouts
+from nightbench.datasets.splits import format_rnw_test_split, format_rnw_train_split, read_robotcar_split
+from nightbench.datasets.writer import DatasetWriter
 from nightbench.errors import NightbenchError
 from nightbench.geometry.poses import INTERP_MODES
-from nightbench.io import atomic
-from nightbench.io.hashing import build_manifest, manifest_hash, sha256_file
-from nightbench.provenance import provenance
 from nightbench.readers.robotcar import read_image
-from nightbench.splits_io import format_rnw_test_split, format_rnw_train_split, read_robotcar_split
 
 TOOL = "nightbench build robotcar"
 PRESETS: dict[str, dict[str, str]] = {
@@ -48,8 +43,7 @@ PRESETS: dict[str, dict[str, str]] = {
     "rc-day": {"sequence": "2014-12-09-13-21-02", "condition": "day"},
 }
 TRAIN_CROP = {"x": 64, "y": 160, "width": 1152, "height": 640}
-LAYOUTS = ("nightbench", "rnw")
-RNW_MARKER = "nightbench_provenance.json"
+LAYOUTS = {"nightbench": layouts.NIGHTBENCH, "rnw": layouts.RNW_ROBOTCAR}
 REPORT_COLUMNS = ["id", "timestamp", "status", "checks", "scans", "returns", "points_projected", "points_occluded",
                   "share_occluded", "valid_pixels", "coverage", "valid_pixels_crop", "coverage_crop",
                   "depth_min", "depth_median", "depth_max", "window_coverage"]
@@ -70,63 +64,69 @@ class BuildOptions:
     test_split: Path | None = None
     train_split: Path | None = None
     layout: str = "nightbench"
-    workers: int = 1
+    execution: Execution = field(default_factory=Execution)
     resume: bool = False
     force: bool = False
-    skip_bad: bool = False
     selection: SelectionParams = field(default_factory=SelectionParams)
     gt: GtParams = field(default_factory=GtParams)
 
 
-@dataclass
-class _Context:
-    """Read-only state handed to every worker (forked, not pickled)."""
+@dataclass(frozen=True)
+class _FrameContext:
+    """What a frame job needs besides its (kind, timestamp): small and picklable, so it can go to any worker,
+    which loads the sequence itself once per build (``token``)."""
 
-    seq: RobotCarSequence
+    raw: str
+    calib: str
+    sequence: str
+    pose: str
     gt: GtParams
     selection: SelectionParams
-    out: Path
+    out: str
     layout: str
     explicit_test: bool
+    token: str
 
 
-_CTX: _Context | None = None
+_LOADED: dict[str, RobotCarSequence] = {}  # build token -> the sequence, loaded once per worker process
 
 
-def _init_worker(ctx: _Context) -> None:
-    global _CTX
-    _CTX = ctx
+def _sequence_for(ctx: _FrameContext) -> RobotCarSequence:
+    seq = _LOADED.get(ctx.token)
+    if seq is None:
+        _LOADED.clear()
+        clear_scan_cache()  # another build's scans (another token) are not this build's inputs
+        seq = _LOADED[ctx.token] = load_sequence(ctx.raw, ctx.calib, ctx.sequence, ctx.pose)
+    return seq
 
 
 def _paths(layout: str, sequence: str, t: int) -> tuple[str, str]:
     """Image and GT paths relative to the dataset root (OUT, or OUT/<sequence> for RNW's layout)."""
     if layout == "rnw":
-        return f"rgb/{t}.png", f"depth/{t}_depth.npy"
-    return f"images/{sequence}/{t}.png", f"gt/{t}.npy"
+        return layouts.rc_image(t), layouts.rc_gt(t)
+    return layouts.nightbench_image(sequence, str(t), "png"), layouts.nightbench_gt(str(t))
 
 
-def _process_frame(task: tuple[str, int]) -> dict[str, Any]:
-    """Worker: write one frame's image (and GT for test frames); return its record (also saved for resume)."""
+def _frame_work(ctx: _FrameContext, task: tuple[str, int]) -> tuple[dict[str, Any], dict[str, str]]:
+    """Worker: write one frame's image (and GT for test frames); return its record and the files' hashes."""
     kind, t = task
-    ctx = _CTX
-    assert ctx is not None
+    seq = _sequence_for(ctx)
     writer = DatasetWriter(ctx.out)
-    image_rel, gt_rel = _paths(ctx.layout, ctx.seq.name, t)
+    image_rel, gt_rel = _paths(ctx.layout, seq.name, t)
     record: dict[str, Any] = {"id": str(t), "timestamp": t, "kind": kind, "status": "ok"}
     if kind == "test":
-        gt, cloud_stats = frame_gt(ctx.seq, t, ctx.gt)
+        gt, cloud_stats = frame_gt(seq, t, ctx.gt)
         stats = {**cloud_stats, **depth_stats(gt, TRAIN_CROP)}
         checks = quality_status(stats, ctx.selection)
         record.update(stats, checks=checks)
         if checks != "ok" and not ctx.explicit_test:
             record["status"] = "rejected"
         else:
-            writer.write_image(image_rel, read_image(ctx.seq.image_path(t), ctx.seq.camera))
+            writer.write_image(image_rel, read_image(seq.image_path(t), seq.camera))
             writer.write_npy(gt_rel, gt)
     else:
-        writer.write_image(image_rel, read_image(ctx.seq.image_path(t), ctx.seq.camera))
-    FrameRecords(ctx.out).save(str(t), record)
-    return record
+        writer.write_image(image_rel, read_image(seq.image_path(t), seq.camera))
+    return record, writer.hashes
 
 
 def _lookup(seq: RobotCarSequence, split_path: Path, timestamps: list[int]) -> np.ndarray:
@@ -190,21 +190,42 @@ def _plan(seq: RobotCarSequence, opts: BuildOptions, T_world: np.ndarray, usable
             "static": int((usable & ~moving).sum())}
 
 
-def _source_files(seq: RobotCarSequence, raw: Path, calib: Path, t_images: np.ndarray, t_scans: np.ndarray) -> dict:
-    """Source file list with sizes (relative to RAW or CALIB); the small files also get their SHA-256."""
+def _labeller(raw: Path, calib: Path):
+    """Label of a source file: ``raw:<path>`` or ``calib:<path>`` relative to its folder (the absolute path when
+    outside both), so provenance does not depend on where the data lies."""
+    bases = ((raw.resolve(), "raw"), (calib.resolve(), "calib"))
+
     def rel(p: Path) -> str:
-        for base, tag in ((raw, "raw"), (calib, "calib")):
+        for base, tag in bases:
             try:
-                return f"{tag}:{p.resolve().relative_to(base.resolve()).as_posix()}"
+                return f"{tag}:{p.resolve().relative_to(base).as_posix()}"
             except ValueError:
                 continue
         return str(p)
 
-    small = {rel(p): {"bytes": p.stat().st_size, "sha256": sha256_file(p)} for p in seq.source_files}
+    return rel
+
+
+def _source_files(seq: RobotCarSequence, opts: BuildOptions, small_sha: dict[str, str], t_images: np.ndarray,
+                  t_scans: np.ndarray) -> dict:
+    """Source file list with sizes (labelled by :func:`_labeller`); the small files also get their SHA-256."""
+    rel = _labeller(Path(opts.raw), Path(opts.calib))
+    small = {rel(p): {"bytes": p.stat().st_size, "sha256": small_sha[rel(p)]} for p in seq.source_files}
     images = {rel(seq.image_path(t)): seq.image_path(t).stat().st_size for t in t_images
               if seq.image_path(t).is_file()}
     scans = {rel(seq.scan_path(t)): seq.scan_path(t).stat().st_size for t in t_scans if seq.scan_path(t).is_file()}
     return {"logs_and_calibration": small, "images": images, "lidar_scans": scans}
+
+
+def _inputs(seq: RobotCarSequence, opts: BuildOptions, tasks: list[tuple[str, int]], window_s: float) -> dict:
+    """The resume key's inputs: SHA-256 of the logs, calibration and split files; size+mtime of every planned
+    image and of the scans in the test frames' windows."""
+    rel = _labeller(Path(opts.raw), Path(opts.calib))
+    hashed = {rel(p): p for p in seq.source_files}
+    hashed.update({f"split:{p.name}": Path(p) for p in (opts.test_split, opts.train_split) if p is not None})
+    scans = [_window_scans(seq, t, window_s) for kind, t in tasks if kind == "test"]
+    scan_t = np.unique(np.concatenate(scans)) if scans else np.zeros(0, np.int64)
+    return input_fingerprint(hashed, [seq.image_path(t) for _, t in tasks] + [seq.scan_path(t) for t in scan_t])
 
 
 def build_robotcar(opts: BuildOptions) -> dict[str, Any]:
@@ -221,14 +242,9 @@ def build_robotcar(opts: BuildOptions) -> dict[str, Any]:
     gt_params = replace(opts.gt, window_s=float(opts.window), pose_interp=opts.pose_interp)
     seq = load_sequence(opts.raw, opts.calib, sequence, opts.pose)
     clear_scan_cache()
-    # RNW's layout keeps one folder per sequence under OUT, so rc-night and rc-day can share one data root.
-    if opts.layout == "rnw":
-        out = prepare_output_dir(Path(opts.out) / sequence, opts.resume, opts.force, marker=RNW_MARKER)
-    else:
-        out = prepare_output_dir(opts.out, opts.resume, opts.force)
 
     usable = seq.poses.covers(seq.stereo_t)
-    if not usable.all() and not opts.skip_bad:
+    if not usable.all() and not opts.execution.skip_bad:
         seq.poses.interpolate(seq.stereo_t[~usable][:1], what="image")  # raises, naming the pose log
     T_world = np.tile(np.eye(4), (len(seq.stereo_t), 1, 1))
     T_world[usable] = seq.poses.interpolate(seq.stereo_t[usable], "exact", what="image")
@@ -239,17 +255,30 @@ def build_robotcar(opts: BuildOptions) -> dict[str, Any]:
     tasks = [("test", int(t[i])) for i in plan["test_idx"]]
     test_set = {x for _, x in tasks}
     tasks += [("train", int(t[i])) for i in plan["train_idx"] if int(t[i]) not in test_set]
-    records = FrameRecords(out)
-    check_resume_parameters(records.dir / "_build_parameters.json", _parameters(opts, sequence, gt_params), out)
-    done = {str(x): records.load(str(x)) for _, x in tasks} if opts.resume else {}
-    todo = [task for task in tasks if done.get(str(task[1])) is None]
-    ctx = _Context(seq, gt_params, opts.selection, out, opts.layout, opts.test_split is not None)
-    results, frame_errors = parallel_map(_process_frame, todo, [str(x) for _, x in todo], workers=opts.workers,
-                                         desc=f"{sequence} frames", skip_bad=opts.skip_bad,
-                                         initializer=_init_worker, initargs=(ctx,))
-    results.update({k: v for k, v in done.items() if v is not None})
-    errors.update(frame_errors)
+    parameters = _parameters(opts, sequence, gt_params)
+    inputs = _inputs(seq, opts, tasks, gt_params.window_s)
+    # RNW's layout keeps one folder per sequence under OUT, so rc-night and rc-day can share one data root.
+    out = Path(opts.out) / sequence if opts.layout == "rnw" else Path(opts.out)
+    with BuildDir(out, LAYOUTS[opts.layout], resume=opts.resume, force=opts.force, parameters=parameters,
+                  inputs=inputs) as build:
+        ctx = _FrameContext(str(opts.raw), str(opts.calib), sequence, opts.pose, gt_params, opts.selection, str(out),
+                            opts.layout, opts.test_split is not None, build.token)
+        _LOADED.clear()
+        _LOADED[ctx.token] = seq  # this process (and forked workers) reuse the loaded sequence
+        frames = run_frames(_frame_work, ctx, [(str(x), (kind, x)) for kind, x in tasks], build, opts.execution,
+                            desc=f"{sequence} frames")
+        errors.update(frames.errors)
+        summary = _finish(seq, opts, out, sequence, gt_params, parameters, plan, frames, errors, inputs)
+        build.complete()
+    return summary
 
+
+def _finish(seq: RobotCarSequence, opts: BuildOptions, out: Path, sequence: str, gt_params: GtParams,
+            parameters: dict, plan: dict, frames: FrameResults, errors: dict[str, str], inputs: dict
+            ) -> dict[str, Any]:
+    """Assemble splits and segments from the frame records, write the finishing files and the layout's record."""
+    results = frames.records
+    t = seq.stereo_t
     # Assemble splits in time order; failed frames leave the train stream, which re-cuts segments around them.
     test_rows = sorted((r for r in results.values() if r["kind"] == "test"), key=lambda r: r["timestamp"])
     test_ids = [r["id"] for r in test_rows if r["status"] == "ok"]
@@ -269,20 +298,21 @@ def build_robotcar(opts: BuildOptions) -> dict[str, Any]:
     train_idx = np.flatnonzero(seg >= 0)
     train_ids = [str(int(t[i])) for i in train_idx]
 
-    report = [{**r, "id": r["id"]} for r in test_rows]
+    report = test_rows
     summary_text = summarize_report([r for r in report if r["status"] == "ok"])
     if any(r["status"] != "ok" for r in report):
         summary_text += f"\n  rejected by GT checks: {sum(r['status'] != 'ok' for r in report)}"
-    parameters = _parameters(opts, sequence, gt_params)
     scans_used = np.unique(np.concatenate([_window_scans(seq, int(x), gt_params.window_s) for x in test_ids])) \
         if test_ids else np.zeros(0, np.int64)
-    sources = _source_files(seq, Path(opts.raw), Path(opts.calib), t[np.concatenate(
-        [train_idx, _idx_of(t, test_ids)]).astype(np.int64)], scans_used)
+    small_sha = {label: v["sha256"] for label, v in inputs["sha256"].items()}
+    sources = _source_files(seq, opts, small_sha, t[np.concatenate([train_idx, _idx_of(t, test_ids)]).astype(
+        np.int64)], scans_used)
     writer = DatasetWriter(out)
+    writer.hashes.update(frames.hashes)
     _remove_orphans(out, opts.layout, sequence, set(train_ids) | set(test_ids), set(test_ids))
-    writer.write_csv("gt_stats.csv", report, REPORT_COLUMNS)
+    writer.write_csv(layouts.GT_STATS_CSV, report, REPORT_COLUMNS)
     if errors:
-        writer.write_csv("skipped_frames.csv", [{"id": k, "error": v} for k, v in sorted(errors.items())],
+        writer.write_csv(layouts.SKIPPED_CSV, [{"id": k, "error": v} for k, v in sorted(errors.items())],
                          ["id", "error"])
     extra = {
         "sequence": sequence, "condition": PRESETS[opts.preset]["condition"], "train_crop": TRAIN_CROP,
@@ -293,14 +323,15 @@ def build_robotcar(opts: BuildOptions) -> dict[str, Any]:
         "intrinsics": {"fx": seq.camera.fx, "fy": seq.camera.fy, "cx": seq.camera.cx, "cy": seq.camera.cy,
                        "width": seq.camera.width, "height": seq.camera.height},
     }
-    records.clear()
     name = opts.preset if opts.sequence is None or opts.sequence == PRESETS[opts.preset]["sequence"] \
         else f"{opts.preset}-{sequence}"
     if opts.layout == "rnw":
-        meta = _finalize_rnw(out, seq, name, parameters, train_idx, seg, test_ids, extra)
+        _write_rnw_tables(writer, seq, seg, train_idx, test_ids)
+        meta = writer.finish(layouts.RNW_ROBOTCAR, name=name, kind="robotcar", tool=TOOL, parameters=parameters,
+                             splits={"train": len(train_ids), "test": len(test_ids)}, extra=extra)
     else:
-        frames = _frame_rows(seq, train_idx, seg, test_ids)
-        meta = writer.finalize(name=name, kind="robotcar", tool=TOOL, parameters=parameters, frames=frames,
+        meta = writer.finalize(name=name, kind="robotcar", tool=TOOL, parameters=parameters,
+                               frames=_frame_rows(seq, train_idx, seg, test_ids),
                                splits={"train": train_ids, "test": test_ids}, extra=extra)
     return {"out": out, "name": name, "sequence": sequence, "train": len(train_ids), "test": len(test_ids),
             "segments": int(seg.max() + 1) if len(train_idx) else 0, "static": plan["static"],
@@ -311,22 +342,24 @@ def build_robotcar(opts: BuildOptions) -> dict[str, Any]:
 def _parameters(opts: BuildOptions, sequence: str, gt_params: GtParams) -> dict[str, Any]:
     """Every parameter that shapes the output (recorded in the provenance; workers/resume/force do not)."""
     return {
-        "raw": str(opts.raw), "calib": str(opts.calib), "preset": opts.preset, "sequence": sequence,
+        "raw": str(Path(opts.raw).resolve()), "calib": str(Path(opts.calib).resolve()), "preset": opts.preset,
+        "sequence": sequence,
         "pose": opts.pose, "window": float(opts.window), "pose_interp": opts.pose_interp,
         "test_split": str(opts.test_split) if opts.test_split else None,
         "train_split": str(opts.train_split) if opts.train_split else None,
-        "layout": opts.layout, "skip_bad": opts.skip_bad, "gt": gt_params.as_dict(),
+        "layout": opts.layout, "skip_bad": opts.execution.skip_bad, "gt": gt_params.as_dict(),
         "selection": opts.selection.as_dict(),
     }
 
 
 def _remove_orphans(out: Path, layout: str, sequence: str, image_ids: set[str], gt_ids: set[str]) -> None:
     """Delete images/GT of frames that left the dataset (e.g. segments re-cut around a failed frame)."""
-    img_dir, gt_dir = (out / "rgb", out / "depth") if layout == "rnw" else (out / "images" / sequence, out / "gt")
+    img_dir, gt_dir = (out / layouts.RC_IMAGE_DIR, out / layouts.RC_GT_DIR) if layout == "rnw" else \
+        (out / "images" / sequence, out / "gt")
     for p in sorted(img_dir.glob("*.png")) if img_dir.is_dir() else []:
         if p.stem not in image_ids:
             p.unlink()
-    suffix = "_depth.npy" if layout == "rnw" else ".npy"
+    suffix = layouts.RC_GT_SUFFIX if layout == "rnw" else ".npy"
     for p in sorted(gt_dir.glob(f"*{suffix}")) if gt_dir.is_dir() else []:
         if p.name[: -len(suffix)] not in gt_ids:
             p.unlink()
@@ -347,8 +380,6 @@ def _cut_runs(keep: np.ndarray, boundary: np.ndarray, min_length: int) -> np.nda
 
 
 def _window_scans(seq: RobotCarSequence, t_img: int, window_s: float) -> np.ndarray:
-    from nightbench.builders.robotcar_gt import scans_in_window
-
     return scans_in_window(seq, t_img, window_s)
 
 
@@ -373,23 +404,14 @@ def _frame_rows(seq: RobotCarSequence, train_idx: np.ndarray, seg: np.ndarray, t
     return rows
 
 
-def _finalize_rnw(out: Path, seq: RobotCarSequence, name: str, parameters: dict, train_idx: np.ndarray,
-                  seg: np.ndarray, test_ids: list[str], extra: dict) -> dict:
-    """RNW's layout: ``<sequence>/{rgb,depth}/``, ``intrinsic.npy`` (3x3 of the full 1280x960 undistorted image),
-    ``train_split.txt`` and ``test_split.txt``; ``nightbench_provenance.json`` (with the manifest) last."""
-    root = out
-    atomic.write_npy(root / "intrinsic.npy", seq.K.astype(np.float32))
+def _write_rnw_tables(writer: DatasetWriter, seq: RobotCarSequence, seg: np.ndarray, train_idx: np.ndarray,
+                      test_ids: list[str]) -> None:
+    """RNW's tables: ``intrinsic.npy`` (3x3 of the full 1280x960 undistorted image), ``train_split.txt`` (runs
+    between dash lines) and ``test_split.txt``."""
+    writer.write_npy(layouts.RC_INTRINSIC, seq.K.astype(np.float32))
     runs: list[list[tuple[int, int]]] = []
     for s in range(int(seg.max()) + 1 if len(train_idx) else 0):
         idx = np.flatnonzero(seg == s)
         runs.append([(int(seq.stereo_t[i]), int(seq.stereo_chunk[i])) for i in idx])
-    atomic.write_text(root / "train_split.txt", format_rnw_train_split(seq.name, runs))
-    atomic.write_text(root / "test_split.txt", format_rnw_test_split([int(i) for i in test_ids]))
-    files = [p for p in root.rglob("*") if p.is_file() and p.name != RNW_MARKER and not p.name.startswith(".")]
-    manifest = build_manifest(root, files)
-    meta = {"format": "nightbench-rnw-robotcar", "format_version": 1, "name": name, "kind": "robotcar",
-            "provenance": provenance(TOOL, parameters), "splits": {"train": int(len(train_idx)),
-                                                                   "test": len(test_ids)},
-            "manifest": manifest, "manifest_hash": manifest_hash(manifest), **extra}
-    atomic.write_json(root / RNW_MARKER, meta)
-    return meta
+    writer.write_text(layouts.RC_TRAIN_SPLIT, format_rnw_train_split(seq.name, runs))
+    writer.write_text(layouts.RC_TEST_SPLIT, format_rnw_test_split([int(i) for i in test_ids]))

@@ -1,0 +1,42 @@
+"""The options both ``nightbench build`` commands share, with one meaning: where frames run, how errors and
+progress are handled, and what happens to an existing OUT."""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+
+import click
+
+_OPTIONS = [
+    click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True,
+                 help="Local worker processes."),
+    click.option("--dask-scheduler", metavar="ADDRESS",
+                 help="Run the frames on a running Dask scheduler (dask scheduler + dask worker, dask-jobqueue, "
+                      "dask-kubernetes); every worker must see RAW and OUT at the same paths (a shared file "
+                      "system). Needs the 'dist' extra."),
+    click.option("--dask-local", type=click.IntRange(min=1), metavar="N",
+                 help="Run the frames on a Dask LocalCluster of N worker processes on this machine."),
+    click.option("--skip-bad", is_flag=True,
+                 help="Record a frame that fails (skipped_frames.csv) and go on, instead of stopping."),
+    click.option("--quiet", is_flag=True, help="No progress bar."),
+    click.option("--resume", is_flag=True,
+                 help="Continue nightbench's own interrupted build in OUT (refused when an input changed)."),
+    click.option("--force", is_flag=True,
+                 help="Delete OUT first; only a directory nightbench wrote (or an empty one)."),
+]
+
+
+def build_execution_options(func: Callable) -> Callable:
+    """Add the shared options; the command receives ``execution`` (an Execution), ``resume`` and ``force``."""
+    @functools.wraps(func)
+    def wrapper(*args, workers, dask_scheduler, dask_local, skip_bad, quiet, **kwargs):
+        from nightbench.builders.runner import Execution
+
+        execution = Execution(workers=workers, dask_scheduler=dask_scheduler, dask_local=dask_local,
+                              skip_bad=skip_bad, progress=not quiet)
+        return func(*args, execution=execution, **kwargs)
+
+    for option in reversed(_OPTIONS):
+        wrapper = option(wrapper)
+    return wrapper

@@ -1,0 +1,45 @@
+"""GT depth statistics of one frame and the GT quality report of a build (CSV rows + terminal summary), shared
+by both builders."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import numpy as np
+
+
+def depth_stats(depth: np.ndarray, crop: dict | None = None) -> dict[str, float | int]:
+    """Statistics of a sparse GT map (H, W) float metres (0 = none): valid pixels, coverage of the image (and of
+    ``crop`` {x, y, width, height} when given), depth min/median/max (0 when empty)."""
+    valid = depth > 0
+    n = int(valid.sum())
+    v = depth[valid]
+    out: dict[str, float | int] = {
+        "valid_pixels": n,
+        "coverage": n / depth.size,
+        "depth_min": float(v.min()) if n else 0.0,
+        "depth_median": float(np.median(v)) if n else 0.0,
+        "depth_max": float(v.max()) if n else 0.0,
+    }
+    if crop is not None:
+        c = valid[crop["y"]:crop["y"] + crop["height"], crop["x"]:crop["x"] + crop["width"]]
+        out["valid_pixels_crop"] = int(c.sum())
+        out["coverage_crop"] = float(c.mean())
+    return out
+
+
+def summarize_report(rows: Iterable[dict[str, Any]], columns: Sequence[str] = ("valid_pixels", "coverage",
+                     "share_occluded", "depth_median", "depth_max")) -> str:
+    """Terminal summary of a per-frame GT report: count, then min / median / max of each numeric column."""
+    rows = list(rows)
+    lines = [f"GT frames: {len(rows)}"]
+    for c in columns:
+        vals = np.array([float(r[c]) for r in rows if r.get(c) not in (None, "")], dtype=np.float64)
+        if len(vals):
+            lines.append(f"  {c:<16} min {vals.min():10.4g}   median {np.median(vals):10.4g}   "
+                         f"max {vals.max():10.4g}")
+    rejected = [r for r in rows if r.get("status") not in (None, "", "ok")]
+    if rejected:
+        lines.append(f"  rejected: {len(rejected)} (reasons in the GT report)")
+    return "\n".join(lines)

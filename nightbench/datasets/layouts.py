@@ -1,0 +1,130 @@
+"""The one owner of every on-disk layout: file paths, finishing markers and build-state names, used by the
+builders (writing) and the reader (detecting and reading) alike. See docs/dataset_layout.md.
+
+Three layouts:
+- ``nightbench``: ``dataset.json`` (written last) + ``frames.csv`` + ``images/`` + ``gt/`` + ``splits/``.
+- ``rnw-robotcar``: what RNW's ``datasets/robot_car.py`` reads: ``rgb/<t>.png``, ``depth/<t>_depth.npy``,
+  ``intrinsic.npy``, ``train_split.txt``, ``test_split.txt``; nightbench's record ``nightbench_provenance.json`` last.
+- ``rnw-nuscenes``: what RNW's ``datasets/nuscenes.py`` reads: ``sequences/<scene>/``, ``test/{color,gt}/``,
+  ``splits/<condition>_{train,test}_split.txt``; nightbench's record ``nightbench_build.json`` last.
+
+While a build runs, its directory holds the lock file and the build-state folder (resume record, finished-frame
+records). Both are hidden, so no manifest covers them; a directory with build state and no marker is an unfinished
+build that no reader accepts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+LOCK_FILE = ".nightbench-build.lock"
+STATE_DIR = ".nightbench-build"
+TMP_SUFFIX = ".tmp"  # nightbench.io.atomic writes '.<name>.<random>.tmp' beside the target
+
+
+@dataclass(frozen=True)
+class Layout:
+    """A layout's name, the finishing record written last, and the ``format`` key that record carries."""
+
+    name: str
+    marker: str
+    record_format: str
+
+
+NIGHTBENCH = Layout("nightbench", "dataset.json", "nightbench-dataset")
+RNW_ROBOTCAR = Layout("rnw-robotcar", "nightbench_provenance.json", "nightbench-rnw-robotcar")
+RNW_NUSCENES = Layout("rnw-nuscenes", "nightbench_build.json", "nightbench-rnw-build")
+LAYOUTS = (NIGHTBENCH, RNW_ROBOTCAR, RNW_NUSCENES)
+MARKERS = tuple(layout.marker for layout in LAYOUTS)
+RNW_BUILD_RECORDS = (RNW_NUSCENES.marker, RNW_ROBOTCAR.marker)
+
+# --- nightbench's layout -------------------------------------------------------------------------------------
+FRAMES_CSV = "frames.csv"
+GT_STATS_CSV = "gt_stats.csv"
+SKIPPED_CSV = "skipped_frames.csv"
+
+
+def nightbench_image(sequence: str, frame_id: str, ext: str) -> str:
+    return f"images/{sequence}/{frame_id}.{ext}"
+
+
+def nightbench_gt(frame_id: str) -> str:
+    return f"gt/{frame_id}.npy"
+
+
+def nightbench_split(name: str) -> str:
+    return f"splits/{name}.txt"
+
+
+# --- RNW's RobotCar layout (one folder per sequence) ----------------------------------------------------------
+RC_INTRINSIC = "intrinsic.npy"
+RC_TRAIN_SPLIT = "train_split.txt"
+RC_TEST_SPLIT = "test_split.txt"
+RC_IMAGE_DIR, RC_GT_DIR, RC_GT_SUFFIX = "rgb", "depth", "_depth.npy"
+
+
+def rc_image(t: int | str) -> str:
+    return f"{RC_IMAGE_DIR}/{t}.png"
+
+
+def rc_gt(t: int | str) -> str:
+    return f"{RC_GT_DIR}/{t}{RC_GT_SUFFIX}"
+
+
+# --- RNW's nuScenes layout ------------------------------------------------------------------------------------
+NS_TEST_COLOR, NS_TEST_GT = "test/color", "test/gt"
+
+
+def ns_test_image(frame_id: str) -> str:
+    return f"{NS_TEST_COLOR}/{frame_id}.jpg"
+
+
+def ns_test_gt(frame_id: str) -> str:
+    return f"{NS_TEST_GT}/{frame_id}.npy"
+
+
+def ns_train_image(scene_token: str, frame_id: str) -> str:
+    return f"sequences/{scene_token}/{frame_id}.jpg"
+
+
+def ns_intrinsic(scene_token: str) -> str:
+    return f"sequences/{scene_token}/intrinsic.npy"
+
+
+def ns_file_list(scene_token: str) -> str:
+    return f"sequences/{scene_token}/file_list.txt"
+
+
+def ns_split(condition: str, part: str) -> str:
+    """``splits/<condition>_<part>_split.txt``, part ``train`` (scene tokens) or ``test`` (image basenames)."""
+    return f"splits/{condition}_{part}_split.txt"
+
+
+# --- detection and file lists ---------------------------------------------------------------------------------
+def detect(root: Path) -> Layout | None:
+    """The layout of a dataset directory, from its files (a finished nightbench build, or RNW's layouts made
+    elsewhere), or None."""
+    if (root / NIGHTBENCH.marker).is_file():
+        return NIGHTBENCH
+    if (root / RC_TEST_SPLIT).is_file() and (root / RC_GT_DIR).is_dir():
+        return RNW_ROBOTCAR
+    if (root / "splits").is_dir() and list((root / "splits").glob("*_split.txt")) and (root / "test").is_dir():
+        return RNW_NUSCENES
+    return None
+
+
+def unfinished_build(root: Path) -> bool:
+    """True for a directory that a nightbench build started and did not finish (build state, no marker)."""
+    return (root / STATE_DIR).is_dir() and not any((root / m).is_file() for m in MARKERS)
+
+
+def data_files(root: Path) -> list[str]:
+    """Every file of a dataset that a manifest covers, relative POSIX paths, sorted: markers, hidden files and
+    folders (the lock, the build state, temporary files) excluded."""
+    out = []
+    for p in root.rglob("*"):
+        rel = p.relative_to(root)
+        if p.is_file() and p.name not in MARKERS and not any(part.startswith(".") for part in rel.parts):
+            out.append(rel.as_posix())
+    return sorted(out)
