@@ -143,7 +143,7 @@ def _dask_completed(execution: Execution, work: Work, context: Any, jobs: list, 
     try:
         if execution.dask_local:
             cluster = LocalCluster(n_workers=execution.dask_local, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=logging.ERROR)
+                                   dashboard_address=":0", silence_logs=logging.ERROR)
             client = Client(cluster)
         else:
             client = Client(execution.dask_scheduler, timeout="20s")

@@ -125,16 +125,11 @@ class BuildDir:
         if not isinstance(before, dict) or before.get("layout") != self.record["layout"]:
             raise NightbenchError("the interrupted build here wrote another layout or its resume record is damaged; "
                                   "use --force to start over", self.root)
-        old, new = before.get("parameters") or {}, self.record["parameters"]
-        changed = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
-        if changed:
-            raise NightbenchError(f"the interrupted build here used other parameters ({', '.join(changed)}); "
-                                  "resume it with the same options or use --force to start over", self.root)
         for kind in ("sha256", "size_mtime"):
             old_in = (before.get("inputs") or {}).get(kind) or {}
             new_in = self.record["inputs"][kind]
-            for key in sorted(set(old_in) | set(new_in)):
-                old_v, new_v = old_in.get(key), new_in.get(key)
+            for key in sorted(set(old_in) & set(new_in)):  # a file in one plan only: other parameters, below
+                old_v, new_v = old_in[key], new_in[key]
                 if old_v != new_v and not _repaired(old_v, new_v):
                     entry = new_v or old_v
                     name = entry["path"] if kind == "sha256" else key
@@ -142,6 +137,11 @@ class BuildDir:
                     raise NightbenchError(f"this input changed since the interrupted build started ({how} differs); "
                                           "the frames written so far would mix two builds: use --force to start "
                                           "over", name)
+        old, new = before.get("parameters") or {}, self.record["parameters"]
+        changed = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+        if changed:
+            raise NightbenchError(f"the interrupted build here used other parameters ({', '.join(changed)}); "
+                                  "resume it with the same options or use --force to start over", self.root)
 
     # --- frame records --------------------------------------------------------------------------------------
     def finished_frames(self, keys: Iterable[str]) -> dict[str, dict]:
