@@ -19,8 +19,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from nightbench.geometry.projection import nearest_per_pixel
-
 DEFAULT_RADII = (1, 2, 4, 8, 12, 16)
 
 
@@ -43,9 +41,8 @@ def window_min(image: np.ndarray, r0: int, r1: int, c0: int, c1: int) -> np.ndar
 
 def zbuffer(col: np.ndarray, row: np.ndarray, depth: np.ndarray, width: int, height: int) -> np.ndarray:
     """Nearest depth per pixel (height, width) float32, +inf where no point lands."""
-    nearest = nearest_per_pixel(col, row, depth, width)
     zbuf = np.full((height, width), np.inf, dtype=np.float32)
-    zbuf[row[nearest], col[nearest]] = depth[nearest]
+    np.minimum.at(zbuf, (row, col), np.asarray(depth, dtype=np.float32))
     return zbuf
 
 
@@ -73,10 +70,14 @@ def visible_mask(col: np.ndarray, row: np.ndarray, depth: np.ndarray, width: int
     depth = depth.astype(np.float32).astype(np.float64)  # compare like with like: the z-buffer is float32
     hidden = zbuf[row, col] < depth / (1.0 + rel_tol)
     pad = max(radii) if radii else 0
-    padded = cv2.copyMakeBorder(zbuf, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=np.inf)
+    eroded = cv2.copyMakeBorder(zbuf, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=np.inf)
+    done = 0
     for r in sorted(radii):
-        k = 2 * r + 1
-        eroded = cv2.erode(padded, np.ones((k, k), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=np.inf)
+        # Minima over nested squares compose: the (2r+1)-window minimum is the previous radius's result eroded by
+        # a (2(r - done)+1) square, which costs far less than a fresh (2r+1) erosion.
+        k = 2 * (r - done) + 1
+        eroded = cv2.erode(eroded, np.ones((k, k), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=np.inf)
+        done = r
         nearest = eroded[row + pad, col + pad]
         hidden |= nearest < depth / (1.0 + rel_tol + r * depth / surface_slope)
     return ~hidden

@@ -38,7 +38,7 @@ def nearest_per_pixel(col: np.ndarray, row: np.ndarray, depth: np.ndarray, width
     Ties keep the point listed first, so the result is deterministic.
     """
     pixel = row.astype(np.int64) * width + col.astype(np.int64)
-    order = np.lexsort((np.arange(len(depth)), depth, pixel))  # by pixel, then depth, then input order
+    order = np.lexsort((depth, pixel))  # by pixel, then depth; lexsort is stable, so then input order
     first = np.ones(len(order), dtype=bool)
     first[1:] = pixel[order][1:] != pixel[order][:-1]
     return order[first]

@@ -99,15 +99,18 @@ def demosaic_gbrg(raw: np.ndarray) -> np.ndarray:
 
 # --- LiDAR ----------------------------------------------------------------------------------------
 def read_lms_scan(path: str | Path) -> np.ndarray:
-    """Read one 2-D LMS scan: (N, 3) float64 rows ``(x, y, reflectance)`` in the laser frame (metres)."""
-    path = Path(path)
-    if not path.is_file():
-        raise NightbenchError("LiDAR scan listed in the timestamps file is missing", path)
-    size = path.stat().st_size
-    if size == 0 or size % LMS_RECORD_BYTES:
-        raise NightbenchError(f"truncated scan: {size} bytes is not a positive multiple of {LMS_RECORD_BYTES} "
+    """Read one 2-D LMS scan: (N, 3) float64 rows ``(x, y, reflectance)`` in the laser frame (metres), read-only.
+
+    One open and one read per file (a GT frame reads about 400 of them)."""
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except (FileNotFoundError, IsADirectoryError):
+        raise NightbenchError("LiDAR scan listed in the timestamps file is missing", path) from None
+    if not data or len(data) % LMS_RECORD_BYTES:
+        raise NightbenchError(f"truncated scan: {len(data)} bytes is not a positive multiple of {LMS_RECORD_BYTES} "
                               "(3 float64 per return)", path)
-    return np.fromfile(path, dtype="<f8").reshape(-1, 3)
+    return np.frombuffer(data, dtype="<f8").reshape(-1, 3)
 
 
 # --- pose logs ------------------------------------------------------------------------------------

@@ -74,8 +74,7 @@ def _cached_scan(seq: RobotCarSequence, t: int) -> np.ndarray:
     key = (str(seq.root), t)
     scan = _SCAN_CACHE.get(key)
     if scan is None:
-        scan = read_lms_scan(seq.scan_path(t))
-        scan.flags.writeable = False
+        scan = read_lms_scan(f"{seq.scan_dir}/{t}.bin")
         if len(_SCAN_CACHE) >= _SCAN_CACHE_MAX:
             _SCAN_CACHE.pop(next(iter(_SCAN_CACHE)))  # oldest first (dicts keep insertion order)
         _SCAN_CACHE[key] = scan
@@ -125,17 +124,20 @@ def frame_cloud(seq: RobotCarSequence, t_img: int, params: GtParams) -> FrameClo
     if not scans:
         e, f = np.zeros(0, dtype=np.int64), np.zeros(0)
         return FrameCloud(e, e, f, np.zeros(0, bool), f, f, 0, 0, 0.0)
+    # Laser z = 0, so a return (x, y) maps to R[:, :2] @ (x, y) + t. Returns are filtered before the full product:
+    # finite and beyond min_range first, then in front of the camera (depth from the third row alone).
     R, tr = T_img_scans[:, :3, :2], T_img_scans[:, :3, 3]
-    if len({len(sc) for sc in scans}) == 1:  # the usual case: 541 returns per scan, one batched product
-        xyr = np.stack(scans)  # (K, N, 3)
-        p_img = np.matmul(xyr[:, :, :2], np.swapaxes(R, 1, 2)) + tr[:, None, :]  # laser z = 0
-        xyr, p_img = xyr.reshape(-1, 3), p_img.reshape(-1, 3)
-    else:
-        xyr = np.concatenate(scans)
-        scan_of = np.repeat(np.arange(len(scans)), [len(sc) for sc in scans])
-        p_img = np.einsum("nij,nj->ni", R[scan_of], xyr[:, :2]) + tr[scan_of]
-    ok = np.isfinite(xyr[:, :2]).all(axis=1) & (np.hypot(xyr[:, 0], xyr[:, 1]) >= params.min_range)
-    p_img = p_img[ok]
+    xyr = np.concatenate(scans)  # (M, 3) in scan order, then return order
+    scan_of = np.repeat(np.arange(len(scans)), [len(sc) for sc in scans])
+    x, y = xyr[:, 0], xyr[:, 1]
+    d2 = x * x + y * y
+    ok = np.flatnonzero((d2 >= params.min_range ** 2) & (d2 < np.inf))  # NaN and inf compare False
+    s, x, y = scan_of[ok], x[ok], y[ok]
+    z = R[s, 2, 0] * x + R[s, 2, 1] * y + tr[s, 2]
+    front = np.flatnonzero(z > params.min_depth)
+    s, x, y = s[front], x[front], y[front]
+    p_img = np.column_stack((R[s, 0, 0] * x + R[s, 0, 1] * y + tr[s, 0], R[s, 1, 0] * x + R[s, 1, 1] * y + tr[s, 1],
+                             z[front]))
     col, row, depth, idx = project_points(p_img, seq.K, W, H, min_depth=params.min_depth)
     K = seq.K
     u = K[0, 0] * p_img[idx, 0] / depth + K[0, 1] * p_img[idx, 1] / depth + K[0, 2]
@@ -145,7 +147,7 @@ def frame_cloud(seq: RobotCarSequence, t_img: int, params: GtParams) -> FrameClo
                                surface_slope=params.occ_surface_slope)
     else:
         visible = np.ones(len(depth), dtype=bool)
-    return FrameCloud(col, row, depth, visible, u, v, len(scans), int(ok.sum()),
+    return FrameCloud(col, row, depth, visible, u, v, len(scans), len(ok),
                       window_coverage(seq, t_scans, t_img, params.window_s))
 
 
@@ -156,8 +158,11 @@ def central_per_pixel(col: np.ndarray, row: np.ndarray, u: np.ndarray, v: np.nda
     surface: the central one best represents the depth at the pixel centre (on a road the depth changes by up
     to ~1 % across one pixel, so "nearest point" would bias GT towards the near side)."""
     pixel = row.astype(np.int64) * width + col.astype(np.int64)
-    off = (u - col) ** 2 + (v - row) ** 2
-    order = np.lexsort((np.arange(len(depth)), depth, off, pixel))
+    off = (u - col) ** 2 + (v - row) ** 2  # in [0, 0.5]: one sort of pixel + off orders by pixel, then offset
+    order = np.argsort(pixel + off, kind="stable")
+    key_p, key_o = pixel[order], off[order]
+    if np.any((key_p[1:] == key_p[:-1]) & (key_o[1:] == key_o[:-1])):  # exact offset ties: nearer, then first
+        order = np.lexsort((depth, off, pixel))
     first = np.ones(len(order), dtype=bool)
     first[1:] = pixel[order][1:] != pixel[order][:-1]
     return order[first]

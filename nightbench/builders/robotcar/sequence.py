@@ -8,6 +8,7 @@ frame's own image and scans. Transforms follow ``T_<to>_<from>``; ``img`` is the
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +44,11 @@ class RobotCarSequence:
 
     def image_path(self, t: int) -> Path:
         return self.root / "stereo" / "left" / f"{int(t)}.png"
+
+    @cached_property
+    def scan_dir(self) -> str:
+        """The LMS folder as a string: GT frames build ~400 scan paths each, string joins are cheaper."""
+        return str(self.root / LIDAR)
 
     def scan_path(self, t: int) -> Path:
         return self.root / LIDAR / f"{int(t)}.bin"
