@@ -32,13 +32,17 @@ from cli.build_options import build_execution_options
                    "for one sweep (the paper's GT); --occlusion also cleans single-sweep GT.")
 @click.option("--layout", type=click.Choice(["nightbench", "rnw"]), default="nightbench", show_default=True,
               help="nightbench's layout (dataset.json, frames.csv) or what RNW's code reads.")
-@click.option("--scale", type=click.FloatRange(min=0, min_open=True, max=1), default=1.0, show_default=True,
-              help="Resize training images after the 1536x768 crop (0.5 gives RNW's 768x384).")
+@click.option("--scale", type=click.FloatRange(min=0, min_open=True, max=1),
+              help="Resize training images after the 1536x768 crop. Default: 0.5 with --layout rnw (768x384, what "
+                   "RNW's released nuScenes configs train on without resizing), 1 with --layout nightbench.")
+@click.option("--min-gt-points", type=click.IntRange(min=0), default=500, show_default=True,
+              help="Reject test frames with fewer GT pixels (frames a --test-split names are kept and flagged in "
+                   "gt_stats.csv).")
 @click.option("--counts", is_flag=True, help="Only print the scenes/frames per condition and the planned build "
               "(from the tables alone: no image or LiDAR file is opened), then exit.")
 @build_execution_options
 def build_nuscenes(dataroot, version, preset, out, train_scenes, test_split, lidar_sweeps, min_dist, occlusion, layout,
-                   scale, counts, execution, resume, force) -> None:
+                   scale, min_gt_points, counts, execution, resume, force) -> None:
     """Build NS-Night / NS-Day from raw nuScenes with projected LIDAR_TOP ground truth."""
     from nightbench.builders.nuscenes import build_nuscenes as build
     from nightbench.builders.nuscenes.plan import planned_counts
@@ -52,11 +56,13 @@ def build_nuscenes(dataroot, version, preset, out, train_scenes, test_split, lid
         raise NightbenchError("--out is required (unless --counts)")
     meta = build(dataroot, version, preset, out, train_scenes=train_scenes, test_split=test_split,
                  lidar_sweeps=lidar_sweeps, min_dist=min_dist, occlusion=occlusion, layout=layout, scale=scale,
+                 min_gt_points=min_gt_points,
                  execution=execution, resume=resume, force=force)
     plan, summary = meta["plan"], meta["stats_summary"]
     click.echo(f"{out}: {preset} ({layout} layout): {plan['train_scenes']} training scenes, "
                f"{plan['train_frames']} training frames, {plan['test_frames']} test frames "
-               f"(mean {summary.get('valid_pixels_mean', 0)} GT pixels per frame); "
-               f"manifest {meta['manifest_hash'][:12]}")
+               f"(mean {summary.get('valid_pixels_mean', 0)} GT pixels per frame); training images "
+               f"{'x'.join(map(str, meta['sizes']['train']))}, test images and GT "
+               f"{'x'.join(map(str, meta['sizes']['test']))}; manifest {meta['manifest_hash'][:12]}")
     if meta.get("skipped_frames"):
         click.echo(f"skipped {len(meta['skipped_frames'])} bad frame(s), listed in skipped_frames.csv", err=True)

@@ -36,7 +36,7 @@ def _ns_train_file() -> Path:
     """One training-scene file for every nuScenes build here (its path is a build parameter)."""
     path = synthetic_dataroot().parent / "night_train_scenes.txt"
     if not path.is_file():
-        path.write_text("scene-0002\n")  # the synthetic world's first night scene
+        path.write_text("scene-0003\n")  # the synthetic world's first night scene
     return path
 
 
@@ -126,12 +126,12 @@ def test_resume_refused_after_a_changed_calibration_or_split_file(synth_robotcar
     assert str(e.value).startswith(f"{calib}: ") and "\n" not in str(e.value)
     # nuScenes: the training-scene file changes between the interruption and --resume
     train = tmp_path / "train.txt"
-    train.write_text("scene-0002\n")
+    train.write_text("scene-0003\n")
     with monkeypatch.context() as m:
         _interrupt_at(m, ns_builder, "load_cropped_image", 2)
         with pytest.raises(KeyboardInterrupt):
             build("nuscenes", "rnw", tmp_path / "ns", raw, train_scenes=train)
-    train.write_text("# the same scene, another file\nscene-0002\n")
+    train.write_text("# the same scene, another file\nscene-0003\n")
     with pytest.raises(NightbenchError, match="this input changed") as e:
         build("nuscenes", "rnw", tmp_path / "ns", raw, train_scenes=train, resume=True)
     assert str(e.value).startswith(f"{train}: ")

@@ -288,17 +288,23 @@ def test_multisweep_and_occlusion_builds(built, tmp_path):
     assert 0.9 * px1 < pxc < px1             # the filter removes few points of a single sweep
 
 
-def test_day_preset_train_only_rnw_layout(tmp_path):
+def test_day_preset_rnw_layout_and_no_test_frame_error(tmp_path):
     nusc = synthetic_nusc()
-    (day,) = nsr.scenes_by_condition(nusc, "day")
+    day, other = nsr.scenes_by_condition(nusc, "day")
     train = tmp_path / "day_train_split.txt"
     train.write_text(day["name"] + "\n")  # a scene name works as well as a token
     out = tmp_path / "day"
     meta = build_nuscenes(synthetic_dataroot(), VERSION, "ns-day", out, train_scenes=train, layout="rnw",
                           execution=Execution(progress=False), nusc=nusc)
-    assert meta["plan"]["test_frames"] == 0 and meta["scenes"]["train"] == [{"token": day["token"],
-                                                                            "name": day["name"]}]
+    assert meta["scenes"]["train"] == [{"token": day["token"], "name": day["name"]}]
+    assert meta["scenes"]["test"] == [{"token": other["token"], "name": other["name"]}]
     ds = open_dataset(out)
-    assert ds.split_ids("day_test") == []
+    assert len(ds.split_ids("day_test")) == meta["plan"]["test_frames"] > 0
     assert len(ds.split_ids("day_train")) == len(nsr.sensor_chain(nusc, day, nsr.CAMERA))
     assert (out / "splits" / "day_train_split.txt").read_text() == day["token"] + "\n"
+    # every day scene trains: no test frame is an error before anything is written
+    train.write_text(f"{day['name']}\n{other['name']}\n")
+    with pytest.raises(NightbenchError, match=r"preset ns-day has no test frame in v1.0-mini: the test pool \(0 "):
+        build_nuscenes(synthetic_dataroot(), VERSION, "ns-day", tmp_path / "none", train_scenes=train,
+                       execution=Execution(progress=False), nusc=nusc)
+    assert not (tmp_path / "none").exists()

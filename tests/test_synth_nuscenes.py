@@ -45,13 +45,13 @@ def test_tables_scenes_and_logs(synth_nuscenes_root, nusc):
     for name in TABLES:
         rows = json.loads((root / "v1.0-mini" / f"{name}.json").read_text())
         assert isinstance(rows, list) and all("token" in r for r in rows), name
-    assert [s["name"] for s in nusc.scene] == ["scene-0001", "scene-0002", "scene-0003", "scene-0004"]
+    assert [s["name"] for s in nusc.scene] == [f"scene-{i:04d}" for i in range(1, 6)]
     desc = [s["description"] for s in nusc.scene]
-    assert "night" not in desc[0].lower() and "rain" not in desc[0].lower()
-    assert desc[1].startswith("Night, ") and desc[2].startswith("Night, ") and desc[3].startswith("Rain, ")
+    assert all("night" not in d.lower() and "rain" not in d.lower() for d in desc[:2])
+    assert desc[2].startswith("Night, ") and desc[3].startswith("Night, ") and desc[4].startswith("Rain, ")
     for log in nusc.log:
         assert re.fullmatch(r"n\d{3}-\d{4}-\d\d-\d\d-\d\d-\d\d-\d\d[+-]\d{4}", log["logfile"])
-    night_log = nusc.get("log", nusc.scene[1]["log_token"])["logfile"]
+    night_log = nusc.get("log", nusc.scene[2]["log_token"])["logfile"]
     assert int(night_log[16:18]) >= 18  # evening local time
     (map_row,) = nusc.map
     assert set(map_row["log_tokens"]) == {r["token"] for r in nusc.log}

@@ -188,6 +188,8 @@ def read_lidar_points(path: str | Path) -> np.ndarray:
         size = os.path.getsize(path)
     except FileNotFoundError:
         raise NightbenchError("LiDAR file is missing", path) from None
+    if size == 0:
+        raise NightbenchError("LiDAR file is empty (0 bytes)", path)
     if size % LIDAR_POINT_BYTES:
         raise NightbenchError(f"LiDAR file is truncated: {size} bytes is not a multiple of {LIDAR_POINT_BYTES} "
                               "(5 float32 per point)", path)

@@ -1,6 +1,7 @@
 """The one synthetic nuScenes dataroot of the test run: generated once per session (cached helpers, so every test
-module shares one copy): scene-0001 day, scene-0002 and scene-0003 night (one to train on, one to test),
-scene-0004 rain, 1 s each. Test modules use these helpers directly or through the ``synth_nuscenes_root`` fixture."""
+module shares one copy): scene-0001 and scene-0002 day, scene-0003 and scene-0004 night (in each condition one to
+train on, one to test), scene-0005 rain, 1 s each. Test modules use these helpers directly or through the
+``synth_nuscenes_root`` fixture."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import tempfile
 from pathlib import Path
 
 VERSION = "v1.0-mini"
-SYNTH = {"day_scenes": 1, "night_scenes": 2, "rain_scenes": 1, "seconds_per_scene": 1.0, "seed": 0}
+SYNTH = {"day_scenes": 2, "night_scenes": 2, "rain_scenes": 1, "seconds_per_scene": 1.0, "seed": 0}
 
 
 @functools.lru_cache(maxsize=1)

@@ -25,5 +25,5 @@ def synth_robotcar_root(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def synth_nuscenes_root():
-    """The shared v1.0-mini dataroot (support.nuscenes): scene-0001 day, 0002-0003 night, 0004 rain."""
+    """The shared v1.0-mini dataroot (support.nuscenes): scene-0001-0002 day, 0003-0004 night, 0005 rain."""
     return synthetic_dataroot()

@@ -34,7 +34,9 @@ from nightbench.readers import nuscenes as nsr
 TOOL = "nightbench build nuscenes"
 LAYOUTS = {"nightbench": layouts.NIGHTBENCH, "rnw": layouts.RNW_NUSCENES}
 RNW_MARKER = layouts.RNW_NUSCENES.marker
-STATS_COLUMNS = ["id", "scene", "scene_token", "timestamp", "key_frame", "lidar_token", "lidar_dt_ms", "sweeps",
+DEFAULT_SCALE = {"nightbench": 1.0, "rnw": 0.5}  # rnw: the released configs train on the stored 768x384 images
+STATS_COLUMNS = ["id", "status", "checks", "scene", "scene_token", "timestamp", "key_frame", "lidar_token",
+                 "lidar_dt_ms", "sweeps",
                  "points", "points_in_image", "points_occluded", "valid_pixels", "coverage", "depth_min",
                  "depth_median", "depth_max"]
 
@@ -50,6 +52,8 @@ class FrameJob:
     scale: float
     min_dist: float
     occlusion: bool = False
+    min_gt_points: int = 0
+    explicit_test: bool = False  # a --test-split frame is kept whatever its GT checks say (they are reported)
 
 
 # --- per-frame work (runs in workers) ------------------------------------------------------------------------
@@ -108,6 +112,11 @@ def _frame_work(root: str, job: FrameJob) -> tuple[dict | None, dict[str, str]]:
     stats = None
     if job.gt_rel is not None:
         depth, stats = frame_gt(job.frame, job.crop, job.min_dist, job.occlusion)
+        ok = stats["valid_pixels"] >= job.min_gt_points
+        stats["checks"] = "ok" if ok else f"valid_pixels {stats['valid_pixels']} < {job.min_gt_points}"
+        stats["status"] = "ok" if ok or job.explicit_test else "rejected"
+        if stats["status"] != "ok":
+            return stats, writer.hashes
         writer.write_npy(job.gt_rel, depth)
     img = load_cropped_image(job.frame.image, (job.frame.width, job.frame.height), job.crop, job.scale)
     writer.write_image(job.image_rel, img, channels="bgr")
@@ -144,36 +153,45 @@ def _file_hash(path: str | Path | None, inputs: dict, label: str) -> dict | None
 def build_nuscenes(dataroot: str | Path, version: str, preset: str, out: str | Path, *,
                    train_scenes: str | Path | None = None, test_split: str | Path | None = None,
                    lidar_sweeps: int = 1, min_dist: float = 1.0, occlusion: bool | None = None,
-                   layout: str = "nightbench", scale: float = 1.0, execution: Execution | None = None,
-                   resume: bool = False, force: bool = False, nusc=None) -> dict:
+                   layout: str = "nightbench", scale: float | None = None, min_gt_points: int = 500,
+                   execution: Execution | None = None, resume: bool = False, force: bool = False, nusc=None) -> dict:
     """Build NS-Night / NS-Day at ``out``; returns the metadata written to the finishing JSON file.
 
-    ``scale`` resizes the training images after the 1536x768 crop (0.5 gives RNW's 768x384); test images and GT
-    stay at 1536x768. ``occlusion`` applies the occlusion test to the GT points (default: when ``lidar_sweeps`` > 1;
+    ``scale`` resizes the training images after the 1536x768 crop (default: 1 in nightbench's layout, 0.5 in RNW's,
+    the 768x384 its released configs train on unresized); test images and GT stay at 1536x768. Test frames with
+    fewer than ``min_gt_points`` GT pixels are rejected (frames a ``test_split`` names are kept and flagged).
+    ``occlusion`` applies the occlusion test to the GT points (default: when ``lidar_sweeps`` > 1;
     True also cleans single-sweep GT). The devkit is opened here unless ``nusc`` passes an already loaded one.
     """
     execution = execution or Execution()
     if layout not in LAYOUTS:
         raise NightbenchError(f"unknown layout '{layout}' (choose {', '.join(LAYOUTS)})")
+    scale = DEFAULT_SCALE[layout] if scale is None else scale
     if not 0 < scale <= 1:
         raise NightbenchError(f"--scale must be in (0, 1], got {scale}")
     if min_dist < 0:
         raise NightbenchError(f"--min-dist must be >= 0, got {min_dist}")
     nusc = nsr.open_nuscenes(dataroot, version) if nusc is None else nusc
     plan = plan_build(nusc, preset, train_scenes, test_split, lidar_sweeps)
-    if not plan.train_frames and not plan.test_frames:
-        raise NightbenchError(f"preset {preset} selects no frames in {version}", dataroot)
+    if not plan.test_frames:
+        raise NightbenchError(f"preset {preset} has no test frame in {version}: the test pool "
+                              f"({len(plan.test_scenes)} scene(s) of the condition outside the training scenes) is "
+                              f"empty{' or the --test-split names none' if test_split else ''}", dataroot)
+    if not any(plan.train_frames.values()):
+        raise NightbenchError(f"preset {preset} has no training frame in {version}: "
+                              f"{len(plan.train_scenes)} training scene(s) with CAM_FRONT frames", dataroot)
     crop = RNW_CROP
     occlusion = lidar_sweeps > 1 if occlusion is None else bool(occlusion)
     train_jobs = [FrameJob(f, _layout_paths(layout, f, False)[0], None, crop, scale, min_dist)
                   for frames in plan.train_frames.values() for f in frames]
-    test_jobs = [FrameJob(f, *_layout_paths(layout, f, True), crop, 1.0, min_dist, occlusion)
-                 for f in plan.test_frames]
+    test_jobs = [FrameJob(f, *_layout_paths(layout, f, True), crop, 1.0, min_dist, occlusion, min_gt_points,
+                          test_split is not None) for f in plan.test_frames]
     inputs = _inputs(nusc, train_scenes, test_split, train_jobs + test_jobs)
     parameters = {"dataroot": str(Path(dataroot).resolve()), "version": version, "preset": preset,
                   "train_scenes": _file_hash(train_scenes, inputs, "split:train_scenes"),
                   "test_split": _file_hash(test_split, inputs, "split:test_split"),
                   "lidar_sweeps": lidar_sweeps, "min_dist": min_dist, "layout": layout, "scale": scale,
+                  "min_gt_points": min_gt_points,
                   "crop": crop.as_dict(), "jpeg_quality": JPEG_QUALITY,
                   "occlusion": OCCLUSION.as_dict() if occlusion else None, "skip_bad": execution.skip_bad}
     with BuildDir(out, LAYOUTS[layout], resume=resume, force=force, parameters=parameters, inputs=inputs) as build:
@@ -189,9 +207,11 @@ def _finish(writer: DatasetWriter, nusc, plan: BuildPlan, layout: str, train_job
             test_jobs: list[FrameJob], frames: FrameResults, parameters: dict, inputs: dict, occlusion: bool) -> dict:
     """Drop failed frames (``--skip-bad``), write the GT report, the layout's tables and its record."""
     writer.hashes.update(frames.hashes)
+    stats = [frames.records[f"test-{j.frame.id}"] for j in test_jobs if f"test-{j.frame.id}" in frames.records]
+    writer.write_csv(layouts.GT_STATS_CSV, stats, STATS_COLUMNS)
+    _check_not_empty(plan, train_jobs, test_jobs, frames, parameters["min_gt_points"], writer.root)
     train_jobs = [j for j in train_jobs if f"train-{j.frame.id}" in frames.records]
-    test_jobs = [j for j in test_jobs if f"test-{j.frame.id}" in frames.records]
-    stats = [frames.records[f"test-{j.frame.id}"] for j in test_jobs]
+    test_jobs = [j for j in test_jobs if frames.records.get(f"test-{j.frame.id}", {}).get("status") == "ok"]
     extra = {"train_crop": None, "crop": RNW_CROP.as_dict(),
              "sources": {"dataroot": str(Path(nusc.dataroot).resolve()), "version": nusc.version,
                          "tables": {t: inputs["sha256"][f"table:{t}"]["sha256"] for t in nsr.TABLES}},
@@ -202,15 +222,34 @@ def _finish(writer: DatasetWriter, nusc, plan: BuildPlan, layout: str, train_job
                     "test_source": plan.test_source},
              "scenes": {"train": [{"token": s["token"], "name": s["name"]} for s in plan.train_scenes],
                         "test": [{"token": s["token"], "name": s["name"]} for s in plan.test_scenes]},
-             "plan": plan.summary(), "stats_summary": summarize(stats),
+             "plan": plan.summary(), "stats_summary": summarize([r for r in stats if r["status"] == "ok"]),
+             "sizes": {"train": list(scaled_size(RNW_CROP, parameters["scale"])), "test": [RNW_CROP.width,
+                                                                                      RNW_CROP.height]},
              "skipped_frames": dict(sorted(frames.errors.items()))}
-    writer.write_csv(layouts.GT_STATS_CSV, stats, STATS_COLUMNS)
     if frames.errors:
         writer.write_csv(layouts.SKIPPED_CSV, [{"id": k, "error": v} for k, v in sorted(frames.errors.items())],
                          ["id", "error"])
     if layout == "nightbench":
         return _finish_nightbench(writer, plan, train_jobs, test_jobs, parameters, extra)
     return _finish_rnw(writer, plan, train_jobs, test_jobs, parameters, extra)
+
+
+def _check_not_empty(plan: BuildPlan, train_jobs: list[FrameJob], test_jobs: list[FrameJob], frames: FrameResults,
+                     min_gt_points: int, root: Path) -> None:
+    """A build that ends with no test frame, or no training frame, is an error saying which check removed them."""
+    failed = {"train": sum(f"train-{j.frame.id}" in frames.errors for j in train_jobs),
+              "test": sum(f"test-{j.frame.id}" in frames.errors for j in test_jobs)}
+    rejected = sum(r.get("status") == "rejected" for k, r in frames.records.items() if k.startswith("test-"))
+    if len(test_jobs) == failed["test"] + rejected:
+        raise NightbenchError(
+            f"the build yields no test frame: the test pool ({len(plan.test_scenes)} scene(s), source: "
+            f"{plan.test_source}) gave {len(test_jobs)} candidate(s); {rejected} rejected by the GT check "
+            f"(fewer than --min-gt-points {min_gt_points} GT pixels, listed in {layouts.GT_STATS_CSV}), "
+            f"{failed['test']} failed (--skip-bad)", root)
+    if len(train_jobs) == failed["train"]:
+        raise NightbenchError(
+            f"the build yields no training frame: {len(plan.train_scenes)} training scene(s) gave {len(train_jobs)} "
+            f"frame(s), {failed['train']} failed (--skip-bad)", root)
 
 
 def summarize(stats: list[dict]) -> dict:
