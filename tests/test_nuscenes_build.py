@@ -308,3 +308,29 @@ def test_day_preset_rnw_layout_and_no_test_frame_error(tmp_path):
         build_nuscenes(synthetic_dataroot(), VERSION, "ns-day", tmp_path / "none", train_scenes=train,
                        execution=Execution(progress=False), nusc=nusc)
     assert not (tmp_path / "none").exists()
+
+
+def test_empty_lidar_file_and_min_gt_points(built, tmp_path):
+    nusc = synthetic_nusc()
+    plan = plan_build(nusc, "ns-night", built["train"])
+    root = _copy_dataroot(tmp_path / "ds")
+    lidar = root / Path(plan.test_frames[0].sweeps[0].path).relative_to(synthetic_dataroot())
+    lidar.unlink()
+    lidar.write_bytes(b"")
+    with pytest.raises(NightbenchError, match=r"pcd\.bin: LiDAR file is empty \(0 bytes\)"):
+        build_nuscenes(root, VERSION, "ns-night", tmp_path / "o1", train_scenes=built["train"],
+                       execution=Execution(progress=False))
+    # every key frame below the GT rule: no test frame, the report lists them
+    with pytest.raises(NightbenchError, match=rf"yields no test frame: .* {len(plan.test_frames)} candidate\(s\); "
+                                              rf"{len(plan.test_frames)} rejected by the GT check"):
+        _build(tmp_path / "o2", train_scenes=built["train"], min_gt_points=10**7)
+    with open(tmp_path / "o2" / "gt_stats.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert {r["status"] for r in rows} == {"rejected"} and rows[0]["checks"].endswith("< 10000000")
+    # frames a --test-split names are kept and flagged
+    split = tmp_path / "split.txt"
+    split.write_text("".join(f"{f.id}\n" for f in plan.test_frames[:2]))
+    _build(tmp_path / "o3", train_scenes=built["train"], test_split=split, min_gt_points=10**7)
+    assert open_dataset(tmp_path / "o3").split_ids("test") == [f.id for f in plan.test_frames[:2]]
+    with open(tmp_path / "o3" / "gt_stats.csv") as f:
+        assert [(r["status"], r["checks"][:12]) for r in csv.DictReader(f)] == [("ok", "valid_pixels")] * 2
