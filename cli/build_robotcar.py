@@ -66,6 +66,7 @@ def build_robotcar(raw, calib, preset, out, sequence, pose, pose_interp, window,
     click.echo(f"{res['out']}: {res['name']} ({layout} layout), sequence {res['sequence']}: {res['train']} training "
                f"frames in {segs} ({res['static']} static frames removed), {res['test']} test frames "
                f"({res['rejected']} candidates rejected by GT checks); manifest {res['manifest_hash'][:12]}")
+    click.echo(f"selection: {res['selection']}")
     click.echo(res["summary"])
     if res["errors"]:
         click.echo(f"skipped {len(res['errors'])} bad frame(s), listed in skipped_frames.csv", err=True)

@@ -388,6 +388,7 @@ def test_cli_runner_and_subprocess(tiny, tmp_path):
     r = CliRunner().invoke(cli, [*args, "--out", str(tmp_path / "c1")])
     assert r.exit_code == 0, r.output
     assert "training frames in 2 segments" in r.output and "GT frames:" in r.output
+    assert "selection: 64 images, 10 static (< 0.5 m/s); test region (last 35% by time)" in r.output
     r = CliRunner().invoke(cli, [*args, "--out", str(tmp_path / "c1")])
     assert r.exit_code == 2 and "use --force" in r.output
     p = subprocess.run([sys.executable, "-m", "cli.main", *args, "--layout", "rnw", "--workers", "2", "--out",
@@ -400,3 +401,17 @@ def test_cli_runner_and_subprocess(tiny, tmp_path):
     assert p.returncode == 2
     assert p.stderr.strip().startswith("error: ") and "2014-12-09-13-21-02" in p.stderr
     assert "Traceback" not in p.stderr
+
+
+def test_a_build_without_test_or_training_frames_is_an_error(tiny, tmp_path):
+    from dataclasses import replace
+
+    with pytest.raises(NightbenchError, match=r"no test frame candidate: 64 images, 64 static \(< 100 m/s\)"):
+        build_robotcar(opts(tiny, tmp_path / "a", selection=replace(SEL, min_speed=100.0)))
+    assert not (tmp_path / "a").exists()  # refused before OUT is touched
+    with pytest.raises(NightbenchError, match=r"yields no test frame: .*; of those (\d+) candidate\(s\), \1 rejected "
+                                              r"by the GT checks \(\1x too few GT points\), 0 failed"):
+        build_robotcar(opts(tiny, tmp_path / "b", selection=replace(SEL, min_gt_points=10**7)))
+    assert not (tmp_path / "b" / "dataset.json").exists()
+    with pytest.raises(NightbenchError, match="no training frame: "):
+        build_robotcar(opts(tiny, tmp_path / "c", selection=replace(SEL, min_length=10**6)))

@@ -120,10 +120,13 @@ def test_split_file_for_the_synthetic_sequence_and_published_mismatch(synth_robo
     seq_name = PRESETS["rc-night"]["sequence"]
     split = tmp_path / "test_split.txt"
     split.write_text("".join(f"{i}\n" for i in ds.split_ids("test")[::-1]))  # RNW's format, any order
-    res2 = build(synth_robotcar_root, tmp_path / "from_split", "rc-night", test_split=split)
+    res2 = build(synth_robotcar_root, tmp_path / "from_split", "rc-night", test_split=split, layout="rnw")
     assert res2["test"] == res["test"]
-    ds2 = open_dataset(tmp_path / "from_split")
-    assert ds2.split_ids("test") == ds.split_ids("test")
+    ds2 = open_dataset(tmp_path / "from_split" / seq_name)
+    # the file's order is kept: RNW's eval pairs line i of test_split.txt with row i of predictions.npy
+    assert ds2.split_ids("test") == ds.split_ids("test")[::-1]
+    assert (tmp_path / "from_split" / seq_name / "test_split.txt").read_text() == split.read_text()
+    assert ds2.meta["test_order"] == "test split file" and ds.meta["test_order"] == "time"
     published = SHARED_SPLITS / seq_name / "test_split.txt"
     if not published.is_file():
         pytest.skip(f"published RNW split files not available at {published}")

@@ -10,6 +10,7 @@ per-frame records, keyed by the content of the inputs.
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -155,9 +156,11 @@ def _plan(seq: RobotCarSequence, opts: BuildOptions, T_world: np.ndarray, usable
     moving = usable & (speeds(t, T_world) >= sel.min_speed)
     gap_us = effective_gap_s(t, sel.gap_s) * 1e6
     train_runs = None
-    if opts.test_split is not None:
+    selection = {"frames": len(t), "without_pose": int((~usable).sum()), "static": int((usable & ~moving).sum())}
+    if opts.test_split is not None:  # the file's order is kept: RNW pairs line i with prediction row i
         split = read_robotcar_split(opts.test_split)
         test_idx = _lookup(seq, opts.test_split, split.timestamps)
+        selection["test_split"] = len(test_idx)
     else:
         start = test_region_start(t, sel.test_fraction)
         # Own candidates need a pose log covering their LiDAR window (an explicit split gets an error instead).
@@ -167,13 +170,16 @@ def _plan(seq: RobotCarSequence, opts: BuildOptions, T_world: np.ndarray, usable
         covered = seq.poses.covers(lo) & seq.poses.covers(hi)
         cand = np.flatnonzero(moving & (t >= start) & covered)
         test_idx = spaced_indices(cand, T_world, sel.spacing)
+        selection.update(test_region=int((t >= start).sum()), test_region_moving_covered=len(cand),
+                         test_spaced=len(test_idx))
     if opts.train_split is not None:
         split = read_robotcar_split(opts.train_split)
         train_idx = _lookup(seq, opts.train_split, split.timestamps)
         order = np.argsort(train_idx, kind="stable")
         train_idx = train_idx[order]
         train_runs = segments_from_runs(split.runs)[order]
-        test_idx = np.setdiff1d(test_idx, train_idx) if opts.test_split is None else test_idx
+        if opts.test_split is None:
+            test_idx = np.setdiff1d(test_idx, train_idx)
     else:
         if opts.test_split is not None:
             near_test = np.zeros(len(t), dtype=bool)
@@ -186,8 +192,20 @@ def _plan(seq: RobotCarSequence, opts: BuildOptions, T_world: np.ndarray, usable
         else:
             region = t < test_region_start(t, sel.test_fraction) - gap_us
         train_idx = np.flatnonzero(cut_segments(t, moving & region, sel.max_gap_factor, sel.min_length) >= 0)
-    return {"train_idx": train_idx, "train_runs": train_runs, "test_idx": np.unique(test_idx),
-            "static": int((usable & ~moving).sum())}
+    return {"train_idx": train_idx, "train_runs": train_runs, "test_idx": test_idx,
+            "test_t": [str(int(x)) for x in t[test_idx]], "static": selection["static"], "selection": selection}
+
+
+def selection_text(selection: dict, sel: SelectionParams) -> str:
+    """Why the test set has its size: the count left after each step of the own selection (or the split file)."""
+    head = f"{selection['frames']} images, {selection['static']} static (< {sel.min_speed:g} m/s)"
+    if selection["without_pose"]:
+        head += f", {selection['without_pose']} outside the pose log"
+    if "test_split" in selection:
+        return f"{head}; {selection['test_split']} test frames from --test-split"
+    return (f"{head}; test region (last {sel.test_fraction:.0%} by time): {selection['test_region']} images, "
+            f"{selection['test_region_moving_covered']} moving with a full LiDAR window, {selection['test_spaced']} "
+            f"at >= {sel.spacing:g} m spacing (--test-fraction, --min-speed, --test-spacing)")
 
 
 def _labeller(raw: Path, calib: Path):
@@ -250,6 +268,9 @@ def build_robotcar(opts: BuildOptions) -> dict[str, Any]:
     T_world[usable] = seq.poses.interpolate(seq.stereo_t[usable], "exact", what="image")
     plan = _plan(seq, opts, T_world, usable)
     t = seq.stereo_t
+    for what, key in (("test frame candidate", "test_idx"), ("training frame", "train_idx")):
+        if not len(plan[key]):
+            raise NightbenchError(f"no {what}: {selection_text(plan['selection'], opts.selection)}", seq.root)
     errors = {str(int(x)): f"{seq.poses.path}: pose log does not cover this image" for x in t[~usable]}
 
     tasks = [("test", int(t[i])) for i in plan["test_idx"]]
@@ -280,7 +301,9 @@ def _finish(seq: RobotCarSequence, opts: BuildOptions, out: Path, sequence: str,
     results = frames.records
     t = seq.stereo_t
     # Assemble splits in time order; failed frames leave the train stream, which re-cuts segments around them.
-    test_rows = sorted((r for r in results.values() if r["kind"] == "test"), key=lambda r: r["timestamp"])
+    # Own test frames in time order; a --test-split's frames in the file's order.
+    order = {str(int(t[i])): k for k, i in enumerate(plan["test_idx"])}
+    test_rows = sorted((r for r in results.values() if r["kind"] == "test"), key=lambda r: order[r["id"]])
     test_ids = [r["id"] for r in test_rows if r["status"] == "ok"]
     train_pos = [i for i in plan["train_idx"] if str(int(t[i])) in results and results[str(int(t[i]))]["kind"]
                  == "train"]
@@ -297,6 +320,7 @@ def _finish(seq: RobotCarSequence, opts: BuildOptions, out: Path, sequence: str,
         seg = cut_segments(t, train_ok, opts.selection.max_gap_factor, opts.selection.min_length)
     train_idx = np.flatnonzero(seg >= 0)
     train_ids = [str(int(t[i])) for i in train_idx]
+    _check_not_empty(plan, opts.selection, test_rows, test_ids, train_ids, errors, out)
 
     report = test_rows
     summary_text = summarize_report([r for r in report if r["status"] == "ok"])
@@ -319,6 +343,7 @@ def _finish(seq: RobotCarSequence, opts: BuildOptions, out: Path, sequence: str,
         "sources": sources, "gt_method": {"lidar": "lms_front", "pose_source": opts.pose, **gt_params.as_dict()},
         "gt_stats": report, "gt_summary": summary_text, "static_frames_removed": plan["static"],
         "test_gap_effective_s": effective_gap_s(t, opts.selection.gap_s),
+        "selection": plan["selection"], "test_order": "test split file" if opts.test_split else "time",
         "skipped_frames": dict(sorted(errors.items())),
         "intrinsics": {"fx": seq.camera.fx, "fy": seq.camera.fy, "cx": seq.camera.cx, "cy": seq.camera.cy,
                        "width": seq.camera.width, "height": seq.camera.height},
@@ -336,7 +361,26 @@ def _finish(seq: RobotCarSequence, opts: BuildOptions, out: Path, sequence: str,
     return {"out": out, "name": name, "sequence": sequence, "train": len(train_ids), "test": len(test_ids),
             "segments": int(seg.max() + 1) if len(train_idx) else 0, "static": plan["static"],
             "rejected": sum(r["status"] != "ok" for r in report), "errors": errors, "report": report,
-            "summary": summary_text, "manifest_hash": meta["manifest_hash"]}
+            "summary": summary_text, "manifest_hash": meta["manifest_hash"],
+            "selection": selection_text(plan["selection"], opts.selection)}
+
+
+def _check_not_empty(plan: dict, sel: SelectionParams, test_rows: list[dict], test_ids: list[str],
+                     train_ids: list[str], errors: dict[str, str], out: Path) -> None:
+    """A build that ends with no test frame, or no training frame, is an error saying which step removed them."""
+    if not test_ids:
+        reasons = Counter(r["checks"].split(" (")[0] for r in test_rows if r["status"] != "ok")  # by check
+        failed = sum(k in errors for k in plan["test_t"])
+        raise NightbenchError(
+            f"the build yields no test frame: {selection_text(plan['selection'], sel)}; of those "
+            f"{len(plan['test_t'])} candidate(s), {sum(reasons.values())} rejected by the GT checks"
+            + (f" ({'; '.join(f'{n}x {why}' for why, n in reasons.most_common())})" if reasons else "")
+            + f", {failed} failed (--skip-bad)", out)
+    if not train_ids:
+        raise NightbenchError(
+            f"the build yields no training frame: {len(plan['train_idx'])} planned (moving, outside the test region "
+            f"and its {sel.gap_s:g} s gap), none left in runs of at least {sel.min_length} frames after "
+            f"{len(set(errors) - set(plan['test_t']))} failed frame(s)", out)
 
 
 def _parameters(opts: BuildOptions, sequence: str, gt_params: GtParams) -> dict[str, Any]:
