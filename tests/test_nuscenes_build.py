@@ -334,3 +334,23 @@ def test_empty_lidar_file_and_min_gt_points(built, tmp_path):
     assert open_dataset(tmp_path / "o3").split_ids("test") == [f.id for f in plan.test_frames[:2]]
     with open(tmp_path / "o3" / "gt_stats.csv") as f:
         assert [(r["status"], r["checks"][:12]) for r in csv.DictReader(f)] == [("ok", "valid_pixels")] * 2
+
+
+def test_truncated_jpeg_is_refused_for_training_and_test_frames(built, tmp_path):
+    nusc = synthetic_nusc()
+    plan = plan_build(nusc, "ns-night", built["train"])
+    root = _copy_dataroot(tmp_path / "ds")
+    for frame in (plan.train_frames[plan.train_scenes[0]["token"]][3], plan.test_frames[1]):
+        image = root / Path(frame.image).relative_to(synthetic_dataroot())
+        data = image.read_bytes()
+        image.unlink()
+        image.write_bytes(data[: len(data) * 2 // 3])  # what an interrupted download leaves
+        out = tmp_path / f"o-{frame.id}"
+        with pytest.raises(NightbenchError) as e:
+            build_nuscenes(root, VERSION, "ns-night", out, train_scenes=built["train"],
+                           execution=Execution(progress=False))
+        assert str(e.value) == f"{image}: image file is damaged: JPEG data ends early (no end-of-image marker " \
+                               "after the last scan): truncated file"
+        assert not (out / "dataset.json").exists() and not list(out.rglob(f"{frame.id}.jpg"))
+        image.unlink()
+        image.write_bytes(data)

@@ -57,8 +57,19 @@ def test_bayer_errors(tmp_path):
         rc.read_bayer(tmp_path / "2.png")
     bad = tmp_path / "3.png"
     bad.write_bytes(b"\x89PNG\r\n\x1a\n" + b"\0" * 20)
-    with pytest.raises(NightbenchError, match="cannot be decoded"):
+    with pytest.raises(NightbenchError, match="3.png: image file is damaged: PNG data ends early"):
         rc.read_bayer(bad)
+    # a real Bayer PNG cut short (a partial download), and one whose compressed data is garbage
+    ok, png = cv2.imencode(".png", np.random.default_rng(0).integers(0, 255, (960, 1280), dtype=np.uint8))
+    cut = tmp_path / "5.png"
+    cut.write_bytes(png.tobytes()[: len(png) // 2])
+    with pytest.raises(NightbenchError, match="5.png: image file is damaged: PNG data ends early"):
+        rc.read_bayer(cut)
+    garbage = bytearray(png.tobytes())
+    garbage[200:4000] = b"\x17" * 3800
+    (tmp_path / "6.png").write_bytes(bytes(garbage))
+    with pytest.raises(NightbenchError, match="6.png: image file cannot be decoded"):
+        rc.read_bayer(tmp_path / "6.png")
     small = tmp_path / "4.png"
     cv2.imwrite(str(small), np.zeros((10, 12), np.uint8))
     with pytest.raises(NightbenchError, match="1280x960"):

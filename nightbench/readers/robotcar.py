@@ -77,12 +77,9 @@ def read_bayer(path: str | Path, width: int = IMAGE_WIDTH, height: int = IMAGE_H
     """Read a raw Bayer PNG as uint8 (height, width); errors for a missing, undecodable or mis-sized file."""
     import cv2
 
-    path = Path(path)
-    if not path.is_file():
-        raise NightbenchError("image listed in stereo.timestamps is missing", path)
-    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if raw is None:
-        raise NightbenchError("image cannot be decoded (truncated or not a PNG)", path)
+    from nightbench.io.images import read_image_strict
+
+    raw = read_image_strict(path, cv2.IMREAD_UNCHANGED, missing="image listed in stereo.timestamps is missing")
     if raw.ndim != 2 or raw.dtype != np.uint8:
         raise NightbenchError(f"expected a single-channel uint8 Bayer image, got shape {raw.shape} {raw.dtype}", path)
     if raw.shape != (height, width):

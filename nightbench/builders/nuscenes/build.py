@@ -29,6 +29,7 @@ from nightbench.builders.session import BuildDir, input_fingerprint
 from nightbench.datasets import layouts
 from nightbench.datasets.writer import JPEG_QUALITY, DatasetWriter
 from nightbench.errors import NightbenchError
+from nightbench.io.images import read_image_strict
 from nightbench.readers import nuscenes as nsr
 
 TOOL = "nightbench build nuscenes"
@@ -61,11 +62,7 @@ def load_cropped_image(path: Path, expected_wh: tuple[int, int], crop: Crop, sca
     """Read a CAM_FRONT JPEG as BGR uint8, crop it and optionally resize it (INTER_AREA); (H', W', 3)."""
     import cv2
 
-    if not path.is_file():
-        raise NightbenchError("image file is missing", path)
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if img is None:
-        raise NightbenchError("image file cannot be decoded (truncated or not an image)", path)
+    img = read_image_strict(path, cv2.IMREAD_COLOR)
     if (img.shape[1], img.shape[0]) != tuple(expected_wh):
         raise NightbenchError(f"image is {img.shape[1]}x{img.shape[0]}, the tables say "
                               f"{expected_wh[0]}x{expected_wh[1]}", path)
