@@ -195,7 +195,7 @@ def case_gt_missing(t):
 def case_image_truncated(t):
     p = t / "ds" / "images" / "seq" / "f003.png"
     p.write_bytes(p.read_bytes()[:30])
-    return base_args(t), r"f003.png: image file cannot be decoded"
+    return base_args(t), r"f003.png: image file is damaged: PNG data ends early"
 
 
 def case_no_valid_gt_anywhere(t):

@@ -142,15 +142,12 @@ class Dataset:
 
 
 def read_rgb(path: Path) -> np.ndarray:
-    """Read a colour image as RGB uint8 (H, W, 3); a clear error when missing or undecodable."""
+    """Read a colour image as RGB uint8 (H, W, 3); a clear error when missing, truncated or undecodable."""
     import cv2
 
-    if not path.is_file():
-        raise NightbenchError("image file is missing", path)
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if img is None:
-        raise NightbenchError("image file cannot be decoded (truncated or not an image)", path)
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    from nightbench.io.images import read_image_strict
+
+    return cv2.cvtColor(read_image_strict(path, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
 
 
 def load_depth_npy(path: Path) -> np.ndarray:

@@ -85,12 +85,9 @@ def read_luma(path: Path) -> np.ndarray:
     channel, decoded without colour conversion; other formats converted by OpenCV with the same weights)."""
     import cv2
 
-    if not path.is_file():
-        raise NightbenchError("image file is missing", path)
-    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    if img is None:
-        raise NightbenchError("image file cannot be decoded (truncated or not an image)", path)
-    return img
+    from nightbench.io.images import read_image_strict
+
+    return read_image_strict(path, cv2.IMREAD_GRAYSCALE)
 
 
 def score_frame(task: tuple[str, str, str, Entry], protocol: Protocol, pred_type: str,
