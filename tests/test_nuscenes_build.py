@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -354,3 +355,24 @@ def test_truncated_jpeg_is_refused_for_training_and_test_frames(built, tmp_path)
         assert not (out / "dataset.json").exists() and not list(out.rglob(f"{frame.id}.jpg"))
         image.unlink()
         image.write_bytes(data)
+
+
+@pytest.mark.parametrize("table,mutate,message", [
+    ("scene", lambda rows: {}, r"scene\.json: table is not a list of records"),
+    ("sample_data", lambda rows: [{k: v for k, v in r.items() if not (i == 3 and k == "filename")}
+                                  for i, r in enumerate(rows)],
+     r"sample_data\.json: record \w+ lacks field\(s\) filename"),
+])
+def test_malformed_devkit_tables_are_one_line_errors(tmp_path, table, mutate, message):
+    root = _copy_dataroot(tmp_path / "ds")
+    path = root / VERSION / f"{table}.json"
+    rows = json.loads(path.read_text())
+    path.unlink()
+    path.write_text(json.dumps(mutate(rows)))
+    from click.testing import CliRunner
+
+    from cli.main import cli
+
+    r = CliRunner().invoke(cli, ["build", "nuscenes", "--dataroot", str(root), "--version", VERSION, "--out",
+                                 str(tmp_path / "o"), "--quiet"])
+    assert r.exit_code == 2 and r.output.count("\n") == 1 and re.search(message, r.output), r.output

@@ -45,12 +45,44 @@ def open_nuscenes(dataroot: str | Path, version: str):
             raise NightbenchError(f"table '{table}.json' is missing", table_root)
     try:
         with contextlib.redirect_stdout(io.StringIO()):
-            return NuScenes(version=version, dataroot=str(root), verbose=False)
+            nusc = NuScenes(version=version, dataroot=str(root), verbose=False)
     except AssertionError as exc:  # e.g. a missing map mask PNG
         raise NightbenchError(f"the nuScenes devkit refused this dataset: {exc}", table_root) from None
-    except (ValueError, KeyError) as exc:  # malformed tables
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:  # malformed tables
         raise NightbenchError(f"the nuScenes devkit cannot load the tables ({type(exc).__name__}: {exc})",
                               table_root) from None
+    check_records(nusc, table_root)
+    return nusc
+
+
+# Fields nightbench reads, per table (the devkit adds ``channel`` and ``sensor_modality`` to sample_data).
+REQUIRED_FIELDS = {
+    "scene": ("token", "name", "description", "first_sample_token"),
+    "sample": ("token", "scene_token", "timestamp"),
+    "sample_data": ("token", "sample_token", "ego_pose_token", "calibrated_sensor_token", "filename", "timestamp",
+                    "is_key_frame", "width", "height", "prev", "next"),
+    "calibrated_sensor": ("token", "sensor_token", "translation", "rotation", "camera_intrinsic"),
+    "ego_pose": ("token", "translation", "rotation"),
+    "sensor": ("token", "channel"),
+}
+
+
+def check_records(nusc, table_root: Path) -> None:
+    """One-line errors for a table that is not a list of records, or a record that lacks a field nightbench
+    reads (naming the table file and the record's token), instead of a KeyError deep in a build."""
+    for table, fields in REQUIRED_FIELDS.items():
+        records = getattr(nusc, table, None)
+        path = table_root / f"{table}.json"
+        if not isinstance(records, list) or not all(isinstance(r, dict) for r in records):
+            raise NightbenchError("table is not a list of records (JSON objects)", path)
+        if table in ("scene", "sample", "sample_data") and not records:
+            raise NightbenchError("table has no records", path)
+        need = set(fields)
+        for rec in records:
+            if not need <= rec.keys():
+                missing = sorted(need - rec.keys())
+                raise NightbenchError(f"record {rec.get('token', '(without a token)')} lacks field(s) "
+                                      f"{', '.join(missing)}", path)
 
 
 # --- scenes ------------------------------------------------------------------------------------------------
