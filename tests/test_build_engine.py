@@ -194,7 +194,7 @@ def test_kill_9_during_finishing_then_resume(kind, layout, reference, synth_robo
     module = rc_builder if kind == "robotcar" else ns_builder
     ref_root, ref_tree = reference[kind, layout]
     marker = layouts.RNW_ROBOTCAR.marker if (kind, layout) == ("robotcar", "rnw") else \
-        layouts.RNW_NUSCENES.marker if layout == "rnw" else layouts.NIGHTBENCH.marker
+        layouts.rnw_nuscenes("night").marker if layout == "rnw" else layouts.NIGHTBENCH.marker
     ops = _fs_ops_of_finishing(module, lambda: build(kind, layout, tmp_path / "count", synth_robotcar_root))
     names = [Path(p).name for _, p in ops]
     at_marker = names.index(marker) + 1

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from support.nuscenes import VERSION, synthetic_dataroot, synthetic_nusc, synthetic_truth
 
-from nightbench.builders.nuscenes import RNW_MARKER, build_nuscenes, frame_gt
+from nightbench.builders.nuscenes import build_nuscenes, frame_gt
 from nightbench.builders.nuscenes.gt import RNW_CROP
 from nightbench.builders.nuscenes.plan import plan_build
 from nightbench.builders.runner import Execution
@@ -35,9 +35,9 @@ def _train_file(tmp: Path) -> Path:
     return p
 
 
-def _build(out: Path, layout: str = "nightbench", **kw) -> dict:
+def _build(out: Path, layout: str = "nightbench", preset: str = "ns-night", **kw) -> dict:
     kw.setdefault("execution", Execution(progress=False))
-    return build_nuscenes(synthetic_dataroot(), VERSION, "ns-night", out, layout=layout, nusc=synthetic_nusc(), **kw)
+    return build_nuscenes(synthetic_dataroot(), VERSION, preset, out, layout=layout, nusc=synthetic_nusc(), **kw)
 
 
 def _tree(root: Path) -> dict[str, bytes]:
@@ -116,10 +116,10 @@ def test_rnw_layout_as_rnw_reads_it(built):
     assert ds.layout == "rnw-nuscenes" and ds.kind == "nuscenes"
     assert ds.split_ids("test") == test_ids
     assert len(ds.split_ids("night_train")) == len(names)
-    meta = json.loads((root / RNW_MARKER).read_text())
+    meta = json.loads((root / "nightbench_build_night.json").read_text())
     assert meta["provenance"]["parameters"]["layout"] == "rnw"
     assert set(meta["manifest"]) == {p.relative_to(root).as_posix() for p in root.rglob("*")
-                                     if p.is_file() and p.name != RNW_MARKER}
+                                     if p.is_file() and p.name != "nightbench_build_night.json"}
 
 
 @pytest.mark.parametrize("layout", ["nb", "rnw"])
@@ -376,3 +376,36 @@ def test_malformed_devkit_tables_are_one_line_errors(tmp_path, table, mutate, me
     r = CliRunner().invoke(cli, ["build", "nuscenes", "--dataroot", str(root), "--version", VERSION, "--out",
                                  str(tmp_path / "o"), "--quiet"])
     assert r.exit_code == 2 and r.output.count("\n") == 1 and re.search(message, r.output), r.output
+
+
+def test_day_and_night_share_one_rnw_root(built, tmp_path):
+    """RNW reads both conditions from one nuScenes root: ns-day is added beside a finished ns-night, each record's
+    manifest covers its own files, --force of one preset leaves the other intact, and a foreign file is refused."""
+    nusc = synthetic_nusc()
+    day_train = tmp_path / "day_train.txt"
+    day_train.write_text(nsr.scenes_by_condition(nusc, "day")[0]["name"] + "\n")
+    root = tmp_path / "nuscenes"
+    shutil.copytree(built["rnw"], root)
+    night_before = _tree(root)
+    _build(root, layout="rnw", preset="ns-day", train_scenes=day_train)
+    assert {k: v for k, v in _tree(root).items() if k in night_before} == night_before  # night untouched
+    night = json.loads((root / "nightbench_build_night.json").read_text())
+    day = json.loads((root / "nightbench_build_day.json").read_text())
+    assert not set(night["manifest"]) & set(day["manifest"])
+    assert set(night["manifest"]) | set(day["manifest"]) == {
+        p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file() and not p.name.startswith("nightbench_")}
+    ds = open_dataset(root)
+    assert set(ds.split_ids("day_test")) == {Path(p).stem for p in day["manifest"] if p.startswith("test/gt/")}
+    assert ds.split_ids("night_test") == open_dataset(built["rnw"]).split_ids("night_test")
+    assert ds.name == "ns-day+ns-night" and set(ds.meta["manifest"]) == set(night["manifest"]) | set(day["manifest"])
+    # the training images RNW's configs read unresized: 768x384 by default in this layout
+    token = json.loads((root / "nightbench_build_day.json").read_text())["scenes"]["train"][0]["token"]
+    first = (root / "sequences" / token / "file_list.txt").read_text().split()[0]
+    assert cv2.imread(str(root / "sequences" / token / first)).shape == (384, 768, 3)
+    # --force rebuilds one preset only; a file nightbench did not write is refused
+    _build(root, layout="rnw", preset="ns-day", train_scenes=day_train, force=True)
+    assert _tree(root) == {**night_before, **{k: v for k, v in _tree(root).items() if k not in night_before}}
+    (root / "notes.txt").write_text("mine")
+    with pytest.raises(NightbenchError, match="files of another origin"):
+        _build(root, layout="rnw", preset="ns-day", train_scenes=day_train, force=True)
+    assert (root / "notes.txt").read_text() == "mine"

@@ -57,8 +57,9 @@ class BuildDir:
         self.root = Path(root)
         self.layout = layout
         self.resume, self.force = resume, force
-        self.record = json.loads(json.dumps({"layout": layout.name, "parameters": parameters, "inputs": inputs},
-                                            default=str))
+        self.record = json.loads(json.dumps({"layout": layout.name, "marker": layout.marker, "parameters": parameters,
+                                             "inputs": inputs}, default=str))
+        self.others: set[str] = set()  # files (and records) of the other presets' builds in a shared root
         self.state = self.root / layouts.STATE_DIR
         self.frames_dir = self.state / FRAMES_DIR
         self._lock = self.root / layouts.LOCK_FILE
@@ -85,12 +86,58 @@ class BuildDir:
         self._release_lock()
 
     def _entries(self) -> list[Path]:
-        return sorted(p for p in self.root.iterdir() if p.name != layouts.LOCK_FILE)
+        """What this build may own in OUT: the top-level entries, or in a shared root every file that no other
+        preset's record lists."""
+        if not self.layout.shared_root:
+            return sorted(p for p in self.root.iterdir() if p.name != layouts.LOCK_FILE)
+        hidden = (layouts.LOCK_FILE, layouts.STATE_DIR)
+        return sorted(p for p in self.root.rglob("*") if p.is_file() and p.relative_to(self.root).parts[0] not in
+                      hidden and p.relative_to(self.root).as_posix() not in self.others)
+
+    def _other_builds(self) -> set[str]:
+        """Files of the finished builds of other presets in a shared root (their manifests and records)."""
+        other_state = self.state / RESUME_RECORD
+        if other_state.is_file():
+            with contextlib.suppress(OSError, ValueError, AttributeError):
+                marker = json.loads(other_state.read_text()).get("marker")
+                if marker and marker != self.layout.marker:
+                    raise NightbenchError(f"an unfinished build of another preset is in this directory (it writes "
+                                          f"{marker}); finish it first with its build command and --resume",
+                                          self.root)
+        owned: set[str] = set()
+        for record in layouts.build_records(self.root):
+            if record.name == self.layout.marker:
+                continue
+            try:
+                manifest = json.loads(record.read_text()).get("manifest") or {}
+            except (OSError, ValueError, AttributeError):
+                raise NightbenchError("the build record of another preset here cannot be read", record) from None
+            owned |= set(manifest) | {record.name}
+        return owned
+
+    def _own_files(self) -> set[str]:
+        """What this preset's earlier build wrote in a shared root: its record's manifest and the record, or (for
+        an unfinished one) the files of its frame records."""
+        own = {self.layout.marker}
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            own |= set(json.loads((self.root / self.layout.marker).read_text()).get("manifest") or {})
+        for record in self.finished_frames(p.stem for p in self.frames_dir.glob("*.json")).values():
+            own |= set(record.get("files") or {})
+        return own
 
     def _prepare(self) -> None:
+        if self.layout.shared_root:
+            self.others = self._other_builds()
         entries = self._entries()
         marker = (self.root / self.layout.marker).is_file()
         ours = marker or (self.state / RESUME_RECORD).is_file()
+        if self.force and entries and self.layout.shared_root:  # file by file: only what this preset wrote
+            own = self._own_files()
+            foreign = [p for p in entries if p.relative_to(self.root).as_posix() not in own]
+            if foreign:
+                raise NightbenchError(f"--force deletes only this preset's files in a shared root, and this one holds "
+                                      f"files of another origin (first: {foreign[0].relative_to(self.root)}); "
+                                      "remove them yourself or choose another output directory", self.root)
         if self.force and entries:
             if not ours:
                 raise NightbenchError(f"--force deletes only a directory that nightbench wrote, and this one holds "
@@ -98,6 +145,11 @@ class BuildDir:
                                       "choose another output directory", self.root)
             for p in entries:
                 shutil.rmtree(p) if p.is_dir() and not p.is_symlink() else p.unlink()
+            if self.layout.shared_root:  # folders emptied above go too; the state folder is this build's
+                shutil.rmtree(self.state, ignore_errors=True)
+                for d in sorted((d for d in self.root.rglob("*") if d.is_dir()), key=lambda d: -len(d.parts)):
+                    if not any(d.iterdir()):
+                        d.rmdir()
             entries = []
         if entries and not self.state.is_dir() and marker:
             raise NightbenchError(f"a finished dataset is already here ({self.layout.marker}); use --force to "

@@ -6,7 +6,9 @@ Three layouts:
 - ``rnw-robotcar``: what RNW's ``datasets/robot_car.py`` reads: ``rgb/<t>.png``, ``depth/<t>_depth.npy``,
   ``intrinsic.npy``, ``train_split.txt``, ``test_split.txt``; nightbench's record ``nightbench_provenance.json`` last.
 - ``rnw-nuscenes``: what RNW's ``datasets/nuscenes.py`` reads: ``sequences/<scene>/``, ``test/{color,gt}/``,
-  ``splits/<condition>_{train,test}_split.txt``; nightbench's record ``nightbench_build.json`` last.
+  ``splits/<condition>_{train,test}_split.txt``; nightbench's record ``nightbench_build_<condition>.json`` last, one
+  per preset: RNW reads day and night from one root, so ns-day and ns-night can be built into the same folder, each
+  record's manifest covering that preset's files.
 
 While a build runs, its directory holds the lock file and the build-state folder (resume record, finished-frame
 records). Both are hidden, so no manifest covers them; a directory with build state and no marker is an unfinished
@@ -15,6 +17,7 @@ build that no reader accepts.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,14 +33,34 @@ class Layout:
     name: str
     marker: str
     record_format: str
+    shared_root: bool = False  # several builds (presets) share the folder, each owning the files of its record
 
 
 NIGHTBENCH = Layout("nightbench", "dataset.json", "nightbench-dataset")
 RNW_ROBOTCAR = Layout("rnw-robotcar", "nightbench_provenance.json", "nightbench-rnw-robotcar")
-RNW_NUSCENES = Layout("rnw-nuscenes", "nightbench_build.json", "nightbench-rnw-build")
-LAYOUTS = (NIGHTBENCH, RNW_ROBOTCAR, RNW_NUSCENES)
-MARKERS = tuple(layout.marker for layout in LAYOUTS)
-RNW_BUILD_RECORDS = (RNW_NUSCENES.marker, RNW_ROBOTCAR.marker)
+RNW_NUSCENES_PREFIX = "nightbench_build_"
+
+
+def rnw_nuscenes(condition: str) -> Layout:
+    """RNW's nuScenes layout for one preset's condition (``night`` / ``day``): its record is
+    ``nightbench_build_<condition>.json``."""
+    return Layout("rnw-nuscenes", f"{RNW_NUSCENES_PREFIX}{condition}.json", "nightbench-rnw-build", shared_root=True)
+
+
+def is_marker(name: str) -> bool:
+    """True for a layout record's file name (no manifest covers records: they name the output's paths)."""
+    return name in (NIGHTBENCH.marker, RNW_ROBOTCAR.marker) or (name.startswith(RNW_NUSCENES_PREFIX)
+                                                                and name.endswith(".json"))
+
+
+def build_records(root: Path) -> list[Path]:
+    """The layout records in ``root`` (RNW's nuScenes layout may hold one per preset), sorted."""
+    return sorted(p for p in root.glob("*.json") if is_marker(p.name) and p.is_file()) if root.is_dir() else []
+
+
+def ns_gt_stats(condition: str) -> str:
+    """The GT report of one preset in RNW's nuScenes layout (two presets can share the root)."""
+    return f"gt_stats_{condition}.csv"
 
 # --- nightbench's layout -------------------------------------------------------------------------------------
 FRAMES_CSV = "frames.csv"
@@ -110,21 +133,29 @@ def detect(root: Path) -> Layout | None:
     if (root / RC_TEST_SPLIT).is_file() and (root / RC_GT_DIR).is_dir():
         return RNW_ROBOTCAR
     if (root / "splits").is_dir() and list((root / "splits").glob("*_split.txt")) and (root / "test").is_dir():
-        return RNW_NUSCENES
+        return rnw_nuscenes("")
     return None
 
 
 def unfinished_build(root: Path) -> bool:
-    """True for a directory that a nightbench build started and did not finish (build state, no marker)."""
-    return (root / STATE_DIR).is_dir() and not any((root / m).is_file() for m in MARKERS)
+    """True for a directory where a nightbench build started and has not written its record yet (its resume record
+    names that record)."""
+    resume = root / STATE_DIR / "resume.json"
+    if not resume.is_file():
+        return False
+    try:
+        marker = json.loads(resume.read_text())["marker"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return True
+    return not (root / str(marker)).is_file()
 
 
 def data_files(root: Path) -> list[str]:
-    """Every file of a dataset that a manifest covers, relative POSIX paths, sorted: markers, hidden files and
+    """Every file of a dataset that a manifest covers, relative POSIX paths, sorted: records, hidden files and
     folders (the lock, the build state, temporary files) excluded."""
     out = []
     for p in root.rglob("*"):
         rel = p.relative_to(root)
-        if p.is_file() and p.name not in MARKERS and not any(part.startswith(".") for part in rel.parts):
+        if p.is_file() and not is_marker(p.name) and not any(part.startswith(".") for part in rel.parts):
             out.append(rel.as_posix())
     return sorted(out)

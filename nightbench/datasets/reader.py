@@ -185,24 +185,31 @@ def open_dataset(path: str | Path) -> Dataset:
         raise NightbenchError("an unfinished nightbench build (it has build state and no finishing record); "
                               "finish it with the same build command and --resume", root)
     layout = layouts.detect(root)
-    if layout is layouts.NIGHTBENCH:
-        return _open_nightbench(root)
-    if layout is layouts.RNW_ROBOTCAR:
-        return _open_rnw_robotcar(root)
-    if layout is layouts.RNW_NUSCENES:
-        return _open_rnw_nuscenes(root)
+    opener = {"nightbench": _open_nightbench, "rnw-robotcar": _open_rnw_robotcar,
+              "rnw-nuscenes": _open_rnw_nuscenes}.get(layout.name if layout else "")
+    if opener is not None:
+        return opener(root)
     raise NightbenchError(
         "not a dataset: expected nightbench's layout (dataset.json), RNW's RobotCar layout "
         "(test_split.txt + depth/) or RNW's nuScenes layout (splits/*_split.txt + test/)", root)
 
 
 def _rnw_build_meta(root: Path) -> dict:
-    """The build record of an RNW-layout directory written by nightbench (empty for third-party downloads)."""
-    for name in layouts.RNW_BUILD_RECORDS:
-        path = root / name
-        if path.is_file():
-            return read_json(path, "build record")
-    return {}
+    """The build record of an RNW-layout directory written by nightbench (empty for third-party downloads). A
+    nuScenes root holding several presets' records gets one merged record: the union of their manifests (the
+    identity of everything the folder holds), the presets' names joined, each record under ``records``."""
+    records = [read_json(p, "build record") for p in layouts.build_records(root)]
+    if len(records) <= 1:
+        return records[0] if records else {}
+    manifest = {k: v for r in records for k, v in (r.get("manifest") or {}).items()}
+    first = records[0].get("provenance") or {}
+    return {"format": records[0].get("format"), "layout": records[0].get("layout"),
+            "name": "+".join(str(r.get("name")) for r in records), "kind": records[0].get("kind"),
+            "train_crop": records[0].get("train_crop"), "manifest": manifest, "manifest_hash": manifest_hash(manifest),
+            "provenance": {"tool": first.get("tool"), "nightbench_version": first.get("nightbench_version"),
+                           "parameters": {str(r.get("name")): (r.get("provenance") or {}).get("parameters")
+                                          for r in records}},
+            "records": {str(r.get("name")): r for r in records}}
 
 
 def _read_lines(path: Path) -> list[str]:

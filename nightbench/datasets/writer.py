@@ -83,10 +83,13 @@ class DatasetWriter:
                            splits={k: len(v) for k, v in splits.items()}, extra=extra)
 
     def finish(self, layout: Layout, *, name: str, kind: str, tool: str, parameters: dict[str, Any],
-               splits: dict[str, int], extra: dict[str, Any] | None = None) -> dict[str, Any]:
-        """Write the layout's record last: provenance, split sizes, the manifest of every data file (hashes of
-        files written through this writer are reused, others are read) and ``extra``. Returns the record."""
-        manifest = {rel: self.hashes.get(rel) or sha256_file(self.root / rel) for rel in layouts.data_files(self.root)}
+               splits: dict[str, int], extra: dict[str, Any] | None = None,
+               exclude: frozenset[str] | set[str] = frozenset()) -> dict[str, Any]:
+        """Write the layout's record last: provenance, split sizes, the manifest of every data file except
+        ``exclude`` (another preset's files in a shared root; hashes of files written through this writer are
+        reused, others are read) and ``extra``. Returns the record."""
+        manifest = {rel: self.hashes.get(rel) or sha256_file(self.root / rel) for rel in layouts.data_files(self.root)
+                    if rel not in exclude}
         meta = {
             "format": layout.record_format,
             "format_version": 1,

@@ -4,6 +4,6 @@
 depth, ``build`` runs the frames on the shared runner and finishes the layout.
 """
 
-from nightbench.builders.nuscenes.build import LAYOUTS, RNW_MARKER, TOOL, build_nuscenes, frame_gt
+from nightbench.builders.nuscenes.build import LAYOUTS, TOOL, build_nuscenes, frame_gt
 
-__all__ = ["LAYOUTS", "RNW_MARKER", "TOOL", "build_nuscenes", "frame_gt"]
+__all__ = ["LAYOUTS", "TOOL", "build_nuscenes", "frame_gt"]

@@ -4,7 +4,8 @@ Reads the tables once in the main process (:mod:`nightbench.builders.nuscenes.pl
 self-contained job (source paths, intrinsics, fused float64 transforms), so workers never import the devkit. The
 shared runner (:mod:`nightbench.builders.runner`) writes training frames (cropped, optionally scaled CAM_FRONT
 images) and test frames (plus the projected LIDAR_TOP GT, :mod:`nightbench.builders.nuscenes.gt`) on local
-processes or Dask; the finishing record (``dataset.json``, or ``nightbench_build.json`` in RNW's layout) is written
+processes or Dask; the finishing record (``dataset.json``, or ``nightbench_build_<condition>.json`` in RNW's layout) is
+written
 last with provenance and a SHA-256 manifest, so an identical input gives a byte-identical output.
 """
 
@@ -33,8 +34,7 @@ from nightbench.io.images import read_image_strict
 from nightbench.readers import nuscenes as nsr
 
 TOOL = "nightbench build nuscenes"
-LAYOUTS = {"nightbench": layouts.NIGHTBENCH, "rnw": layouts.RNW_NUSCENES}
-RNW_MARKER = layouts.RNW_NUSCENES.marker
+LAYOUTS = ("nightbench", "rnw")
 DEFAULT_SCALE = {"nightbench": 1.0, "rnw": 0.5}  # rnw: the released configs train on the stored 768x384 images
 STATS_COLUMNS = ["id", "status", "checks", "scene", "scene_token", "timestamp", "key_frame", "lidar_token",
                  "lidar_dt_ms", "sweeps",
@@ -191,22 +191,35 @@ def build_nuscenes(dataroot: str | Path, version: str, preset: str, out: str | P
                   "min_gt_points": min_gt_points,
                   "crop": crop.as_dict(), "jpeg_quality": JPEG_QUALITY,
                   "occlusion": OCCLUSION.as_dict() if occlusion else None, "skip_bad": execution.skip_bad}
-    with BuildDir(out, LAYOUTS[layout], resume=resume, force=force, parameters=parameters, inputs=inputs) as build:
+    target = layouts.NIGHTBENCH if layout == "nightbench" else layouts.rnw_nuscenes(plan.condition)
+    with BuildDir(out, target, resume=resume, force=force, parameters=parameters, inputs=inputs) as build:
+        _check_no_conflict(build, train_jobs + test_jobs)
         jobs = [(f"train-{j.frame.id}", j) for j in train_jobs] + [(f"test-{j.frame.id}", j) for j in test_jobs]
         frames = run_frames(_frame_work, str(build.root), jobs, build, execution, desc="nuscenes frames")
         meta = _finish(DatasetWriter(build.root), nusc, plan, layout, train_jobs, test_jobs, frames, parameters,
-                       inputs, occlusion)
+                       inputs, occlusion, build.others)
         build.complete()
     return meta
 
 
+def _check_no_conflict(build: BuildDir, jobs: list[FrameJob]) -> None:
+    """In a root shared with another preset's build, refuse to overwrite any of its files."""
+    clash = sorted({p for j in jobs for p in (j.image_rel, j.gt_rel) if p} & build.others)
+    if clash:
+        raise NightbenchError(f"{len(clash)} file(s) this build writes belong to another preset's build here "
+                              f"(first: {clash[0]}): the two presets overlap", build.root)
+
+
 def _finish(writer: DatasetWriter, nusc, plan: BuildPlan, layout: str, train_jobs: list[FrameJob],
-            test_jobs: list[FrameJob], frames: FrameResults, parameters: dict, inputs: dict, occlusion: bool) -> dict:
+            test_jobs: list[FrameJob], frames: FrameResults, parameters: dict, inputs: dict, occlusion: bool,
+            others: set[str]) -> dict:
     """Drop failed frames (``--skip-bad``), write the GT report, the layout's tables and its record."""
     writer.hashes.update(frames.hashes)
     stats = [frames.records[f"test-{j.frame.id}"] for j in test_jobs if f"test-{j.frame.id}" in frames.records]
-    writer.write_csv(layouts.GT_STATS_CSV, stats, STATS_COLUMNS)
-    _check_not_empty(plan, train_jobs, test_jobs, frames, parameters["min_gt_points"], writer.root)
+    report = layouts.GT_STATS_CSV if layout == "nightbench" else layouts.ns_gt_stats(plan.condition)
+    skipped = layouts.SKIPPED_CSV if layout == "nightbench" else f"skipped_frames_{plan.condition}.csv"
+    writer.write_csv(report, stats, STATS_COLUMNS)
+    _check_not_empty(plan, train_jobs, test_jobs, frames, parameters["min_gt_points"], writer.root / report)
     train_jobs = [j for j in train_jobs if f"train-{j.frame.id}" in frames.records]
     test_jobs = [j for j in test_jobs if frames.records.get(f"test-{j.frame.id}", {}).get("status") == "ok"]
     extra = {"train_crop": None, "crop": RNW_CROP.as_dict(),
@@ -224,11 +237,10 @@ def _finish(writer: DatasetWriter, nusc, plan: BuildPlan, layout: str, train_job
                                                                                       RNW_CROP.height]},
              "skipped_frames": dict(sorted(frames.errors.items()))}
     if frames.errors:
-        writer.write_csv(layouts.SKIPPED_CSV, [{"id": k, "error": v} for k, v in sorted(frames.errors.items())],
-                         ["id", "error"])
+        writer.write_csv(skipped, [{"id": k, "error": v} for k, v in sorted(frames.errors.items())], ["id", "error"])
     if layout == "nightbench":
         return _finish_nightbench(writer, plan, train_jobs, test_jobs, parameters, extra)
-    return _finish_rnw(writer, plan, train_jobs, test_jobs, parameters, extra)
+    return _finish_rnw(writer, plan, train_jobs, test_jobs, parameters, extra, others)
 
 
 def _check_not_empty(plan: BuildPlan, train_jobs: list[FrameJob], test_jobs: list[FrameJob], frames: FrameResults,
@@ -241,7 +253,7 @@ def _check_not_empty(plan: BuildPlan, train_jobs: list[FrameJob], test_jobs: lis
         raise NightbenchError(
             f"the build yields no test frame: the test pool ({len(plan.test_scenes)} scene(s), source: "
             f"{plan.test_source}) gave {len(test_jobs)} candidate(s); {rejected} rejected by the GT check "
-            f"(fewer than --min-gt-points {min_gt_points} GT pixels, listed in {layouts.GT_STATS_CSV}), "
+            f"(fewer than --min-gt-points {min_gt_points} GT pixels, listed in the GT report), "
             f"{failed['test']} failed (--skip-bad)", root)
     if len(train_jobs) == failed["train"]:
         raise NightbenchError(
@@ -279,7 +291,7 @@ def _finish_nightbench(writer: DatasetWriter, plan: BuildPlan, train_jobs: list[
 
 
 def _finish_rnw(writer: DatasetWriter, plan: BuildPlan, train_jobs: list[FrameJob], test_jobs: list[FrameJob],
-                parameters: dict, extra: dict) -> dict:
+                parameters: dict, extra: dict, others: set[str]) -> dict:
     by_scene: dict[str, list[FrameJob]] = {}
     for j in train_jobs:
         by_scene.setdefault(j.frame.scene_token, []).append(j)
@@ -298,5 +310,6 @@ def _finish_rnw(writer: DatasetWriter, plan: BuildPlan, train_jobs: list[FrameJo
     train_scenes = [s["token"] for s in plan.train_scenes if s["token"] in by_scene]
     writer.write_text(layouts.ns_split(cond, "train"), "".join(f"{t}\n" for t in train_scenes))
     writer.write_text(layouts.ns_split(cond, "test"), "".join(f"{j.frame.id}\n" for j in test_jobs))
-    return writer.finish(layouts.RNW_NUSCENES, name=plan.preset, kind="nuscenes", tool=TOOL, parameters=parameters,
-                         splits={f"{cond}_train": len(train_scenes), f"{cond}_test": len(test_jobs)}, extra=extra)
+    return writer.finish(layouts.rnw_nuscenes(cond), name=plan.preset, kind="nuscenes", tool=TOOL,
+                         parameters=parameters, splits={f"{cond}_train": len(train_scenes),
+                                                        f"{cond}_test": len(test_jobs)}, extra=extra, exclude=others)
