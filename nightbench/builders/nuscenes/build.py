@@ -5,8 +5,7 @@ self-contained job (source paths, intrinsics, fused float64 transforms), so work
 shared runner (:mod:`nightbench.builders.runner`) writes training frames (cropped, optionally scaled CAM_FRONT
 images) and test frames (plus the projected LIDAR_TOP GT, :mod:`nightbench.builders.nuscenes.gt`) on local
 processes or Dask; the finishing record (``dataset.json``, or ``nightbench_build_<condition>.json`` in RNW's layout) is
-written
-last with provenance and a SHA-256 manifest, so an identical input gives a byte-identical output.
+written last with provenance and a SHA-256 manifest, so an identical input gives a byte-identical output.
 """
 
 from __future__ import annotations
