@@ -402,6 +402,18 @@ def test_day_and_night_share_one_rnw_root(built, tmp_path):
     token = json.loads((root / "nightbench_build_day.json").read_text())["scenes"]["train"][0]["token"]
     first = (root / "sequences" / token / "file_list.txt").read_text().split()[0]
     assert cv2.imread(str(root / "sequences" / token / first)).shape == (384, 768, 3)
+    # read as RNW's released loaders read it: one root, both conditions, the configs' sizes, 4x4 intrinsics
+    from support import rnw_loaders as rnw
+
+    for weather in ("day", "night"):
+        chunks = rnw.nuscenes_train_chunks(str(root), weather)
+        assert chunks and all(c["k"].shape == (4, 4) and c["k"][0, 0] > 0 for c in chunks)
+        assert {cv2.imread(p).shape for c in chunks for p in c["colors"]} == {(384, 768, 3)}  # rnw_ns.yaml size
+        items = rnw.nuscenes_test_items(str(root), weather)
+        assert items == ds.split_ids(f"{weather}_test")
+        for item in items:
+            assert cv2.imread(str(root / "test" / "color" / f"{item}.jpg")).shape == (768, 1536, 3)
+            assert np.load(root / "test" / "gt" / f"{item}.npy").shape == (768, 1536)
     # --force rebuilds one preset only; a file nightbench did not write is refused
     _build(root, layout="rnw", preset="ns-day", train_scenes=day_train, force=True)
     assert _tree(root) == {**night_before, **{k: v for k, v in _tree(root).items() if k not in night_before}}

@@ -127,6 +127,19 @@ def test_split_file_for_the_synthetic_sequence_and_published_mismatch(synth_robo
     assert ds2.split_ids("test") == ds.split_ids("test")[::-1]
     assert (tmp_path / "from_split" / seq_name / "test_split.txt").read_text() == split.read_text()
     assert ds2.meta["test_order"] == "test split file" and ds.meta["test_order"] == "time"
+    # read as RNW's released code reads it
+    from support import rnw_loaders as rnw
+
+    root = str(tmp_path / "from_split" / seq_name)
+    chunks, K = rnw.robotcar_train_items(root)
+    assert [len(c) for c in chunks] == [len(seg) for seg in ds2.train_segments()]
+    assert {rnw.robotcar_read(item).shape for c in chunks for item in c} == {(960, 1280, 3)}  # >= the 1152x640 crop
+    np.testing.assert_allclose(K[:3, :3], ds.frame(ds.split_ids("test")[0]).K, rtol=1e-6)
+    items = rnw.robotcar_test_items(root)
+    assert items == ds.split_ids("test")[::-1]  # prediction row i <-> line i, the order the user gave
+    for item in items:
+        assert rnw.robotcar_read(f"{root}/rgb/{item}").shape == (960, 1280, 3)
+        assert np.load(f"{root}/depth/{item}_depth.npy").shape == (960, 1280)
     published = SHARED_SPLITS / seq_name / "test_split.txt"
     if not published.is_file():
         pytest.skip(f"published RNW split files not available at {published}")
