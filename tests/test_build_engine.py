@@ -299,3 +299,19 @@ def test_both_build_commands_share_the_execution_options():
         for option in ("--workers", "--dask-scheduler", "--dask-local", "--skip-bad", "--quiet", "--resume",
                        "--force"):
             assert option in help_text, (kind, option)
+
+
+def test_file_system_errors_are_one_line(synth_robotcar_root, tmp_path):  # noqa: F811
+    from click.testing import CliRunner
+
+    from cli.main import cli
+
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    r = CliRunner().invoke(cli, ["build", "robotcar", "--raw", str(synth_robotcar_root), "--calib",
+                                 str(synth_robotcar_root), "--preset", "rc-night", "--out", str(blocker / "out"),
+                                 "--min-speed", "0.02", "--test-fraction", "0.3", "--test-spacing", "0",
+                                 "--test-gap", "0.05", "--min-gt-points", "1000", "--quiet"])
+    assert r.exit_code == 2 and r.output.startswith("error: ") and r.output.count("\n") == 1, r.output
+    assert "Not a directory" in r.output and str(blocker) in r.output
+    assert blocker.read_text() == "not a folder"

@@ -11,6 +11,7 @@ independent truth for the GT.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -296,7 +297,10 @@ def test_resume_after_interruption(tiny, own, tmp_path, monkeypatch):
         return real(path, model)
 
     monkeypatch.setattr(builder, "read_image", counting)
-    res = build_robotcar(opts(tiny, out, resume=True))
+    raw, calib = tiny
+    monkeypatch.chdir(raw.parent)  # the same folders given as relative paths are the same inputs
+    res = build_robotcar(opts((Path(raw.name), Path(os.path.relpath(calib, raw.parent))), out.resolve(),
+                              resume=True))
     assert counted["n"] == res["train"] + res["test"] - 11  # finished frames are not redone
     assert res["manifest_hash"] == own[0]["manifest_hash"]
     assert not (out / ".nightbench-build").exists() and not (out / ".nightbench-build.lock").exists()

@@ -31,8 +31,9 @@ FRAMES_DIR = "frames"
 def input_fingerprint(hashed: dict[str, Path], stat_only: Iterable[Path] = ()) -> dict[str, Any]:
     """What a resumed build must find unchanged: SHA-256 of the small inputs that shape every frame (calibration,
     pose logs, timestamps, split files, devkit tables), labelled, and (size, mtime in ns) of the bulk per-frame
-    inputs (images, LiDAR scans), keyed by path. Missing files get None; a resume accepts an input that was
-    missing and is there now (a repaired input), and refuses any other change."""
+    inputs (images, LiDAR scans), keyed by resolved path (a relative path names the same input). Missing files get
+    None; a resume accepts an input that was missing and is there now (a repaired input), and refuses any other
+    change."""
     def stat(p: Path) -> list[int] | None:
         try:
             s = p.stat()
@@ -40,9 +41,9 @@ def input_fingerprint(hashed: dict[str, Path], stat_only: Iterable[Path] = ()) -
             return None
         return [s.st_size, s.st_mtime_ns]
 
-    return {"sha256": {label: {"path": str(p), "sha256": sha256_file(p) if p.is_file() else None}
+    return {"sha256": {label: {"path": str(Path(p).resolve()), "sha256": sha256_file(p) if p.is_file() else None}
                        for label, p in sorted(hashed.items())},
-            "size_mtime": {str(p): stat(Path(p)) for p in sorted({str(p) for p in stat_only})}}
+            "size_mtime": {p: stat(Path(p)) for p in sorted({str(Path(p).resolve()) for p in stat_only})}}
 
 
 class BuildDir:
