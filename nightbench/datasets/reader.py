@@ -209,6 +209,7 @@ def _rnw_build_meta(root: Path) -> dict:
             "provenance": {"tool": first.get("tool"), "nightbench_version": first.get("nightbench_version"),
                            "parameters": {str(r.get("name")): (r.get("provenance") or {}).get("parameters")
                                           for r in records}},
+            "luminance": {k: v for r in records for k, v in (r.get("luminance") or {}).items()},
             "records": {str(r.get("name")): r for r in records}}
 
 

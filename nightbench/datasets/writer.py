@@ -38,9 +38,9 @@ class DatasetWriter:
         atomic.write_bytes(self.root / rel, data)
         self.hashes[rel] = sha256_bytes(data)
 
-    def write_image(self, rel: str, image: np.ndarray, channels: str = "rgb") -> None:
+    def write_image(self, rel: str, image: np.ndarray, channels: str = "rgb") -> bytes:
         """Write an (H, W, 3) uint8 image, ``channels`` ``rgb`` or ``bgr``: PNG with OpenCV's default settings
-        (lossless), JPEG at quality 95."""
+        (lossless), JPEG at quality 95. Returns the encoded bytes (e.g. for the stored luminance)."""
         import cv2
 
         bgr = cv2.cvtColor(image, cv2.COLOR_RGB2BGR) if channels == "rgb" else image
@@ -48,7 +48,9 @@ class DatasetWriter:
         ok, encoded = cv2.imencode(Path(rel).suffix, bgr, params)
         if not ok:
             raise OSError(f"{self.root / rel}: OpenCV could not encode the image")
-        self.write_bytes(rel, encoded.tobytes())
+        data = encoded.tobytes()
+        self.write_bytes(rel, data)
+        return data
 
     def write_npy(self, rel: str, array: np.ndarray) -> None:
         """One array in .npy format (no pickle)."""

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from nightbench.datasets.integrity import compare, data_files, recorded_manifest
+from nightbench.datasets.luminance import crop_key, luminance_of_file
 from nightbench.datasets.reader import Dataset, read_depth_hashed
 from nightbench.errors import NightbenchError
 from nightbench.io.hashing import manifest_hash, sha256_file
@@ -63,43 +64,18 @@ class Evaluation:
         return [r.id for r in self.images if r.metrics is None]
 
 
-def mean_luminance(grey: np.ndarray, crop: tuple[int, int, int, int], gt_shape: tuple[int, int]) -> float:
-    """Mean luminance (0-255) of an 8-bit greyscale image (H, W) over the region matching the protocol's GT crop.
-
-    The crop box is given in GT pixels; it is rescaled when the image is stored at another size than the GT.
-    """
-    import cv2
-
-    H, W = gt_shape
-    h_img, w_img = grey.shape[:2]
-    x, y, w, h = crop
-    sx, sy = w_img / W, h_img / H
-    region = grey[int(round(y * sy)):int(round((y + h) * sy)), int(round(x * sx)):int(round((x + w) * sx))]
-    if region.size == 0:
-        region = grey
-    return float(cv2.mean(region)[0])
-
-
-def read_luma(path: Path) -> np.ndarray:
-    """The test image decoded as 8-bit greyscale: Rec.601 luma Y = 0.299 R + 0.587 G + 0.114 B (a JPEG's own Y
-    channel, decoded without colour conversion; other formats converted by OpenCV with the same weights)."""
-    import cv2
-
-    from nightbench.io.images import read_image_strict
-
-    return read_image_strict(path, cv2.IMREAD_GRAYSCALE)
-
-
 def score_frame(task: tuple[str, str, str, Entry], protocol: Protocol, pred_type: str,
                 pred_scale: float | None = None) -> ImageResult:
     """Load and score one frame (runs in a worker process when ``workers > 1``)."""
-    frame_id, gt_path, image_path, entry = task
+    frame_id, gt_path, image_path, entry, stored_luminance = task
     gt, gt_sha = read_depth_hashed(Path(gt_path))
     pred, sha = load_entry(entry)
     aligned = align(gt, pred, protocol, frame_id, pred_type, gt_path=gt_path, pred_path=entry.path,
                     pred_scale=None if entry.path.suffix.lower() == ".png" else pred_scale)
     crop = aligned.crop if aligned is not None else protocol.crop_box(gt.shape[1], gt.shape[0], gt_path)
-    lum = mean_luminance(read_luma(Path(image_path)), crop, gt.shape)
+    lum = (stored_luminance or {}).get(crop_key(crop))
+    if lum is None:  # a dataset without the builder's stored value: decode the image (at reduced size)
+        lum = luminance_of_file(image_path, crop, gt.shape)
     if aligned is None:
         return ImageResult(frame_id, None, 0, None, lum, pred_sha256=sha, gt_sha256=gt_sha)
     edges = np.asarray(protocol.depth_bins)
@@ -143,7 +119,8 @@ def evaluate(dataset: Dataset, split: str, pred_path: str | Path, protocol: Prot
     if pred_scale is not None and not (np.isfinite(pred_scale) and pred_scale > 0):
         raise NightbenchError(f"--pred-scale must be a finite number > 0, got {pred_scale}")
     pset = open_predictions(pred_path, ids)
-    tasks = [(f.id, str(f.gt_path), str(f.image_path), e) for f, e in zip(frames, pset.entries)]
+    stored = dataset.meta.get("luminance") or {}
+    tasks = [(f.id, str(f.gt_path), str(f.image_path), e, stored.get(f.id)) for f, e in zip(frames, pset.entries)]
     fn = functools.partial(score_frame, protocol=protocol, pred_type=pred_type, pred_scale=pred_scale)
     bar = functools.partial(tqdm, total=len(tasks), desc=f"eval {protocol.id}", unit="img", disable=not progress)
     if workers <= 1:

@@ -27,6 +27,7 @@ from nightbench.builders.nuscenes.plan import BuildPlan, PlannedFrame, plan_buil
 from nightbench.builders.runner import Execution, FrameResults, run_frames
 from nightbench.builders.session import BuildDir, input_fingerprint
 from nightbench.datasets import layouts
+from nightbench.datasets.luminance import luminance_of_encoded
 from nightbench.datasets.writer import JPEG_QUALITY, DatasetWriter
 from nightbench.errors import NightbenchError
 from nightbench.io.images import read_image_strict
@@ -115,7 +116,9 @@ def _frame_work(root: str, job: FrameJob) -> tuple[dict | None, dict[str, str]]:
             return stats, writer.hashes
         writer.write_npy(job.gt_rel, depth)
     img = load_cropped_image(job.frame.image, (job.frame.width, job.frame.height), job.crop, job.scale)
-    writer.write_image(job.image_rel, img, channels="bgr")
+    jpg = writer.write_image(job.image_rel, img, channels="bgr")
+    if stats is not None:
+        stats["luminance"] = luminance_of_encoded(jpg, depth.shape, [(0, 0, depth.shape[1], depth.shape[0])])
     return stats, writer.hashes
 
 
@@ -215,6 +218,8 @@ def _finish(writer: DatasetWriter, nusc, plan: BuildPlan, layout: str, train_job
     """Drop failed frames (``--skip-bad``), write the GT report, the layout's tables and its record."""
     writer.hashes.update(frames.hashes)
     stats = [frames.records[f"test-{j.frame.id}"] for j in test_jobs if f"test-{j.frame.id}" in frames.records]
+    luminance = {r["id"]: r["luminance"] for r in stats if "luminance" in r}
+    stats = [{k: v for k, v in r.items() if k != "luminance"} for r in stats]
     report = layouts.GT_STATS_CSV if layout == "nightbench" else layouts.ns_gt_stats(plan.condition)
     skipped = layouts.SKIPPED_CSV if layout == "nightbench" else f"skipped_frames_{plan.condition}.csv"
     writer.write_csv(report, stats, STATS_COLUMNS)
@@ -234,7 +239,7 @@ def _finish(writer: DatasetWriter, nusc, plan: BuildPlan, layout: str, train_job
              "plan": plan.summary(), "stats_summary": summarize([r for r in stats if r["status"] == "ok"]),
              "sizes": {"train": list(scaled_size(RNW_CROP, parameters["scale"])), "test": [RNW_CROP.width,
                                                                                       RNW_CROP.height]},
-             "skipped_frames": dict(sorted(frames.errors.items()))}
+             "skipped_frames": dict(sorted(frames.errors.items())), "luminance": luminance}
     if frames.errors:
         writer.write_csv(skipped, [{"id": k, "error": v} for k, v in sorted(frames.errors.items())], ["id", "error"])
     if layout == "nightbench":

@@ -32,6 +32,7 @@ from nightbench.builders.robotcar.sequence import RobotCarSequence, load_sequenc
 from nightbench.builders.runner import Execution, FrameResults, run_frames
 from nightbench.builders.session import BuildDir, input_fingerprint
 from nightbench.datasets import layouts
+from nightbench.datasets.luminance import luminance_of_encoded
 from nightbench.datasets.splits import format_rnw_test_split, format_rnw_train_split, read_robotcar_split
 from nightbench.datasets.writer import DatasetWriter
 from nightbench.errors import NightbenchError
@@ -123,8 +124,10 @@ def _frame_work(ctx: _FrameContext, task: tuple[str, int]) -> tuple[dict[str, An
         if checks != "ok" and not ctx.explicit_test:
             record["status"] = "rejected"
         else:
-            writer.write_image(image_rel, read_image(seq.image_path(t), seq.camera))
+            png = writer.write_image(image_rel, read_image(seq.image_path(t), seq.camera))
             writer.write_npy(gt_rel, gt)
+            crop = tuple(TRAIN_CROP[k] for k in ("x", "y", "width", "height"))
+            record["luminance"] = luminance_of_encoded(png, gt.shape, [(0, 0, gt.shape[1], gt.shape[0]), crop])
     else:
         writer.write_image(image_rel, read_image(seq.image_path(t), seq.camera))
     return record, writer.hashes
@@ -322,7 +325,8 @@ def _finish(seq: RobotCarSequence, opts: BuildOptions, out: Path, sequence: str,
     train_ids = [str(int(t[i])) for i in train_idx]
     _check_not_empty(plan, opts.selection, test_rows, test_ids, train_ids, errors, out)
 
-    report = test_rows
+    luminance = {r["id"]: r["luminance"] for r in test_rows if r["status"] == "ok"}
+    report = [{k: v for k, v in r.items() if k != "luminance"} for r in test_rows]
     summary_text = summarize_report([r for r in report if r["status"] == "ok"])
     if any(r["status"] != "ok" for r in report):
         summary_text += f"\n  rejected by GT checks: {sum(r['status'] != 'ok' for r in report)}"
@@ -341,7 +345,7 @@ def _finish(seq: RobotCarSequence, opts: BuildOptions, out: Path, sequence: str,
     extra = {
         "sequence": sequence, "condition": PRESETS[opts.preset]["condition"], "train_crop": TRAIN_CROP,
         "sources": sources, "gt_method": {"lidar": "lms_front", "pose_source": opts.pose, **gt_params.as_dict()},
-        "gt_stats": report, "gt_summary": summary_text, "static_frames_removed": plan["static"],
+        "gt_stats": report, "gt_summary": summary_text, "luminance": luminance, "static_frames_removed": plan["static"],
         "test_gap_effective_s": effective_gap_s(t, opts.selection.gap_s),
         "selection": plan["selection"], "test_order": "test split file" if opts.test_split else "time",
         "skipped_frames": dict(sorted(errors.items())),

@@ -1,0 +1,57 @@
+"""Mean luminance of a test image, the quantity of the darkness breakdown, computed once: by the builders from the
+bytes they write (stored in the layout's record under ``luminance``), by eval only for datasets without it.
+
+Luminance is Rec.601 luma Y = 0.299 R + 0.587 G + 0.114 B as OpenCV decodes a file to 8-bit greyscale (a JPEG's own Y
+channel; a PNG converted with those weights), averaged over the region of the image matching a GT crop box. The
+stored values are keyed by that box, ``"x,y,w,h"`` in GT pixels: the full GT frame, and the dataset's train crop
+when it has one (the crops of the shipped protocols).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+REDUCED_FACTOR = 4  # fallback decode at 1/4 size: a JPEG decodes several times faster (DCT scaling)
+
+
+def crop_key(crop: tuple[int, int, int, int]) -> str:
+    return ",".join(str(int(v)) for v in crop)
+
+
+def mean_luminance(grey: np.ndarray, crop: tuple[int, int, int, int], gt_shape: tuple[int, int]) -> float:
+    """Mean luminance (0-255) of an 8-bit greyscale image (H, W) over the region matching the GT crop ``crop``
+    (x, y, w, h in GT pixels of a ``gt_shape`` (H, W) map); the box is rescaled when the image has another size."""
+    import cv2
+
+    H, W = gt_shape
+    h_img, w_img = grey.shape[:2]
+    x, y, w, h = crop
+    sx, sy = w_img / W, h_img / H
+    region = grey[int(round(y * sy)):int(round((y + h) * sy)), int(round(x * sx)):int(round((x + w) * sx))]
+    if region.size == 0:
+        region = grey
+    return float(cv2.mean(region)[0])
+
+
+def luminance_of_encoded(data: bytes, gt_shape: tuple[int, int], crops: list[tuple[int, int, int, int]]
+                         ) -> dict[str, float]:
+    """What a builder stores for a test image it just encoded: {crop_key: mean luminance} for each crop box."""
+    import cv2
+
+    grey = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
+    return {crop_key(c): round(mean_luminance(grey, c, gt_shape), 6) for c in crops}
+
+
+def luminance_of_file(path: str | Path, crop: tuple[int, int, int, int], gt_shape: tuple[int, int],
+                      reduced: bool = True) -> float:
+    """Eval's fallback for datasets without stored values: decode the file to greyscale (at 1/4 size when
+    ``reduced``: tests check that its darkness bins match a full decode) and average over the crop."""
+    import cv2
+
+    from nightbench.io.images import read_image_strict
+
+    flags = {2: cv2.IMREAD_REDUCED_GRAYSCALE_2, 4: cv2.IMREAD_REDUCED_GRAYSCALE_4,
+             8: cv2.IMREAD_REDUCED_GRAYSCALE_8}[REDUCED_FACTOR] if reduced else cv2.IMREAD_GRAYSCALE
+    return mean_luminance(read_image_strict(path, flags), crop, gt_shape)
