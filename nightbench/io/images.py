@@ -4,12 +4,20 @@ OpenCV alone would print libjpeg's warning and return an image with a grey lower
 Checks before decoding (cheap, on the bytes read): a JPEG must start with SOI and carry an EOI marker after its last
 start-of-scan (entropy-coded data never contains FF D9, byte stuffing turns every FF into FF 00), a PNG must start
 with the PNG signature and end with its IEND chunk. A file that passes and still cannot be decoded is an error too.
-Corrupt bytes in the middle of a JPEG whose end is intact are not detected here (libjpeg reports them only as a
-warning on stderr, which OpenCV does not expose).
+Corrupt data inside a complete file is reported by libjpeg / libpng only as a message on stderr (OpenCV returns an
+image anyway), so the decode runs with file descriptor 2 captured: a libjpeg warning or a libpng error is an error
+naming the file, anything else written meanwhile is passed on to stderr. The capture is process-wide, so decodes in
+threads of one process take turns (builders run one frame per process or thread).
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
+import tempfile
+import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +26,10 @@ from nightbench.errors import NightbenchError
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 PNG_IEND = b"\x00\x00\x00\x00IEND\xaeB`\x82"
+# What libjpeg (as a warning) and libpng (as an error) print for damaged data that OpenCV still decodes.
+DECODER_COMPLAINTS = (b"Corrupt JPEG data", b"Premature end of JPEG file", b"Invalid JPEG file", b"Bogus ",
+                      b"libpng error")
+_STDERR_LOCK = threading.Lock()
 
 
 def structure_problem(data: bytes) -> str | None:
@@ -48,7 +60,33 @@ def read_image_strict(path: str | Path, flags: int, missing: str = "image file i
     problem = structure_problem(data)
     if problem:
         raise NightbenchError(f"image file is damaged: {problem}", path)
-    image = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
+    with _stderr_captured() as said:
+        image = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
+    complaint = next((line for line in bytes(said).splitlines() if line.startswith(DECODER_COMPLAINTS)), None)
+    if complaint is not None:
+        raise NightbenchError(f"image file is damaged: the decoder reports '{complaint.decode(errors='replace')}'",
+                              path)
     if image is None:
         raise NightbenchError("image file cannot be decoded (corrupt data)", path)
     return image
+
+
+@contextlib.contextmanager
+def _stderr_captured() -> Iterator[bytearray]:
+    """Capture what C libraries write to file descriptor 2 during the block into the yielded bytearray; output
+    that is not a decoder complaint is written on to the real stderr."""
+    said = bytearray()
+    with _STDERR_LOCK, tempfile.TemporaryFile() as tmp:
+        sys.stderr.flush()
+        saved = os.dup(2)
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield said
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            said.extend(tmp.read())
+            rest = b"\n".join(ln for ln in bytes(said).splitlines() if not ln.startswith(DECODER_COMPLAINTS))
+            if rest.strip():
+                os.write(2, rest + b"\n")
