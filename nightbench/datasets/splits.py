@@ -90,11 +90,22 @@ def format_rnw_test_split(timestamps: list[int]) -> str:
     return "".join(f"{t}\n" for t in timestamps)
 
 
+def numbered_ids(path: str | Path, what: str = "split file") -> list[tuple[int, str]]:
+    """``(line number, first field)`` of every non-empty line that is not a ``#`` comment: the entries of an
+    id-per-line file (nuScenes scene tokens or names, image basenames, nightbench splits)."""
+    out = []
+    for lineno, line in enumerate(read_text(Path(path), what).splitlines(), 1):
+        text = line.strip()
+        if text and not text.startswith("#"):
+            out.append((lineno, text.split()[0]))
+    return out
+
+
 def read_id_lines(path: str | Path, what: str = "split file", allow_empty: bool = False) -> list[str]:
-    """Non-empty, non-comment lines of an id-per-line file (nuScenes tokens or basenames, nightbench splits);
-    an empty file is an error unless ``allow_empty``, a repeated id always."""
+    """The ids of an id-per-line file (:func:`numbered_ids`); an empty file is an error unless ``allow_empty``, a
+    repeated id always."""
     path = Path(path)
-    ids = [ln.strip() for ln in read_text(path, what).splitlines() if ln.strip() and not ln.startswith("#")]
+    ids = [i for _, i in numbered_ids(path, what)]
     if not ids and not allow_empty:
         raise NightbenchError(f"{what} lists nothing", path)
     if len(set(ids)) != len(ids):

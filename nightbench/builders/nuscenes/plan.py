@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from nightbench.datasets.splits import numbered_ids
 from nightbench.errors import NightbenchError
-from nightbench.io.structured import read_text
 from nightbench.readers import nuscenes as nsr
 
 PRESETS = {"ns-night": "night", "ns-day": "day"}
@@ -72,21 +72,12 @@ class BuildPlan:
                 "test_frames": len(self.test_frames), "test_source": self.test_source}
 
 
-def _read_list(path: Path) -> list[tuple[int, str]]:
-    out = []
-    for lineno, line in enumerate(read_text(path, "list file").splitlines(), 1):
-        text = line.strip()
-        if text and not text.startswith("#"):
-            out.append((lineno, text.split()[0]))
-    return out
-
-
 def read_scene_list(nusc, path: str | Path) -> list[str]:
     """Scene tokens named by a file of scene tokens or scene names (one per line, ``#`` comments)."""
     by_token = {s["token"]: s["token"] for s in nusc.scene}
     by_name = {s["name"]: s["token"] for s in nusc.scene}
     tokens = []
-    for lineno, text in _read_list(Path(path)):
+    for lineno, text in numbered_ids(path, "list file"):
         token = by_token.get(text) or by_name.get(text)
         if token is None:
             raise NightbenchError(f"line {lineno}: '{text}' is neither a scene token nor a scene name of "
@@ -100,7 +91,7 @@ def resolve_test_split(nusc, path: str | Path, index: dict[str, str] | None = No
     or ``sweeps/``), in file order. A name matching no file, or one that is not CAM_FRONT, is an error."""
     index = nsr.basename_index(nusc) if index is None else index
     records, seen = [], set()
-    for lineno, name in _read_list(Path(path)):
+    for lineno, name in numbered_ids(path, "list file"):
         stem = Path(name).name.split(".")[0]
         token = index.get(stem)
         if token is None:
