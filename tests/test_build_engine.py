@@ -315,3 +315,48 @@ def test_file_system_errors_are_one_line(synth_robotcar_root, tmp_path):  # noqa
     assert r.exit_code == 2 and r.output.startswith("error: ") and r.output.count("\n") == 1, r.output
     assert "Not a directory" in r.output and str(blocker) in r.output
     assert blocker.read_text() == "not a folder"
+
+
+def test_disk_full_during_a_build_and_a_read_only_eval_out(tmp_path, monkeypatch):
+    """OSErrors in the middle of work: one line naming the file being written, exit 2, no temporary file left."""
+    import errno
+
+    import numpy as np
+    from click.testing import CliRunner
+
+    from cli.main import cli
+
+    real_fsync, calls = os.fsync, {"n": 0}
+
+    def disk_fills_up(fd):
+        calls["n"] += 1
+        if calls["n"] == 6:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real_fsync(fd)
+
+    out, args = tmp_path / "ns", ["build", "nuscenes", "--dataroot", str(synthetic_dataroot()), "--version", VERSION,
+                                  "--train-scenes", str(_ns_train_file()), "--out", str(tmp_path / "ns"), "--quiet"]
+    with monkeypatch.context() as m:
+        m.setattr(os, "fsync", disk_fills_up)
+        r = CliRunner().invoke(cli, args)
+    assert r.exit_code == 2 and r.output.count("\n") == 1, r.output
+    assert r.output.startswith(f"error: {out}/") and r.output.endswith(": No space left on device\n")
+    assert not list(out.rglob("*.tmp")) and not (out / "dataset.json").exists()
+    # eval --out on a read-only file system: the rename of results.json is refused
+    ds = build("nuscenes", "nightbench", tmp_path / "ds", tmp_path)
+    pred = tmp_path / "pred"
+    pred.mkdir()
+    for i in open_dataset(ds).split_ids("test"):
+        np.save(pred / f"{i}.npy", np.full((384, 768), 10.0, np.float32))
+    real_replace = os.replace
+
+    def read_only(src, dst, *a, **kw):
+        if str(dst).startswith(str(tmp_path / "scores")):
+            raise OSError(errno.EROFS, "Read-only file system")
+        return real_replace(src, dst, *a, **kw)
+
+    monkeypatch.setattr(os, "replace", read_only)
+    r = CliRunner().invoke(cli, ["eval", "--dataset", str(ds), "--protocol", "rnw-nuscenes", "--pred", str(pred),
+                                 "--out", str(tmp_path / "scores"), "--quiet"])
+    assert r.exit_code == 2 and r.output.count("\n") == 1 and r.output.endswith(": Read-only file system\n"), r.output
+    assert str(tmp_path / "scores") in r.output and not list((tmp_path / "scores").rglob("*.tmp"))

@@ -38,6 +38,12 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     try:
         yield tmp_path
         os.replace(tmp_path, path)
+    except OSError as exc:  # disk full, read-only, ...: name the file the caller asked for
+        with contextlib.suppress(FileNotFoundError):
+            tmp_path.unlink()
+        if exc.filename in (None, str(tmp_path)) and exc.errno is not None:
+            raise OSError(exc.errno, exc.strerror, str(path)) from None
+        raise
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp_path.unlink()
