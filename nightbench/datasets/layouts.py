@@ -125,15 +125,15 @@ def ns_split(condition: str, part: str) -> str:
 
 
 # --- detection and file lists ---------------------------------------------------------------------------------
-def detect(root: Path) -> Layout | None:
-    """The layout of a dataset directory, from its files (a finished nightbench build, or RNW's layouts made
-    elsewhere), or None."""
+def detect(root: Path) -> str | None:
+    """The layout name of a dataset directory, from its files (a finished nightbench build, or RNW's layouts made
+    elsewhere): ``nightbench``, ``rnw-robotcar``, ``rnw-nuscenes``, or None."""
     if (root / NIGHTBENCH.marker).is_file():
-        return NIGHTBENCH
+        return NIGHTBENCH.name
     if (root / RC_TEST_SPLIT).is_file() and (root / RC_GT_DIR).is_dir():
-        return RNW_ROBOTCAR
+        return RNW_ROBOTCAR.name
     if (root / "splits").is_dir() and list((root / "splits").glob("*_split.txt")) and (root / "test").is_dir():
-        return rnw_nuscenes("")
+        return "rnw-nuscenes"
     return None
 
 

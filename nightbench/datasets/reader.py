@@ -184,9 +184,8 @@ def open_dataset(path: str | Path) -> Dataset:
     if layouts.unfinished_build(root):
         raise NightbenchError("an unfinished nightbench build (it has build state and no finishing record); "
                               "finish it with the same build command and --resume", root)
-    layout = layouts.detect(root)
     opener = {"nightbench": _open_nightbench, "rnw-robotcar": _open_rnw_robotcar,
-              "rnw-nuscenes": _open_rnw_nuscenes}.get(layout.name if layout else "")
+              "rnw-nuscenes": _open_rnw_nuscenes}.get(layouts.detect(root) or "")
     if opener is not None:
         return opener(root)
     raise NightbenchError(
@@ -213,10 +212,6 @@ def _rnw_build_meta(root: Path) -> dict:
             "records": {str(r.get("name")): r for r in records}}
 
 
-def _read_lines(path: Path) -> list[str]:
-    return read_id_lines(path, allow_empty=True)
-
-
 def _open_nightbench(root: Path) -> Dataset:
     meta = read_json(root / "dataset.json", "dataset description")
     frames_csv = root / "frames.csv"
@@ -239,7 +234,7 @@ def _open_nightbench(root: Path) -> Dataset:
         except (TypeError, ValueError):
             raise NightbenchError(f"line {line}: a non-number in a number column, or a short row",
                                   frames_csv) from None
-    splits = {p.stem: _read_lines(p) for p in sorted((root / "splits").glob("*.txt"))}
+    splits = {p.stem: read_id_lines(p, allow_empty=True) for p in sorted((root / "splits").glob("*.txt"))}
     return Dataset(root, "nightbench", meta.get("kind", "unknown"), frames, splits, meta)
 
 
@@ -275,7 +270,7 @@ def _open_rnw_nuscenes(root: Path) -> Dataset:
     frames: dict[str, Frame] = {}
     for p in sorted((root / "splits").glob("*_split.txt")):
         name = p.name[: -len("_split.txt")]  # e.g. night_test
-        ids = _read_lines(p)
+        ids = read_id_lines(p, allow_empty=True)
         if name.endswith("_test"):
             splits[name] = ids
             for i in ids:
@@ -289,7 +284,7 @@ def _open_rnw_nuscenes(root: Path) -> Dataset:
                 if not (root / layouts.ns_file_list(token)).is_file():
                     continue
                 K = _intrinsic_matrix(root / layouts.ns_intrinsic(token))
-                for fname in _read_lines(root / layouts.ns_file_list(token)):
+                for fname in read_id_lines(root / layouts.ns_file_list(token), allow_empty=True):
                     fid = Path(fname).stem
                     train_ids.append(fid)
                     frames[fid] = Frame(id=fid, sequence=token, timestamp=_timestamp_of_name(fid),

@@ -244,7 +244,7 @@ def _inputs(seq: RobotCarSequence, opts: BuildOptions, tasks: list[tuple[str, in
     rel = _labeller(Path(opts.raw), Path(opts.calib))
     hashed = {rel(p): p for p in seq.source_files}
     hashed.update({f"split:{p.name}": Path(p) for p in (opts.test_split, opts.train_split) if p is not None})
-    scans = [_window_scans(seq, t, window_s) for kind, t in tasks if kind == "test"]
+    scans = [scans_in_window(seq, t, window_s) for kind, t in tasks if kind == "test"]
     scan_t = np.unique(np.concatenate(scans)) if scans else np.zeros(0, np.int64)
     return input_fingerprint(hashed, [seq.image_path(t) for _, t in tasks] + [seq.scan_path(t) for t in scan_t])
 
@@ -330,7 +330,7 @@ def _finish(seq: RobotCarSequence, opts: BuildOptions, out: Path, sequence: str,
     summary_text = summarize_report([r for r in report if r["status"] == "ok"])
     if any(r["status"] != "ok" for r in report):
         summary_text += f"\n  rejected by GT checks: {sum(r['status'] != 'ok' for r in report)}"
-    scans_used = np.unique(np.concatenate([_window_scans(seq, int(x), gt_params.window_s) for x in test_ids])) \
+    scans_used = np.unique(np.concatenate([scans_in_window(seq, int(x), gt_params.window_s) for x in test_ids])) \
         if test_ids else np.zeros(0, np.int64)
     small_sha = {label: v["sha256"] for label, v in inputs["sha256"].items()}
     sources = _source_files(seq, opts, small_sha, t[np.concatenate([train_idx, _idx_of(t, test_ids)]).astype(
@@ -425,10 +425,6 @@ def _cut_runs(keep: np.ndarray, boundary: np.ndarray, min_length: int) -> np.nda
     good = keep & (run_len[run] >= min_length)
     _, seg[good] = np.unique(run[good], return_inverse=True)
     return seg
-
-
-def _window_scans(seq: RobotCarSequence, t_img: int, window_s: float) -> np.ndarray:
-    return scans_in_window(seq, t_img, window_s)
 
 
 def _idx_of(t: np.ndarray, ids: list[str]) -> np.ndarray:
