@@ -68,7 +68,7 @@ def test_bayer_errors(tmp_path):
     garbage = bytearray(png.tobytes())
     garbage[200:4000] = b"\x17" * 3800
     (tmp_path / "6.png").write_bytes(bytes(garbage))
-    with pytest.raises(NightbenchError, match="6.png: image file cannot be decoded"):
+    with pytest.raises(NightbenchError, match="6.png: image file is damaged: the decoder reports .libpng error"):
         rc.read_bayer(tmp_path / "6.png")
     small = tmp_path / "4.png"
     cv2.imwrite(str(small), np.zeros((10, 12), np.uint8))
