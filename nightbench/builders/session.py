@@ -28,12 +28,25 @@ RESUME_RECORD = "resume.json"
 FRAMES_DIR = "frames"
 
 
+def resolved(paths: Iterable[str | Path]) -> list[str]:
+    """Absolute path strings with each folder resolved once (symlinks and ``..`` of the folder; a build plans tens
+    of thousands of files in a few folders, and resolving each path would cost several system calls)."""
+    folders: dict[str, str] = {}
+    out = []
+    for p in paths:
+        head, name = os.path.split(os.fspath(p))
+        if head not in folders:
+            folders[head] = str(Path(head or ".").resolve())
+        out.append(os.path.join(folders[head], name))
+    return out
+
+
 def input_fingerprint(hashed: dict[str, Path], stat_only: Iterable[Path] = ()) -> dict[str, Any]:
     """What a resumed build must find unchanged: SHA-256 of the small inputs that shape every frame (calibration,
     pose logs, timestamps, split files, devkit tables), labelled, and (size, mtime in ns) of the bulk per-frame
-    inputs (images, LiDAR scans), keyed by resolved path (a relative path names the same input). Missing files get
-    None; a resume accepts an input that was missing and is there now (a repaired input), and refuses any other
-    change."""
+    inputs (images, LiDAR scans), keyed by :func:`resolved` path (a relative path names the same input). Missing
+    files get None; a resume accepts an input that was missing and is there now (a repaired input), and refuses any
+    other change."""
     def stat(p: Path) -> list[int] | None:
         try:
             s = p.stat()
@@ -43,7 +56,7 @@ def input_fingerprint(hashed: dict[str, Path], stat_only: Iterable[Path] = ()) -
 
     return {"sha256": {label: {"path": str(Path(p).resolve()), "sha256": sha256_file(p) if p.is_file() else None}
                        for label, p in sorted(hashed.items())},
-            "size_mtime": {p: stat(Path(p)) for p in sorted({str(Path(p).resolve()) for p in stat_only})}}
+            "size_mtime": {p: stat(Path(p)) for p in sorted(set(resolved(stat_only)))}}
 
 
 class BuildDir:

@@ -62,6 +62,11 @@ def ns_gt_stats(condition: str) -> str:
     """The GT report of one preset in RNW's nuScenes layout (two presets can share the root)."""
     return f"gt_stats_{condition}.csv"
 
+
+def ns_skipped(condition: str) -> str:
+    """The list of frames ``--skip-bad`` left out, of one preset in RNW's nuScenes layout."""
+    return f"skipped_frames_{condition}.csv"
+
 # --- nightbench's layout -------------------------------------------------------------------------------------
 FRAMES_CSV = "frames.csv"
 GT_STATS_CSV = "gt_stats.csv"

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from nightbench.datasets.integrity import compare, data_files, recorded_manifest
+from nightbench.datasets.integrity import compare, recorded_manifest
+from nightbench.datasets.layouts import data_files
 from nightbench.datasets.luminance import crop_key, luminance_of_file
 from nightbench.datasets.reader import Dataset, read_depth_hashed
 from nightbench.errors import NightbenchError
@@ -64,7 +65,7 @@ class Evaluation:
         return [r.id for r in self.images if r.metrics is None]
 
 
-def score_frame(task: tuple[str, str, str, Entry], protocol: Protocol, pred_type: str,
+def score_frame(task: tuple[str, str, str, Entry, dict | None], protocol: Protocol, pred_type: str,
                 pred_scale: float | None = None) -> ImageResult:
     """Load and score one frame (runs in a worker process when ``workers > 1``)."""
     frame_id, gt_path, image_path, entry, stored_luminance = task

@@ -221,7 +221,7 @@ def _finish(writer: DatasetWriter, nusc, plan: BuildPlan, layout: str, train_job
     luminance = {r["id"]: r["luminance"] for r in stats if "luminance" in r}
     stats = [{k: v for k, v in r.items() if k != "luminance"} for r in stats]
     report = layouts.GT_STATS_CSV if layout == "nightbench" else layouts.ns_gt_stats(plan.condition)
-    skipped = layouts.SKIPPED_CSV if layout == "nightbench" else f"skipped_frames_{plan.condition}.csv"
+    skipped = layouts.SKIPPED_CSV if layout == "nightbench" else layouts.ns_skipped(plan.condition)
     writer.write_csv(report, stats, STATS_COLUMNS)
     _check_not_empty(plan, train_jobs, test_jobs, frames, parameters["min_gt_points"], writer.root / report)
     train_jobs = [j for j in train_jobs if f"train-{j.frame.id}" in frames.records]

@@ -10,6 +10,7 @@ per-frame records, keyed by the content of the inputs.
 
 from __future__ import annotations
 
+import os
 from collections import Counter
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -30,7 +31,7 @@ from nightbench.builders.robotcar.frames import (
 from nightbench.builders.robotcar.gt import GtParams, clear_scan_cache, frame_gt, scans_in_window
 from nightbench.builders.robotcar.sequence import RobotCarSequence, load_sequence
 from nightbench.builders.runner import Execution, FrameResults, run_frames
-from nightbench.builders.session import BuildDir, input_fingerprint
+from nightbench.builders.session import BuildDir, input_fingerprint, resolved
 from nightbench.datasets import layouts
 from nightbench.datasets.luminance import luminance_of_encoded
 from nightbench.datasets.splits import format_rnw_test_split, format_rnw_train_split, read_robotcar_split
@@ -214,35 +215,38 @@ def selection_text(selection: dict, sel: SelectionParams) -> str:
 def _labeller(raw: Path, calib: Path):
     """Label of a source file: ``raw:<path>`` or ``calib:<path>`` relative to its folder (the absolute path when
     outside both), so provenance does not depend on where the data lies."""
-    bases = ((raw.resolve(), "raw"), (calib.resolve(), "calib"))
+    bases = ((str(raw.resolve()), "raw"), (str(calib.resolve()), "calib"))
 
-    def rel(p: Path) -> str:
+    def rel(path: str) -> str:  # path: a resolved() string
         for base, tag in bases:
-            try:
-                return f"{tag}:{p.resolve().relative_to(base).as_posix()}"
-            except ValueError:
-                continue
-        return str(p)
+            if path.startswith(base + os.sep):
+                return f"{tag}:{Path(path[len(base) + 1:]).as_posix()}"
+        return path
 
     return rel
 
 
-def _source_files(seq: RobotCarSequence, opts: BuildOptions, small_sha: dict[str, str], t_images: np.ndarray,
+def _source_files(seq: RobotCarSequence, opts: BuildOptions, inputs: dict, t_images: np.ndarray,
                   t_scans: np.ndarray) -> dict:
-    """Source file list with sizes (labelled by :func:`_labeller`); the small files also get their SHA-256."""
+    """Source file list with sizes (labelled by :func:`_labeller`); the small files also get their SHA-256. Sizes
+    come from the inputs' fingerprint taken when the build started (a resume refuses any change since)."""
     rel = _labeller(Path(opts.raw), Path(opts.calib))
-    small = {rel(p): {"bytes": p.stat().st_size, "sha256": small_sha[rel(p)]} for p in seq.source_files}
-    images = {rel(seq.image_path(t)): seq.image_path(t).stat().st_size for t in t_images
-              if seq.image_path(t).is_file()}
-    scans = {rel(seq.scan_path(t)): seq.scan_path(t).stat().st_size for t in t_scans if seq.scan_path(t).is_file()}
-    return {"logs_and_calibration": small, "images": images, "lidar_scans": scans}
+    small = {label: {"bytes": Path(v["path"]).stat().st_size, "sha256": v["sha256"]}
+             for label, v in inputs["sha256"].items() if not label.startswith("split:")}
+    bulk = inputs["size_mtime"]
+
+    def sizes(paths: list[Path]) -> dict[str, int]:
+        return {rel(k): bulk[k][0] for k in resolved(paths) if bulk.get(k)}
+
+    return {"logs_and_calibration": small, "images": sizes([seq.image_path(t) for t in t_images]),
+            "lidar_scans": sizes([seq.scan_path(t) for t in t_scans])}
 
 
 def _inputs(seq: RobotCarSequence, opts: BuildOptions, tasks: list[tuple[str, int]], window_s: float) -> dict:
     """The resume key's inputs: SHA-256 of the logs, calibration and split files; size+mtime of every planned
     image and of the scans in the test frames' windows."""
     rel = _labeller(Path(opts.raw), Path(opts.calib))
-    hashed = {rel(p): p for p in seq.source_files}
+    hashed = {rel(k): p for p, k in zip(seq.source_files, resolved(seq.source_files))}
     hashed.update({f"split:{p.name}": Path(p) for p in (opts.test_split, opts.train_split) if p is not None})
     scans = [scans_in_window(seq, t, window_s) for kind, t in tasks if kind == "test"]
     scan_t = np.unique(np.concatenate(scans)) if scans else np.zeros(0, np.int64)
@@ -332,8 +336,7 @@ def _finish(seq: RobotCarSequence, opts: BuildOptions, out: Path, sequence: str,
         summary_text += f"\n  rejected by GT checks: {sum(r['status'] != 'ok' for r in report)}"
     scans_used = np.unique(np.concatenate([scans_in_window(seq, int(x), gt_params.window_s) for x in test_ids])) \
         if test_ids else np.zeros(0, np.int64)
-    small_sha = {label: v["sha256"] for label, v in inputs["sha256"].items()}
-    sources = _source_files(seq, opts, small_sha, t[np.concatenate([train_idx, _idx_of(t, test_ids)]).astype(
+    sources = _source_files(seq, opts, inputs, t[np.concatenate([train_idx, _idx_of(t, test_ids)]).astype(
         np.int64)], scans_used)
     writer = DatasetWriter(out)
     writer.hashes.update(frames.hashes)
