@@ -10,8 +10,8 @@ pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def demo_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("demo") / "run"
+def demo_run(module_dir):
+    out = module_dir / "run"
     proc = subprocess.run([sys.executable, "-m", "cli.main", "demo", "--quick", "--no-progress", "--out", str(out)],
                           capture_output=True, text=True, timeout=1200)
     assert proc.returncode == 0, proc.stderr[-3000:]

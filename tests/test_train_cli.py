@@ -27,8 +27,8 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    root = tmp_path_factory.mktemp("cli")
+def runs(module_dir):
+    root = module_dir
     day = write_toy_dataset(root / "day", 8, 64, 64, n_test=2)
     night = write_toy_dataset(root / "night", 8, 64, 64, night=True, n_test=2)
     res = CliRunner().invoke(cli, ["train", "day", "--dataset", str(day), "--out", str(root / "day_run"),
@@ -56,8 +56,8 @@ def test_train_day_outputs(runs):
 
 
 @pytest.mark.parametrize("ablation", [None, "pbr-only", "mcie-only", "sbm-only", "pbr+mcie", "no-coords"])
-def test_train_rnw_every_component_and_each_ablation(runs, ablation):
-    out = runs["root"] / f"rnw_{ablation or 'full'}"
+def test_train_rnw_every_component_and_each_ablation(runs, ablation, tmp_path):
+    out = tmp_path / f"rnw_{ablation or 'full'}"
     args = ["train", "rnw", "--dataset", str(runs["night"]), "--day-dataset", str(runs["day"]),
             "--day-model", str(runs["day_model"]), "--out", str(out), *TINY]
     if ablation:

@@ -35,10 +35,10 @@ def _cli_set(items: list[str]) -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def toy(tmp_path_factory):
+def toy(module_dir):
     """Toy day and night datasets (6 training frames = 4 triplets, 2 test frames), and a day model trained for
     2 epochs of 2 iterations with an epoch checkpoint after each."""
-    root = tmp_path_factory.mktemp("fidelity")
+    root = module_dir
     day = write_toy_dataset(root / "day", 8, 64, 64, n_test=2)
     night = write_toy_dataset(root / "night", 8, 64, 64, night=True, n_test=2)
     res = CliRunner().invoke(cli, ["train", "day", "--dataset", str(day), "--out", str(root / "day_run"),

@@ -22,8 +22,8 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")
-def data(tmp_path_factory):
-    root = tmp_path_factory.mktemp("resume")
+def data(module_dir):
+    root = module_dir
     day = write_toy_dataset(root / "day", 10, 64, 64, n_test=2)
     night = write_toy_dataset(root / "night", 10, 64, 64, night=True, n_test=2)
     day_run = train("day", day, root / "day_run", resolve("rc", TINY + ["max_steps=1"], mode="day"),
