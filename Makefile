@@ -5,6 +5,8 @@ VENV ?= .venv
 # torch 2.13.0 lies on this machine's disk as a CPU wheel; users with GPUs can pass e.g. TORCH_SPEC='torch>=2.1'.
 TORCH_SPEC ?= torch==2.13.0
 BIN := $(VENV)/bin
+# Test worker processes (pytest-xdist); each test file runs whole on one worker, the longest files first.
+TEST_WORKERS ?= 2
 STAMP := $(VENV)/.nightbench-installed
 
 .PHONY: install demo test lint bench clean
@@ -23,7 +25,7 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q --durations=15
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder --durations=15
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -3,6 +3,19 @@
 import shutil
 
 import pytest
+from support import shared
+
+# The longest files (measured with --durations): the run starts them first, so that they overlap the others
+# under `make test`'s two xdist workers instead of being the tail of the run.
+RUN_FIRST = ("test_train_synthetic.py", "test_demo.py", "test_build_engine.py")
+
+
+def pytest_configure(config):
+    shared.bind(config)
+
+
+def pytest_collection_modifyitems(config, items):
+    items.sort(key=lambda item: RUN_FIRST.index(item.path.name) if item.path.name in RUN_FIRST else len(RUN_FIRST))
 
 
 @pytest.fixture(scope="module")

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 from support.nuscenes import VERSION, synthetic_dataroot, synthetic_nusc
+from support.shared import made_once
 from support.synth import synth_robotcar_root  # noqa: F401  (session fixture)
 
 import nightbench.builders.nuscenes.build as ns_builder
@@ -34,10 +35,8 @@ CASES = [("robotcar", "nightbench"), ("robotcar", "rnw"), ("nuscenes", "nightben
 
 def _ns_train_file() -> Path:
     """One training-scene file for every nuScenes build here (its path is a build parameter)."""
-    path = synthetic_dataroot().parent / "night_train_scenes.txt"
-    if not path.is_file():
-        path.write_text("scene-0003\n")  # the synthetic world's first night scene
-    return path
+    folder = made_once("ns_night_train", lambda f: (f / "night_train_scenes.txt").write_text("scene-0003\n"))
+    return folder / "night_train_scenes.txt"  # scene-0003: the synthetic world's first night scene
 
 
 def build(kind: str, layout: str, out: Path, raw: Path, execution: Execution = QUIET, **kw) -> Path:

@@ -134,8 +134,8 @@ def test_training_inputs_agree_with_the_analytic_world(synthetic_day):
 LEARN_W, LEARN_H, LEARN_STEPS = 128, 64, 150
 LEARN = ["--set", f"width={LEARN_W}", "--set", f"height={LEARN_H}", "--set", "batch_size=4",
          "--set", "encoder_layers=18", "--set", "num_workers=0", "--set", "checkpoint_every=0",
-         "--set", "preview_every=0", "--set", "epoch_checkpoint_every=0", "--set", "log_every=10", "--set", "warmup_iters=0", "--set", "lr=3e-4",
-         "--set", "epochs=1000", "--pretrained", "none"]
+         "--set", "preview_every=0", "--set", "epoch_checkpoint_every=0", "--set", "log_every=10",
+         "--set", "warmup_iters=0", "--set", "lr=3e-4", "--set", "epochs=1000", "--pretrained", "none"]
 
 
 def test_train_day_learns_the_synthetic_world(synthetic_day, tmp_path):
