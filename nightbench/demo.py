@@ -35,9 +35,13 @@ class DemoScale:
 
 FULL = DemoScale(robotcar_frames=128, nuscenes_seconds=3.0, train_steps=30, rc_size=(288, 160),
                  ns_size=(256, 128), encoder_layers=18, batch_size=2)
-QUICK = DemoScale(robotcar_frames=64, nuscenes_seconds=1.0, train_steps=2, rc_size=(288, 160),
+QUICK = DemoScale(robotcar_frames=32, nuscenes_seconds=0.5, train_steps=2, rc_size=(288, 160),
                   ns_size=(128, 64), encoder_layers=18, batch_size=1)
 
+# (model key, leaderboard method) of every row the demo scores on each night benchmark: the two trained models,
+# then the two references a trained model has to beat to show that it learned anything.
+REFERENCE_ROWS = (("rnw", "RNW"), ("day", "day model on night"), ("constant", "constant depth (reference)"),
+                  ("untrained", "untrained network (reference)"))
 RC_SEQUENCES = {"rc-day": ("2014-12-09-13-21-02", False), "rc-night": ("2014-12-16-18-44-24", True)}
 DEMO_NUSCENES_SCENES = {"day_scenes": 2, "night_scenes": 2, "rain_scenes": 0}  # scene-0001.. day, then night
 
@@ -67,28 +71,41 @@ def run_demo(out: str | Path = "nightbench-demo", quick: bool = False, seed: int
         summary["datasets"][name] = str(_build_nuscenes(ns_raw, out / "datasets" / name, name, progress))
 
     clock.start("[3/5] training (day model, then RNW) on CPU")
+    echo(f"note: {scale.train_steps} training steps per model at batch {scale.batch_size} is a check that every stage "
+         "connects, not enough to learn depth: the scores below are those of barely trained networks")
     for bench, recipe, size in (("rc", "rc", scale.rc_size), ("ns", "ns", scale.ns_size)):
         day_ds, night_ds = summary["datasets"][f"{bench}-day"], summary["datasets"][f"{bench}-night"]
         overrides = _overrides(scale, size, seed)
         day_run = _train("day", recipe, day_ds, out / "runs" / f"{bench}-day", overrides, progress=progress)
         rnw_run = _train("rnw", recipe, night_ds, out / "runs" / f"{bench}-rnw", overrides, day_dataset=day_ds,
                          day_model=day_run / "best.pt", progress=progress)
+        untrained = _train("day", recipe, day_ds, out / "runs" / f"{bench}-untrained", overrides + ["max_steps=0"],
+                           progress=progress)
         summary["models"][f"{bench}-day"] = str(day_run / "best.pt")
         summary["models"][f"{bench}-rnw"] = str(rnw_run / "best.pt")
+        summary["models"][f"{bench}-untrained"] = str(untrained / "best.pt")
 
     clock.start("[4/5] predict + evaluate + leaderboard")
     from nightbench.leaderboard.board import add_result
 
-    jobs = [("rc-night", "rnw-robotcar", "rc-rnw", "RNW (nightbench demo)"),
-            ("rc-night", "rnw-robotcar", "rc-day", "day model on night (nightbench demo)"),
-            ("ns-night", "rnw-nuscenes", "ns-rnw", "RNW (nightbench demo)"),
-            ("ns-night", "rnw-nuscenes", "ns-day", "day model on night (nightbench demo)")]
-    for dataset, protocol, model, method in jobs:
-        res_dir = out / "results" / dataset / model
-        results = _evaluate(summary["datasets"][dataset], protocol, summary["models"][model], res_dir, progress)
-        add_result(res_dir / "results.json", method, board, replace=True)
-        summary["results"][f"{dataset}/{model}"] = str(res_dir / "results.json")
-        echo(format_results(results))
+    comparison = []
+    for dataset, protocol, bench, size in (("rc-night", "rnw-robotcar", "rc", scale.rc_size),
+                                           ("ns-night", "rnw-nuscenes", "ns", scale.ns_size)):
+        constant = _constant_predictions(summary["datasets"][dataset], out / "predictions" / dataset / "constant",
+                                         size)
+        abs_rel = {}
+        for key, method in REFERENCE_ROWS:
+            model = summary["models"].get(f"{bench}-{key}")
+            res_dir = out / "results" / dataset / f"{bench}-{key}"
+            results = _evaluate(summary["datasets"][dataset], protocol, res_dir, progress,
+                                model=model, pred=None if model else constant)
+            add_result(res_dir / "results.json", f"{method} (nightbench demo)", board, replace=True)
+            summary["results"][f"{dataset}/{bench}-{key}"] = str(res_dir / "results.json")
+            abs_rel[key] = results["metrics"]["abs_rel"]
+            echo(format_results(results))
+        comparison.append(_comparison_line(dataset, abs_rel))
+    summary["comparison"] = comparison
+    echo("\n".join(comparison))
 
     clock.start("[5/5] reports")
     from nightbench.leaderboard.board import all_rows, select
@@ -189,12 +206,43 @@ def _train(mode: str, recipe: str, dataset: str, run_dir: Path, overrides: list[
                       resume=resume, device="cpu", progress=progress))
 
 
-def _evaluate(dataset: str, protocol: str, model: str, res_dir: Path, progress: bool) -> dict[str, Any]:
+def _evaluate(dataset: str, protocol: str, res_dir: Path, progress: bool, model: str | None = None,
+              pred: Path | None = None) -> dict[str, Any]:
     from nightbench.metrics.run import run_eval
 
     if (res_dir / "results.json").is_file():
         return json.loads((res_dir / "results.json").read_text())
-    return run_eval(dataset, protocol, model=model, out_dir=res_dir, force=res_dir.exists(), progress=progress)
+    return run_eval(dataset, protocol, pred=pred, model=model, out_dir=res_dir, force=res_dir.exists(),
+                    progress=progress)
+
+
+def _constant_predictions(dataset: str, out: Path, size: tuple[int, int]) -> Path:
+    """One ``<id>.npy`` per test frame, a (height, width) map of 1 m: under median scaling the constant-depth
+    reference, i.e. every pixel predicted at the image's median GT depth."""
+    import numpy as np
+
+    from nightbench.datasets.reader import open_dataset
+    from nightbench.io.atomic import write_npy
+
+    ones = np.ones((size[1], size[0]), np.float32)
+    for frame_id in open_dataset(dataset).split_ids("test"):
+        if not (out / f"{frame_id}.npy").is_file():
+            write_npy(out / f"{frame_id}.npy", ones)
+    return out
+
+
+def comparison_verdict(abs_rel: dict[str, float]) -> str:
+    """Whether a trained model (RNW or the day model) beats both references on AbsRel."""
+    best = min(abs_rel["rnw"], abs_rel["day"])
+    if best < min(abs_rel["constant"], abs_rel["untrained"]):
+        return "learned: a trained model beats both references"
+    return "no learning shown: neither trained model beats both references"
+
+
+def _comparison_line(dataset: str, abs_rel: dict[str, float]) -> str:
+    return (f"{dataset} AbsRel: RNW {abs_rel['rnw']:.4f}, day model {abs_rel['day']:.4f} | references: constant "
+            f"depth {abs_rel['constant']:.4f}, untrained network {abs_rel['untrained']:.4f} -> "
+            f"{comparison_verdict(abs_rel)}")
 
 
 def _where(summary: dict[str, Any], out: Path) -> str:

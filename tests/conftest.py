@@ -1,5 +1,6 @@
 """Fixtures shared across test modules."""
 
+import os
 import shutil
 
 import pytest
@@ -12,6 +13,10 @@ RUN_FIRST = ("test_train_synthetic.py", "test_demo.py", "test_build_engine.py")
 
 def pytest_configure(config):
     shared.bind(config)
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        # One core per test worker: torch (and the subprocesses tests start) would otherwise run one thread per
+        # core in every worker, and the two workers' threads slow each other down.
+        os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
 def pytest_collection_modifyitems(config, items):

@@ -29,8 +29,9 @@ def test_every_named_artefact_exists(demo_run):
 
     for key, path in summary["models"].items():
         ckpt = torch.load(path, map_location="cpu", weights_only=False)
-        mode = key.split("-")[1]  # rc-day -> day, rc-rnw -> rnw
-        assert ckpt["format"] == "nightbench-checkpoint" and ckpt["mode"] == mode and ckpt["step"] >= 1
+        mode = "rnw" if key.endswith("-rnw") else "day"  # rc-day and the untrained rc-untrained are day models
+        assert ckpt["format"] == "nightbench-checkpoint" and ckpt["mode"] == mode
+        assert (ckpt["step"] == 0) == key.endswith("-untrained")
         assert set(ckpt["models"]) == ({"depth", "pose", "disc"} if mode == "rnw" else {"depth", "pose"})
     for key, path in summary["results"].items():
         res = json.loads(open(path).read())
@@ -41,7 +42,13 @@ def test_every_named_artefact_exists(demo_run):
         html = open(path).read()
         assert "<table" in html and "data:image/png;base64" in html and key.split("/")[0] in html
     board = open(summary["leaderboard"]["csv"]).read()
-    assert board.count("nightbench demo") == 4
+    assert board.count("nightbench demo") == 8  # RNW, the day model and the two references on both benchmarks
+    for line, dataset in zip(summary["comparison"], ("rc-night", "ns-night")):
+        assert line in stdout and line.startswith(f"{dataset} AbsRel")
+        bench = dataset[:2]
+        for key in ("rnw", "day", "constant", "untrained"):
+            res = json.loads(open(summary["results"][f"{dataset}/{bench}-{key}"]).read())
+            assert f"{res['metrics']['abs_rel']:.4f}" in line
     for ds in ("rc-night", "ns-night"):
         md = open(summary["leaderboard"][ds]).read()
         assert "published" in md and "RNW (nightbench demo)" in md
@@ -60,3 +67,14 @@ def test_rerun_reuses_everything(demo_run):
     assert {p: (out / p).stat().st_mtime_ns for p in stamps} == stamps
     again = json.loads((out / "demo_summary.json").read_text())
     assert again["results"] == summary["results"]
+
+
+def test_comparison_verdict_needs_a_trained_model_better_than_both_references():
+    from nightbench.demo import comparison_verdict
+
+    refs = {"constant": 0.40, "untrained": 0.55}
+    assert comparison_verdict({"rnw": 0.30, "day": 0.60, **refs}).startswith("learned")
+    assert comparison_verdict({"rnw": 0.45, "day": 0.39, **refs}).startswith("learned")
+    assert comparison_verdict({"rnw": 0.41, "day": 0.40, **refs}).startswith("no learning")
+    assert comparison_verdict({"rnw": 0.50, "day": 0.45, "constant": 0.60, "untrained": 0.44}).startswith("no learn")
+
