@@ -2,8 +2,9 @@
 
 Stages (each skipped when its output is already complete, so a re-run only does what is missing):
 synthetic raw logs (RobotCar day + night, nuScenes day + night) -> RC-Night, RC-Day, NS-Night, NS-Day datasets
--> a day model and an RNW model per benchmark -> predictions -> ``nightbench eval`` under the matching protocol
--> a leaderboard beside the paper's published rows -> one HTML report per result.
+-> a day model and an RNW model per benchmark -> predictions -> ``nightbench eval`` under the matching protocol,
+beside two references (a constant depth and the untrained networks) -> a leaderboard beside the paper's published
+rows -> one HTML report per result.
 ``demo_summary.json`` in the output directory names every artefact.
 """
 
