@@ -285,6 +285,22 @@ def test_dask_options_without_the_dist_extra(tmp_path, monkeypatch):
         Execution(dask_scheduler="tcp://127.0.0.1:8786", dask_local=2)
 
 
+def test_unreachable_scheduler_is_an_error_before_out_exists(synth_robotcar_root, tmp_path, monkeypatch):  # noqa: F811
+    import socket
+
+    from nightbench.builders import runner
+
+    with socket.socket() as sock:  # a port that nothing listens on
+        sock.bind(("127.0.0.1", 0))
+        address = f"tcp://127.0.0.1:{sock.getsockname()[1]}"
+    monkeypatch.setattr(runner, "CONNECT_TIMEOUT_S", 2.0)
+    remote = Execution(dask_scheduler=address, progress=False)
+    for kind in ("robotcar", "nuscenes"):
+        with pytest.raises(NightbenchError, match="cannot reach the Dask scheduler") as err:
+            build(kind, "nightbench", tmp_path / kind, synth_robotcar_root, remote)
+        assert address in str(err.value) and not (tmp_path / kind).exists()
+
+
 def test_both_build_commands_share_the_execution_options():
     from click.testing import CliRunner
 

@@ -53,6 +53,12 @@ class Execution:
     def uses_dask(self) -> bool:
         return bool(self.dask_scheduler or self.dask_local)
 
+    def check_reachable(self) -> None:
+        """Connect to ``dask_scheduler`` once and hang up: builders call this before they touch OUT, so that an
+        unreachable scheduler leaves nothing behind (the frame runner connects again for the frames)."""
+        if self.dask_scheduler:
+            _connect(self.dask_scheduler).close()
+
 
 @dataclass
 class FrameResults:
@@ -134,30 +140,40 @@ def _completed(execution: Execution, work: Work, context: Any, jobs: list, recor
                     fut.cancel()
 
 
-def _dask_completed(execution: Execution, work: Work, context: Any, jobs: list, records_dir: str) -> Iterator[tuple]:
+CONNECT_TIMEOUT_S = 20.0
+
+
+def _distributed():
     try:
-        from distributed import Client, LocalCluster, as_completed
+        import distributed
     except ImportError:
         raise NightbenchError("--dask-scheduler / --dask-local need Dask: pip install 'nightbench[dist]'") from None
-    cluster = None
+    return distributed
+
+
+def _connect(address: str):
+    """A ``distributed.Client`` of the scheduler at ``address``; a one-line error when it does not answer."""
     try:
-        if execution.dask_local:
-            cluster = LocalCluster(n_workers=execution.dask_local, threads_per_worker=1, processes=True,
-                                   dashboard_address=":0", silence_logs=logging.ERROR)
-            client = Client(cluster)
-        else:
-            client = Client(execution.dask_scheduler, timeout="20s")
+        return _distributed().Client(address, timeout=f"{CONNECT_TIMEOUT_S}s")
     except (OSError, TimeoutError) as exc:
-        if cluster is not None:
-            cluster.close()
-        raise NightbenchError(f"cannot reach the Dask scheduler ({type(exc).__name__}: {exc})",
-                              execution.dask_scheduler) from None
+        raise NightbenchError(f"cannot reach the Dask scheduler ({type(exc).__name__}: {exc})", address) from None
+
+
+def _dask_completed(execution: Execution, work: Work, context: Any, jobs: list, records_dir: str) -> Iterator[tuple]:
+    distributed = _distributed()
+    cluster = None
+    if execution.dask_local:
+        cluster = distributed.LocalCluster(n_workers=execution.dask_local, threads_per_worker=1, processes=True,
+                                           dashboard_address=":0", silence_logs=logging.ERROR)
+        client = distributed.Client(cluster)
+    else:
+        client = _connect(execution.dask_scheduler)
     futures = []
     try:
         n = execution.dask_local or max(1, len(client.scheduler_info().get("workers", {})))
         futures = [client.submit(run_chunk, work, context, chunk, records_dir, pure=False, retries=1)
                    for chunk in _chunks(jobs, n)]
-        for fut in as_completed(futures):
+        for fut in distributed.as_completed(futures):
             yield fut.result()
     finally:
         if futures:

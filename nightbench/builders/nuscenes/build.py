@@ -194,6 +194,7 @@ def build_nuscenes(dataroot: str | Path, version: str, preset: str, out: str | P
                   "crop": crop.as_dict(), "jpeg_quality": JPEG_QUALITY,
                   "occlusion": OCCLUSION.as_dict() if occlusion else None, "skip_bad": execution.skip_bad}
     target = layouts.NIGHTBENCH if layout == "nightbench" else layouts.rnw_nuscenes(plan.condition)
+    execution.check_reachable()
     with BuildDir(out, target, resume=resume, force=force, parameters=parameters, inputs=inputs) as build:
         _check_no_conflict(build, train_jobs + test_jobs)
         jobs = [(f"train-{j.frame.id}", j) for j in train_jobs] + [(f"test-{j.frame.id}", j) for j in test_jobs]

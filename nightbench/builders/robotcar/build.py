@@ -287,6 +287,7 @@ def build_robotcar(opts: BuildOptions) -> dict[str, Any]:
     inputs = _inputs(seq, opts, tasks, gt_params.window_s)
     # RNW's layout keeps one folder per sequence under OUT, so rc-night and rc-day can share one data root.
     out = Path(opts.out) / sequence if opts.layout == "rnw" else Path(opts.out)
+    opts.execution.check_reachable()
     with BuildDir(out, LAYOUTS[opts.layout], resume=opts.resume, force=opts.force, parameters=parameters,
                   inputs=inputs) as build:
         ctx = _FrameContext(str(opts.raw), str(opts.calib), sequence, opts.pose, gt_params, opts.selection, str(out),
