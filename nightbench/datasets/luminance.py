@@ -44,6 +44,13 @@ def luminance_of_encoded(data: bytes, gt_shape: tuple[int, int], crops: list[tup
     return {crop_key(c): round(mean_luminance(grey, c, gt_shape), 6) for c in crops}
 
 
+def split_luminance(records: list[dict]) -> tuple[dict[str, dict[str, float]], list[dict]]:
+    """A builder's test-frame records -> ({id: stored luminance} of the frames that wrote an image, the records
+    without it, as the GT report lists them)."""
+    stored = {r["id"]: r["luminance"] for r in records if "luminance" in r}
+    return stored, [{k: v for k, v in r.items() if k != "luminance"} for r in records]
+
+
 def luminance_of_file(path: str | Path, crop: tuple[int, int, int, int], gt_shape: tuple[int, int],
                       reduced: bool = True) -> float:
     """Eval's fallback for datasets without stored values: decode the file to greyscale (at 1/4 size when

@@ -27,7 +27,7 @@ from nightbench.builders.nuscenes.plan import BuildPlan, PlannedFrame, plan_buil
 from nightbench.builders.runner import Execution, FrameResults, run_frames
 from nightbench.builders.session import BuildDir, input_fingerprint
 from nightbench.datasets import layouts
-from nightbench.datasets.luminance import luminance_of_encoded
+from nightbench.datasets.luminance import luminance_of_encoded, split_luminance
 from nightbench.datasets.writer import JPEG_QUALITY, DatasetWriter
 from nightbench.errors import NightbenchError
 from nightbench.io.images import read_image_strict
@@ -219,8 +219,7 @@ def _finish(writer: DatasetWriter, nusc, plan: BuildPlan, layout: str, train_job
     """Drop failed frames (``--skip-bad``), write the GT report, the layout's tables and its record."""
     writer.hashes.update(frames.hashes)
     stats = [frames.records[f"test-{j.frame.id}"] for j in test_jobs if f"test-{j.frame.id}" in frames.records]
-    luminance = {r["id"]: r["luminance"] for r in stats if "luminance" in r}
-    stats = [{k: v for k, v in r.items() if k != "luminance"} for r in stats]
+    luminance, stats = split_luminance(stats)
     report = layouts.GT_STATS_CSV if layout == "nightbench" else layouts.ns_gt_stats(plan.condition)
     skipped = layouts.SKIPPED_CSV if layout == "nightbench" else layouts.ns_skipped(plan.condition)
     writer.write_csv(report, stats, STATS_COLUMNS)

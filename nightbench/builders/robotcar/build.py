@@ -33,7 +33,7 @@ from nightbench.builders.robotcar.sequence import RobotCarSequence, load_sequenc
 from nightbench.builders.runner import Execution, FrameResults, run_frames
 from nightbench.builders.session import BuildDir, input_fingerprint, resolved
 from nightbench.datasets import layouts
-from nightbench.datasets.luminance import luminance_of_encoded
+from nightbench.datasets.luminance import luminance_of_encoded, split_luminance
 from nightbench.datasets.splits import format_rnw_test_split, format_rnw_train_split, read_robotcar_split
 from nightbench.datasets.writer import DatasetWriter
 from nightbench.errors import NightbenchError
@@ -330,8 +330,7 @@ def _finish(seq: RobotCarSequence, opts: BuildOptions, out: Path, sequence: str,
     train_ids = [str(int(t[i])) for i in train_idx]
     _check_not_empty(plan, opts.selection, test_rows, test_ids, train_ids, errors, out)
 
-    luminance = {r["id"]: r["luminance"] for r in test_rows if r["status"] == "ok"}
-    report = [{k: v for k, v in r.items() if k != "luminance"} for r in test_rows]
+    luminance, report = split_luminance(test_rows)  # a rejected frame wrote no image, so it has no luminance
     summary_text = summarize_report([r for r in report if r["status"] == "ok"])
     if any(r["status"] != "ok" for r in report):
         summary_text += f"\n  rejected by GT checks: {sum(r['status'] != 'ok' for r in report)}"
