@@ -43,6 +43,7 @@ def test_every_named_artefact_exists(demo_run):
         assert "<table" in html and "data:image/png;base64" in html and key.split("/")[0] in html
     board = open(summary["leaderboard"]["csv"]).read()
     assert board.count("nightbench demo") == 8  # RNW, the day model and the two references on both benchmarks
+    assert "2 training steps per model at batch 1 is a check that every stage connects, not enough to learn" in stdout
     for line, dataset in zip(summary["comparison"], ("rc-night", "ns-night")):
         assert line in stdout and line.startswith(f"{dataset} AbsRel")
         bench = dataset[:2]
