@@ -8,8 +8,9 @@ bytes. nuScenes: read the CAM_FRONT JPEG, crop (and scale), encode at quality 95
 the LIDAR_TOP file and write the GT map's bytes. GT computation (projection, occlusion test) is not in the floor.
 
 Prints frames/s of each run and its ratio to the floor (1.0 = the build costs no more than that loop; with 2 workers
-the ratio can exceed 1). The Dask run includes starting its LocalCluster. Run:
-``.venv/bin/python benchmarks/build_scale.py [--rc-frames 48] [--ns-seconds 2]``.
+the ratio can exceed 1), each the best of ``--repeats`` interleaved rounds (the kernel's writeback of the previous
+run's files slows whichever run comes next). The Dask run includes starting its LocalCluster. Run:
+``.venv/bin/python benchmarks/build_scale.py [--rc-frames 48] [--ns-seconds 2] [--repeats 3]``.
 """
 
 from __future__ import annotations
@@ -97,6 +98,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rc-frames", type=int, default=48)
     ap.add_argument("--ns-seconds", type=float, default=2.0)
+    ap.add_argument("--repeats", type=int, default=3, help="rounds; the best time of each run is reported")
     ap.add_argument("--keep", type=Path, help="work in this folder and keep it (the raw logs are reused)")
     args = ap.parse_args()
     work = args.keep or Path(tempfile.mkdtemp(prefix="nightbench_bench_build_"))
@@ -121,13 +123,19 @@ def main() -> None:
                                ("nuScenes ns-night", ns, lambda d: nuscenes_floor(d, work / "floor_ns"))):
         out = work / name.split()[0]
         build(out, EXECUTIONS[0][1])  # warm-up: file caches, imports, the devkit's first load
-        n, dt_floor = floor(out)
-        floor_fps = n / dt_floor
-        print(f"{name}: {n} frames; unavoidable work (plain loop): {floor_fps:.2f} frames/s")
-        for label, execution in EXECUTIONS:
-            t0 = time.perf_counter()
-            build(out, execution)
-            fps = n / (time.perf_counter() - t0)
+        best: dict[str, float] = {}
+        for _ in range(args.repeats):  # interleaved rounds, best of each: the page cache's writeback is noisy
+            n, dt_floor = floor(out)
+            best["floor"] = min(best.get("floor", np.inf), dt_floor)
+            for label, execution in EXECUTIONS:
+                t0 = time.perf_counter()
+                build(out, execution)
+                best[label] = min(best.get(label, np.inf), time.perf_counter() - t0)
+        floor_fps = n / best["floor"]
+        print(f"{name}: {n} frames; unavoidable work (plain loop): {floor_fps:.2f} frames/s "
+              f"(best of {args.repeats} rounds)")
+        for label, _ in EXECUTIONS:
+            fps = n / best[label]
             print(f"  build {label:<15} {fps:6.2f} frames/s   ratio to the unavoidable work {fps / floor_fps:.2f}")
     if args.keep is None:
         shutil.rmtree(work, ignore_errors=True)

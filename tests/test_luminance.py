@@ -71,3 +71,21 @@ def test_reduced_decode_gives_the_full_decodes_darkness_bins(datasets):
             reduced = luminance_of_file(ds.frame(i).image_path, crop, gt.shape)
             assert abs(reduced - full) < 0.5, (i, reduced, full)
             assert np.digitize(reduced, edges) == np.digitize(full, edges), (i, reduced, full)
+
+
+def test_png_grey_from_the_array_equals_opencvs_greyscale_decode():
+    """The RobotCar builder computes the luminance of the PNG it writes from the array (no second decode): it must
+    be the greyscale OpenCV's decoder returns for that PNG, on every 8-bit colour (and on a real-looking frame)."""
+    import cv2
+
+    from nightbench.datasets.luminance import png_grey
+
+    levels = np.arange(256, dtype=np.uint8)
+    every_colour = np.stack(np.meshgrid(levels, levels, levels, indexing="ij"), axis=-1).reshape(4096, 4096, 3)
+    rng = np.random.default_rng(0)
+    for rgb in (every_colour, rng.integers(0, 256, (960, 1280, 3), dtype=np.uint8)):
+        ok, png = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 0])
+        decoded = cv2.imdecode(png, cv2.IMREAD_GRAYSCALE)
+        grey = png_grey(rgb)
+        assert grey.dtype == np.uint8
+        np.testing.assert_array_equal(grey, decoded)

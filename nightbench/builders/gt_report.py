@@ -13,7 +13,7 @@ def depth_stats(depth: np.ndarray, crop: dict | None = None) -> dict[str, float 
     """Statistics of a sparse GT map (H, W) float metres (0 = none): valid pixels, coverage of the image (and of
     ``crop`` {x, y, width, height} when given), depth min/median/max (0 when empty)."""
     valid = depth > 0
-    n = int(valid.sum())
+    n = int(np.count_nonzero(valid))
     v = depth[valid]
     out: dict[str, float | int] = {
         "valid_pixels": n,
@@ -24,8 +24,9 @@ def depth_stats(depth: np.ndarray, crop: dict | None = None) -> dict[str, float 
     }
     if crop is not None:
         c = valid[crop["y"]:crop["y"] + crop["height"], crop["x"]:crop["x"] + crop["width"]]
-        out["valid_pixels_crop"] = int(c.sum())
-        out["coverage_crop"] = float(c.mean())
+        n_crop = int(np.count_nonzero(c))
+        out["valid_pixels_crop"] = n_crop
+        out["coverage_crop"] = n_crop / c.size if c.size else float("nan")
     return out
 
 

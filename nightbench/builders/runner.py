@@ -4,8 +4,11 @@ bar and one error policy.
 A builder plans its frames, then hands ``work(context, payload) -> (record, files)`` and its jobs to
 :func:`run_frames`. ``work`` is a module-level function (so it pickles by reference); ``context`` is small and
 picklable, and each worker process loads whatever heavy state it needs from it once (cached per build token).
-Each job writes its files atomically through a :class:`~nightbench.datasets.writer.DatasetWriter`, then its frame
-record, and returns only small results (statistics and the SHA-256 of the files it wrote).
+Each job writes its files atomically through a ``DatasetWriter(root, durable=False)``
+(:class:`~nightbench.datasets.writer.DatasetWriter`; the paths it returns are relative to ``root``, the build's
+folder) and returns only small results (statistics and the SHA-256 of the files it wrote). After a chunk of jobs the
+worker fsyncs the chunk's files at once, then writes their frame records: a frame record means that its files are on
+disk, and no job waits for the disk after every file.
 
 Executors (:class:`Execution`): this process (``workers=1``), a pool of forked local processes (``workers>1``), or
 Dask: ``dask_local=N`` (a ``LocalCluster`` of N worker processes) or ``dask_scheduler=ADDRESS`` (any running
@@ -81,7 +84,7 @@ def run_frames(work: Work, context: Any, jobs: list[tuple[str, Any]], build: Bui
     bar = tqdm(total=len(jobs), initial=len(done), desc=desc, unit="frame", leave=False, dynamic_ncols=True,
                disable=None if execution.progress else True)
     try:
-        for out, errors in _completed(execution, work, context, todo, str(build.frames_dir)):
+        for out, errors in _completed(execution, work, context, todo, str(build.root), str(build.frames_dir)):
             for key, (record, files) in out.items():
                 results.records[key] = record
                 results.hashes.update(files)
@@ -95,19 +98,22 @@ def run_frames(work: Work, context: Any, jobs: list[tuple[str, Any]], build: Bui
     return results
 
 
-def run_chunk(work: Work, context: Any, chunk: list[tuple[str, Any]], records_dir: str
+def run_chunk(work: Work, context: Any, chunk: list[tuple[str, Any]], root: str, records_dir: str
               ) -> tuple[dict[str, tuple[dict, dict]], list[tuple[str, str, str | None]]]:
-    """Worker side: run a few jobs; a frame's record is saved after its files. A NightbenchError of one frame
-    comes back as ``(key, message, path)``; anything else fails the task."""
+    """Worker side: run a few jobs, make their files durable, then save their frame records (also when a job
+    raises, e.g. Ctrl-C: the frames done before it are kept). A NightbenchError of one frame comes back as
+    ``(key, message, path)``; anything else fails the task."""
     out, errors = {}, []
-    for key, payload in chunk:
-        try:
-            record, files = work(context, payload)
-        except NightbenchError as exc:
-            errors.append((key, exc.message, None if exc.path is None else str(exc.path)))
-            continue
-        atomic.write_json(Path(records_dir) / f"{key}.json", {"record": record, "files": files})
-        out[key] = (record, files)
+    try:
+        for key, payload in chunk:
+            try:
+                out[key] = work(context, payload)
+            except NightbenchError as exc:
+                errors.append((key, exc.message, None if exc.path is None else str(exc.path)))
+    finally:
+        atomic.make_durable(Path(root) / rel for _, files in out.values() for rel in files)
+        for key, (record, files) in out.items():  # a record lost in a crash only means its frame runs again
+            atomic.write_json(Path(records_dir) / f"{key}.json", {"record": record, "files": files}, durable=False)
     return out, errors
 
 
@@ -116,20 +122,22 @@ def _chunks(jobs: list, workers: int) -> list[list]:
     return [jobs[i:i + size] for i in range(0, len(jobs), size)]
 
 
-def _completed(execution: Execution, work: Work, context: Any, jobs: list, records_dir: str) -> Iterator[tuple]:
+def _completed(execution: Execution, work: Work, context: Any, jobs: list, root: str, records_dir: str
+               ) -> Iterator[tuple]:
     """Results of :func:`run_chunk` over the jobs, as they complete."""
     if not jobs:
         return
     if execution.uses_dask:
-        yield from _dask_completed(execution, work, context, jobs, records_dir)
+        yield from _dask_completed(execution, work, context, jobs, root, records_dir)
     elif execution.workers <= 1 or len(jobs) == 1:
         for chunk in _chunks(jobs, 1):
-            yield run_chunk(work, context, chunk, records_dir)
+            yield run_chunk(work, context, chunk, root, records_dir)
     else:
         # Forked workers inherit what the parent loaded for planning (the worker caches), so they start at once.
         ctx = multiprocessing.get_context("fork")
         with ProcessPoolExecutor(max_workers=execution.workers, mp_context=ctx) as pool:
-            pending = {pool.submit(run_chunk, work, context, c, records_dir) for c in _chunks(jobs, execution.workers)}
+            pending = {pool.submit(run_chunk, work, context, c, root, records_dir)
+                       for c in _chunks(jobs, execution.workers)}
             try:
                 while pending:
                     done, pending = wait(pending, return_when=FIRST_COMPLETED)
@@ -159,7 +167,8 @@ def _connect(address: str):
         raise NightbenchError(f"cannot reach the Dask scheduler ({type(exc).__name__}: {exc})", address) from None
 
 
-def _dask_completed(execution: Execution, work: Work, context: Any, jobs: list, records_dir: str) -> Iterator[tuple]:
+def _dask_completed(execution: Execution, work: Work, context: Any, jobs: list, root: str, records_dir: str
+                    ) -> Iterator[tuple]:
     distributed = _distributed()
     cluster = None
     if execution.dask_local:
@@ -171,7 +180,7 @@ def _dask_completed(execution: Execution, work: Work, context: Any, jobs: list, 
     futures = []
     try:
         n = execution.dask_local or max(1, len(client.scheduler_info().get("workers", {})))
-        futures = [client.submit(run_chunk, work, context, chunk, records_dir, pure=False, retries=1)
+        futures = [client.submit(run_chunk, work, context, chunk, root, records_dir, pure=False, retries=1)
                    for chunk in _chunks(jobs, n)]
         for fut in distributed.as_completed(futures):
             yield fut.result()

@@ -2,7 +2,9 @@
 bytes they write (stored in the layout's record under ``luminance``), by eval only for datasets without it.
 
 Luminance is Rec.601 luma Y = 0.299 R + 0.587 G + 0.114 B as OpenCV decodes a file to 8-bit greyscale (a JPEG's own Y
-channel; a PNG converted with those weights), averaged over the region of the image matching a GT crop box. The
+channel; a PNG converted with those weights), averaged over the region of the image matching a GT crop box. A PNG is
+lossless, so for one the builders compute the same greyscale from the array they encode (:func:`png_grey`) instead
+of decoding the file again. The
 stored values are keyed by that box, ``"x,y,w,h"`` in GT pixels: the full GT frame, and the dataset's train crop
 when it has one (the crops of the shipped protocols).
 """
@@ -37,10 +39,34 @@ def mean_luminance(grey: np.ndarray, crop: tuple[int, int, int, int], gt_shape: 
 
 def luminance_of_encoded(data: bytes, gt_shape: tuple[int, int], crops: list[tuple[int, int, int, int]]
                          ) -> dict[str, float]:
-    """What a builder stores for a test image it just encoded: {crop_key: mean luminance} for each crop box."""
+    """What a builder stores for a test image it just encoded (a JPEG: lossy, so decoded): {crop_key: mean
+    luminance} for each crop box."""
     import cv2
 
     grey = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
+    return {crop_key(c): round(mean_luminance(grey, c, gt_shape), 6) for c in crops}
+
+
+# OpenCV's PNG decoder asks libpng for greyscale with png_set_rgb_to_gray(png, 1, 0.299, 0.587); libpng turns the
+# weights into 15-bit fixed point (29900 * 32768 // 100000 = 9797 for red, 19234 for green, blue the rest: 3737) and
+# truncates the sum. tests/test_luminance.py pins png_grey equal to cv2.imdecode(IMREAD_GRAYSCALE).
+PNG_GREY_WEIGHTS_RGB = (9797, 19234, 3737)
+
+
+def png_grey(rgb: np.ndarray) -> np.ndarray:
+    """The 8-bit greyscale (H, W) uint8 that OpenCV's greyscale decode of this (H, W, 3) uint8 RGB image, saved as
+    PNG, returns, computed from the array (about 7x faster than decoding the file)."""
+    import cv2
+
+    weighted = cv2.transform(rgb.astype(np.float32), np.array([PNG_GREY_WEIGHTS_RGB], np.float64))
+    return (weighted.astype(np.int32) >> 15).astype(np.uint8)  # exact: the sums are integers below 2^24
+
+
+def luminance_of_png_image(rgb: np.ndarray, gt_shape: tuple[int, int], crops: list[tuple[int, int, int, int]]
+                           ) -> dict[str, float]:
+    """What a builder stores for a test image it writes as PNG: {crop_key: mean luminance} for each crop box, equal
+    to :func:`luminance_of_encoded` on the PNG's bytes."""
+    grey = png_grey(rgb)
     return {crop_key(c): round(mean_luminance(grey, c, gt_shape), 6) for c in crops}
 
 

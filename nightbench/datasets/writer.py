@@ -1,9 +1,10 @@
 """Write the files of a dataset in any layout (:mod:`nightbench.datasets.layouts`) and finish it.
 
-Every file is written atomically (temp name, fsync, rename) and hashed from the bytes written, so the manifest of
-a fresh build never reads a file back. :meth:`DatasetWriter.finish` is the one place that finishes a layout: it
-writes the layout's record (``dataset.json`` or RNW's ``nightbench_*.json``) last, with the provenance, the
-parameters and the SHA-256 manifest of every other file; its presence means the build finished.
+Every file is written atomically (temp name, fsync, rename; or the fsync later, for a batch) and hashed from the
+bytes written, so the manifest of a fresh build never reads a file back. :meth:`DatasetWriter.finish` is the one
+place that finishes a layout: it writes the layout's record (``dataset.json`` or RNW's ``nightbench_*.json``) last,
+with the provenance, the parameters and the SHA-256 manifest of every other file; its presence means the build
+finished.
 """
 
 from __future__ import annotations
@@ -28,14 +29,16 @@ JPEG_QUALITY = 95
 
 class DatasetWriter:
     """Writes files under ``root``; ``hashes`` maps each written path (relative, POSIX) to the SHA-256 of its
-    bytes, so workers can hand their hashes to the process that finishes the dataset."""
+    bytes, so workers can hand their hashes to the process that finishes the dataset. ``durable=False`` skips the
+    fsync of each file: the frame runner makes a whole batch durable before it records the frames as done."""
 
-    def __init__(self, root: str | Path):
+    def __init__(self, root: str | Path, durable: bool = True):
         self.root = Path(root)
+        self.durable = durable
         self.hashes: dict[str, str] = {}
 
     def write_bytes(self, rel: str, data: bytes) -> None:
-        atomic.write_bytes(self.root / rel, data)
+        atomic.write_bytes(self.root / rel, data, self.durable)
         self.hashes[rel] = sha256_bytes(data)
 
     def write_image(self, rel: str, image: np.ndarray, channels: str = "rgb") -> bytes:

@@ -41,9 +41,9 @@ def window_min(image: np.ndarray, r0: int, r1: int, c0: int, c1: int) -> np.ndar
 
 def zbuffer(col: np.ndarray, row: np.ndarray, depth: np.ndarray, width: int, height: int) -> np.ndarray:
     """Nearest depth per pixel (height, width) float32, +inf where no point lands."""
-    zbuf = np.full((height, width), np.inf, dtype=np.float32)
-    np.minimum.at(zbuf, (row, col), np.asarray(depth, dtype=np.float32))
-    return zbuf
+    zbuf = np.full(height * width, np.inf, dtype=np.float32)
+    np.minimum.at(zbuf, np.asarray(row, dtype=np.int64) * width + col, np.asarray(depth, dtype=np.float32))
+    return zbuf.reshape(height, width)
 
 
 def visible_mask(col: np.ndarray, row: np.ndarray, depth: np.ndarray, width: int, height: int, *,
@@ -66,11 +66,13 @@ def visible_mask(col: np.ndarray, row: np.ndarray, depth: np.ndarray, width: int
     # Work on the bounding box of the points only (a street cloud covers the lower part of the image).
     r0, c0 = int(row.min()), int(col.min())
     row, col = row - r0, col - c0
-    zbuf = zbuffer(col, row, depth, int(col.max()) + 1, int(row.max()) + 1)
+    h, w = int(row.max()) + 1, int(col.max()) + 1
+    zbuf = zbuffer(col, row, depth, w, h)
     depth = depth.astype(np.float32).astype(np.float64)  # compare like with like: the z-buffer is float32
-    hidden = zbuf[row, col] < depth / (1.0 + rel_tol)
+    hidden = zbuf.ravel().take(row * w + col) < depth / (1.0 + rel_tol)
     pad = max(radii) if radii else 0
     eroded = cv2.copyMakeBorder(zbuf, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=np.inf)
+    at_points = (row + pad) * (w + 2 * pad) + (col + pad)  # each point's pixel in the padded image, flat
     done = 0
     for r in sorted(radii):
         # Minima over nested squares compose: the (2r+1)-window minimum is the previous radius's result eroded by
@@ -78,6 +80,5 @@ def visible_mask(col: np.ndarray, row: np.ndarray, depth: np.ndarray, width: int
         k = 2 * (r - done) + 1
         eroded = cv2.erode(eroded, np.ones((k, k), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=np.inf)
         done = r
-        nearest = eroded[row + pad, col + pad]
-        hidden |= nearest < depth / (1.0 + rel_tol + r * depth / surface_slope)
+        hidden |= eroded.ravel().take(at_points) < depth / (1.0 + rel_tol + r * depth / surface_slope)
     return ~hidden

@@ -7,6 +7,8 @@ Pixel convention: pixel centres lie at integer coordinates (OpenCV's), so a proj
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 
@@ -19,17 +21,35 @@ def project_points(points_cam: np.ndarray, K: np.ndarray, width: int, height: in
     float64 and the index of each kept point in the input.
     """
     p = np.asarray(points_cam, dtype=np.float64)
-    K = np.asarray(K, dtype=np.float64)
-    z = p[:, 2]
-    front = np.flatnonzero(z > min_depth)
+    front = np.flatnonzero(p[:, 2] > min_depth)
     pf = p[front]
-    zf = z[front]
-    u = K[0, 0] * pf[:, 0] / zf + K[0, 1] * pf[:, 1] / zf + K[0, 2]
-    v = K[1, 1] * pf[:, 1] / zf + K[1, 2]
+    px = project_xyz(pf[:, 0], pf[:, 1], pf[:, 2], K, width, height)
+    return px.col, px.row, px.depth, front[px.index]
+
+
+@dataclass
+class Projected:
+    """Points that land inside the image: sub-pixel ``u``/``v`` (M,), integer ``col``/``row`` (M,) (the nearest
+    pixel centre), ``depth`` (M,) metres, and ``index`` (M,) of each into the input arrays."""
+
+    u: np.ndarray
+    v: np.ndarray
+    col: np.ndarray
+    row: np.ndarray
+    depth: np.ndarray
+    index: np.ndarray
+
+
+def project_xyz(x: np.ndarray, y: np.ndarray, z: np.ndarray, K: np.ndarray, width: int, height: int) -> Projected:
+    """Project camera-frame coordinates (N,) each, all with ``z > 0``, and keep those inside the image."""
+    K = np.asarray(K, dtype=np.float64)
+    u = K[0, 0] * x / z + K[0, 1] * y / z + K[0, 2]
+    v = K[1, 1] * y / z + K[1, 2]
     col = np.rint(u)
     row = np.rint(v)
-    inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
-    return col[inside].astype(np.int64), row[inside].astype(np.int64), zf[inside], front[inside]
+    inside = np.flatnonzero((col >= 0) & (col < width) & (row >= 0) & (row < height))
+    return Projected(u[inside], v[inside], col[inside].astype(np.int64), row[inside].astype(np.int64), z[inside],
+                     inside)
 
 
 def nearest_per_pixel(col: np.ndarray, row: np.ndarray, depth: np.ndarray, width: int) -> np.ndarray:

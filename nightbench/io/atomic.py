@@ -1,4 +1,8 @@
-"""Write files so that a reader never sees a half-written one: write to a temp name, fsync, rename."""
+"""Write files so that a reader never sees a half-written one: write to a temp name, fsync, rename.
+
+Bulk writers (the builders' frame jobs) pass ``durable=False`` and make a whole batch durable afterwards with
+:func:`make_durable`: the data is the same, but the process does not wait for the disk after every file.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +11,7 @@ import io
 import json
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -50,23 +54,36 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         raise
 
 
-def write_bytes(path: str | Path, data: bytes) -> None:
-    """Atomically write raw bytes."""
+def write_bytes(path: str | Path, data: bytes, durable: bool = True) -> None:
+    """Atomically write raw bytes; ``durable``: fsync before the rename (else see :func:`make_durable`)."""
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
             f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+            if durable:
+                f.flush()
+                os.fsync(f.fileno())
 
 
-def write_text(path: str | Path, text: str) -> None:
+def make_durable(paths: Iterable[str | Path]) -> None:
+    """fsync files written with ``durable=False``, then their folders (so that the renames last too). Done once
+    for a batch it costs little: by then the kernel has written most of the data back."""
+    paths = [Path(p) for p in paths]
+    for p in [*paths, *sorted({p.parent for p in paths})]:
+        fd = os.open(p, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def write_text(path: str | Path, text: str, durable: bool = True) -> None:
     """Atomically write UTF-8 text."""
-    write_bytes(path, text.encode("utf-8"))
+    write_bytes(path, text.encode("utf-8"), durable)
 
 
-def write_json(path: str | Path, obj: Any) -> None:
+def write_json(path: str | Path, obj: Any, durable: bool = True) -> None:
     """Atomically write JSON with sorted keys and a trailing newline (byte-reproducible)."""
-    write_text(path, json.dumps(obj, indent=2, sort_keys=True, default=_json_default) + "\n")
+    write_text(path, json.dumps(obj, indent=2, sort_keys=True, default=_json_default) + "\n", durable)
 
 
 def write_npy(path: str | Path, array: np.ndarray) -> None:

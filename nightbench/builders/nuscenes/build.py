@@ -105,7 +105,7 @@ def frame_gt(frame: PlannedFrame, crop: Crop, min_dist: float, occlusion: bool |
 def _frame_work(root: str, job: FrameJob) -> tuple[dict | None, dict[str, str]]:
     """Worker: write one frame's image (and GT for a test frame); return its GT statistics (None for a training
     frame) and the hashes of the files written."""
-    writer = DatasetWriter(root)
+    writer = DatasetWriter(root, durable=False)  # the frame runner fsyncs the chunk
     stats = None
     if job.gt_rel is not None:
         depth, stats = frame_gt(job.frame, job.crop, job.min_dist, job.occlusion)

@@ -33,7 +33,7 @@ from nightbench.builders.robotcar.sequence import RobotCarSequence, load_sequenc
 from nightbench.builders.runner import Execution, FrameResults, run_frames
 from nightbench.builders.session import BuildDir, input_fingerprint, resolved
 from nightbench.datasets import layouts
-from nightbench.datasets.luminance import luminance_of_encoded, split_luminance
+from nightbench.datasets.luminance import luminance_of_png_image, split_luminance
 from nightbench.datasets.splits import format_rnw_test_split, format_rnw_train_split, read_robotcar_split
 from nightbench.datasets.writer import DatasetWriter
 from nightbench.errors import NightbenchError
@@ -114,7 +114,7 @@ def _frame_work(ctx: _FrameContext, task: tuple[str, int]) -> tuple[dict[str, An
     """Worker: write one frame's image (and GT for test frames); return its record and the files' hashes."""
     kind, t = task
     seq = _sequence_for(ctx)
-    writer = DatasetWriter(ctx.out)
+    writer = DatasetWriter(ctx.out, durable=False)  # the frame runner fsyncs the chunk
     image_rel, gt_rel = _paths(ctx.layout, seq.name, t)
     record: dict[str, Any] = {"id": str(t), "timestamp": t, "kind": kind, "status": "ok"}
     if kind == "test":
@@ -125,10 +125,11 @@ def _frame_work(ctx: _FrameContext, task: tuple[str, int]) -> tuple[dict[str, An
         if checks != "ok" and not ctx.explicit_test:
             record["status"] = "rejected"
         else:
-            png = writer.write_image(image_rel, read_image(seq.image_path(t), seq.camera))
+            image = read_image(seq.image_path(t), seq.camera)
+            writer.write_image(image_rel, image)
             writer.write_npy(gt_rel, gt)
             crop = tuple(TRAIN_CROP[k] for k in ("x", "y", "width", "height"))
-            record["luminance"] = luminance_of_encoded(png, gt.shape, [(0, 0, gt.shape[1], gt.shape[0]), crop])
+            record["luminance"] = luminance_of_png_image(image, gt.shape, [(0, 0, gt.shape[1], gt.shape[0]), crop])
     else:
         writer.write_image(image_rel, read_image(seq.image_path(t), seq.camera))
     return record, writer.hashes

@@ -16,7 +16,7 @@ import numpy as np
 from nightbench.builders.robotcar.sequence import RobotCarSequence
 from nightbench.errors import NightbenchError
 from nightbench.geometry.occlusion import DEFAULT_RADII, visible_mask
-from nightbench.geometry.projection import project_points
+from nightbench.geometry.projection import project_xyz
 from nightbench.geometry.transforms import inv_se3
 from nightbench.readers.robotcar import read_lms_scan
 
@@ -65,20 +65,25 @@ class FrameCloud:
     window_coverage: float
 
 
-_SCAN_CACHE: dict[tuple[str, int], np.ndarray] = {}
-_SCAN_CACHE_MAX = 4000  # scans (~13 KB each): consecutive test frames share most of their +-4 s windows
+_SCAN_CACHE: dict[tuple[str, int, float], np.ndarray] = {}
+_SCAN_CACHE_MAX = 4000  # scans (~9 KB each): consecutive test frames share most of their +-4 s windows
 
 
-def _cached_scan(seq: RobotCarSequence, t: int) -> np.ndarray:
-    """Read one scan, keeping recent ones per process (read-only arrays; the files are immutable inputs)."""
-    key = (str(seq.root), t)
-    scan = _SCAN_CACHE.get(key)
-    if scan is None:
+def _scan_returns(seq: RobotCarSequence, t: int, min_range: float) -> np.ndarray:
+    """The returns (n, 2) laser x, y (m) of one scan, without non-returns (range below ``min_range``, NaN, inf).
+
+    Read and filtered once per process and kept for the next frames (read-only arrays; the files are immutable
+    inputs)."""
+    key = (str(seq.root), t, min_range)
+    xy = _SCAN_CACHE.get(key)
+    if xy is None:
         scan = read_lms_scan(f"{seq.scan_dir}/{t}.bin")
+        d2 = scan[:, 0] * scan[:, 0] + scan[:, 1] * scan[:, 1]
+        xy = np.ascontiguousarray(scan[(d2 >= min_range ** 2) & (d2 < np.inf), :2])  # NaN and inf compare False
         if len(_SCAN_CACHE) >= _SCAN_CACHE_MAX:
             _SCAN_CACHE.pop(next(iter(_SCAN_CACHE)))  # oldest first (dicts keep insertion order)
-        _SCAN_CACHE[key] = scan
-    return scan
+        _SCAN_CACHE[key] = xy
+    return xy
 
 
 def clear_scan_cache() -> None:
@@ -119,35 +124,31 @@ def frame_cloud(seq: RobotCarSequence, t_img: int, params: GtParams) -> FrameClo
     else:
         T_world_scans, kept = np.zeros((0, 4, 4)), np.zeros(0, dtype=np.int64)
     T_img_scans = seq.T_img_vehicle @ inv_se3(T_world_img) @ T_world_scans @ seq.T_vehicle_laser  # (K, 4, 4)
-    scans = [_cached_scan(seq, int(t)) for t in t_scans[kept]]
+    scans = [_scan_returns(seq, int(t), params.min_range) for t in t_scans[kept]]
     W, H = seq.camera.width, seq.camera.height
     if not scans:
         e, f = np.zeros(0, dtype=np.int64), np.zeros(0)
         return FrameCloud(e, e, f, np.zeros(0, bool), f, f, 0, 0, 0.0)
-    # Laser z = 0, so a return (x, y) maps to R[:, :2] @ (x, y) + t. Returns are filtered before the full product:
-    # finite and beyond min_range first, then in front of the camera (depth from the third row alone).
-    R, tr = T_img_scans[:, :3, :2], T_img_scans[:, :3, 3]
-    xyr = np.concatenate(scans)  # (M, 3) in scan order, then return order
-    scan_of = np.repeat(np.arange(len(scans)), [len(sc) for sc in scans])
-    x, y = xyr[:, 0], xyr[:, 1]
-    d2 = x * x + y * y
-    ok = np.flatnonzero((d2 >= params.min_range ** 2) & (d2 < np.inf))  # NaN and inf compare False
-    s, x, y = scan_of[ok], x[ok], y[ok]
-    z = R[s, 2, 0] * x + R[s, 2, 1] * y + tr[s, 2]
+    # Laser z = 0, so a return (x, y) maps to A @ (x, y, 1) with A = T_img_scan[:3, (0, 1, 3)]; each point takes
+    # its scan's coefficients (repeated per scan, no gather). Depth first: points behind the camera are dropped.
+    xy = np.concatenate(scans)  # (M, 2) in scan order, then return order
+    counts = [len(sc) for sc in scans]
+    A = T_img_scans[:, :3, [0, 1, 3]]
+
+    def camera_coordinate(i: int) -> np.ndarray:
+        return (np.repeat(A[:, i, 0], counts) * xy[:, 0] + np.repeat(A[:, i, 1], counts) * xy[:, 1]
+                + np.repeat(A[:, i, 2], counts))
+
+    z = camera_coordinate(2)
     front = np.flatnonzero(z > params.min_depth)
-    s, x, y = s[front], x[front], y[front]
-    p_img = np.column_stack((R[s, 0, 0] * x + R[s, 0, 1] * y + tr[s, 0], R[s, 1, 0] * x + R[s, 1, 1] * y + tr[s, 1],
-                             z[front]))
-    col, row, depth, idx = project_points(p_img, seq.K, W, H, min_depth=params.min_depth)
-    K = seq.K
-    u = K[0, 0] * p_img[idx, 0] / depth + K[0, 1] * p_img[idx, 1] / depth + K[0, 2]
-    v = K[1, 1] * p_img[idx, 1] / depth + K[1, 2]
+    px = project_xyz(camera_coordinate(0)[front], camera_coordinate(1)[front], z[front], seq.K, W, H)
+    col, row, depth, u, v = px.col, px.row, px.depth, px.u, px.v
     if params.occlusion:
         visible = visible_mask(col, row, depth, W, H, radii=tuple(params.occ_radii), rel_tol=params.occ_rel_tol,
                                surface_slope=params.occ_surface_slope)
     else:
         visible = np.ones(len(depth), dtype=bool)
-    return FrameCloud(col, row, depth, visible, u, v, len(scans), len(ok),
+    return FrameCloud(col, row, depth, visible, u, v, len(scans), len(xy),
                       window_coverage(seq, t_scans, t_img, params.window_s))
 
 
