@@ -1,32 +1,43 @@
 """The image-space visibility filter on hand-built scenes with known occlusion."""
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nightbench.geometry.occlusion import visible_mask, window_min
+from nightbench.geometry import occlusion
+from nightbench.geometry.occlusion import DEFAULT_RADII, visible_mask
 
 W, H = 200, 150
 
 
-def brute_window_min(img, r0, r1, c0, c1):
-    out = np.full_like(img, np.inf)
-    for y in range(img.shape[0]):
-        for x in range(img.shape[1]):
-            ys = slice(max(0, y + r0), max(0, min(img.shape[0], y + r1 + 1)))
-            xs = slice(max(0, x + c0), max(0, min(img.shape[1], x + c1 + 1)))
-            if img[ys, xs].size:
-                out[y, x] = img[ys, xs].min()
-    return out
+def reference_visible(col, row, depth, width, height, radii=DEFAULT_RADII, rel_tol=0.1, surface_slope=1000.0):
+    """The filter's definition, computed the slow way: per point and radius, the float32 minimum over its
+    (2r+1)-square window of the z-buffer (clipped to the image)."""
+    zbuf = np.full((height, width), np.inf, np.float32)
+    np.minimum.at(zbuf, (row, col), depth.astype(np.float32))
+    d = depth.astype(np.float32).astype(np.float64)
+    hidden = zbuf[row, col] < d / (1 + rel_tol)
+    for r in radii:
+        nearest = np.array([zbuf[max(0, y - r):y + r + 1, max(0, x - r):x + r + 1].min() for y, x in zip(row, col)])
+        hidden |= nearest < d / (1 + rel_tol + r * d / surface_slope)
+    return ~hidden
 
 
-@settings(max_examples=25, deadline=None)
-@given(st.integers(-4, 0), st.integers(0, 4), st.integers(-4, 0), st.integers(0, 4), st.integers(0, 2 ** 31))
-def test_window_min_matches_brute_force(r0, r1, c0, c1, seed):
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2 ** 31), st.sampled_from([65535, 64, 4]), st.sampled_from([(1, 2), DEFAULT_RADII]))
+def test_visible_mask_equals_its_definition(seed, levels, radii):
+    """The uint16 window minima with their exact re-check give the float32 definition's answer, also with few
+    levels (then most comparisons need the re-check on the float z-buffer)."""
     rng = np.random.default_rng(seed)
-    img = rng.random((13, 17)).astype(np.float32)
-    img[rng.random(img.shape) < 0.6] = np.inf
-    np.testing.assert_array_equal(window_min(img, r0, r1, c0, c1), brute_window_min(img, r0, r1, c0, c1))
+    n = int(rng.integers(1, 3000))
+    w, h = int(rng.integers(1, 60)), int(rng.integers(1, 40))
+    col, row = rng.integers(0, w, n), rng.integers(0, h, n)
+    depth = np.exp(rng.uniform(0, 4, n)) if rng.random() < 0.7 else rng.choice([2.0, 2.2, 2.25, 9.0], n)
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(occlusion, "_LEVELS", levels)
+        got = visible_mask(col, row, depth, w, h, radii=radii, surface_slope=50.0)
+    np.testing.assert_array_equal(got, reference_visible(col, row, depth, w, h, radii, surface_slope=50.0))
 
 
 def grid(c0, c1, r0, r1, step, depth):

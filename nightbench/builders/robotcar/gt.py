@@ -69,15 +69,15 @@ _SCAN_CACHE: dict[tuple[str, int, float], np.ndarray] = {}
 _SCAN_CACHE_MAX = 4000  # scans (~9 KB each): consecutive test frames share most of their +-4 s windows
 
 
-def _scan_returns(seq: RobotCarSequence, t: int, min_range: float) -> np.ndarray:
+def _scan_returns(root: str, scan_dir: str, t: int, min_range: float) -> np.ndarray:
     """The returns (n, 2) laser x, y (m) of one scan, without non-returns (range below ``min_range``, NaN, inf).
 
     Read and filtered once per process and kept for the next frames (read-only arrays; the files are immutable
     inputs)."""
-    key = (str(seq.root), t, min_range)
+    key = (root, t, min_range)
     xy = _SCAN_CACHE.get(key)
     if xy is None:
-        scan = read_lms_scan(f"{seq.scan_dir}/{t}.bin")
+        scan = read_lms_scan(f"{scan_dir}/{t}.bin")
         d2 = scan[:, 0] * scan[:, 0] + scan[:, 1] * scan[:, 1]
         xy = np.ascontiguousarray(scan[(d2 >= min_range ** 2) & (d2 < np.inf), :2])  # NaN and inf compare False
         if len(_SCAN_CACHE) >= _SCAN_CACHE_MAX:
@@ -124,7 +124,8 @@ def frame_cloud(seq: RobotCarSequence, t_img: int, params: GtParams) -> FrameClo
     else:
         T_world_scans, kept = np.zeros((0, 4, 4)), np.zeros(0, dtype=np.int64)
     T_img_scans = seq.T_img_vehicle @ inv_se3(T_world_img) @ T_world_scans @ seq.T_vehicle_laser  # (K, 4, 4)
-    scans = [_scan_returns(seq, int(t), params.min_range) for t in t_scans[kept]]
+    root, scan_dir = str(seq.root), str(seq.scan_dir)
+    scans = [_scan_returns(root, scan_dir, t, params.min_range) for t in t_scans[kept].tolist()]
     W, H = seq.camera.width, seq.camera.height
     if not scans:
         e, f = np.zeros(0, dtype=np.int64), np.zeros(0)
