@@ -113,10 +113,12 @@ def se3_from_quat(translation, rotation_wxyz) -> np.ndarray:
 
 
 def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Apply one 4x4 transform to points (N, 3) -> (N, 3), in float64."""
+    """Apply one 4x4 transform to points (N, 3) -> (N, 3), in float64, element by element (no BLAS product, whose
+    rounding may differ between CPUs: a build must give the same bytes on every worker)."""
     T = np.asarray(T, dtype=np.float64)
     p = np.asarray(points, dtype=np.float64)
-    return p @ T[:3, :3].T + T[:3, 3]
+    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+    return np.column_stack([T[i, 0] * x + T[i, 1] * y + T[i, 2] * z + T[i, 3] for i in range(3)])
 
 
 def slerp_quat(q0: np.ndarray, q1: np.ndarray, alpha: np.ndarray) -> np.ndarray:

@@ -13,8 +13,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from nightbench.geometry.projection import nearest_per_pixel, project_points
-from nightbench.geometry.transforms import transform_points
+from nightbench.geometry.projection import nearest_per_pixel, project_xyz
 
 
 @dataclass(frozen=True)
@@ -91,10 +90,13 @@ def project_sweeps(sweeps: list[tuple[np.ndarray, np.ndarray]], K: np.ndarray, w
         total += len(pts)
         T = np.asarray(T, dtype=np.float64)
         # camera z first, column by column in float64: most points are behind or beside the camera
-        z_cam = (T[2, 0] * pts[:, 0].astype(np.float64) + T[2, 1] * pts[:, 1].astype(np.float64)
-                 + T[2, 2] * pts[:, 2].astype(np.float64) + T[2, 3])
-        cam = transform_points(T, pts[z_cam > min_dist, :3])
-        c, r, d, _ = project_points(cam, K, width, height, min_depth=min_dist)
+        x, y, z = (pts[:, i].astype(np.float64) for i in range(3))
+        z_cam = T[2, 0] * x + T[2, 1] * y + T[2, 2] * z + T[2, 3]
+        front = np.flatnonzero(z_cam > min_dist)
+        x, y, z = x[front], y[front], z[front]
+        px = project_xyz(T[0, 0] * x + T[0, 1] * y + T[0, 2] * z + T[0, 3],
+                         T[1, 0] * x + T[1, 1] * y + T[1, 2] * z + T[1, 3], z_cam[front], K, width, height)
+        c, r, d = px.col, px.row, px.depth
         cols.append(c)
         rows.append(r)
         depths.append(d)
