@@ -69,11 +69,14 @@ def make_durable(paths: Iterable[str | Path]) -> None:
     for a batch it costs little: by then the kernel has written most of the data back."""
     paths = [Path(p) for p in paths]
     for p in [*paths, *sorted({p.parent for p in paths})]:
-        fd = os.open(p, os.O_RDONLY)
         try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+            fd = os.open(p, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+        except OSError as exc:  # e.g. disk full when the data reaches the disk: name the file
+            raise OSError(exc.errno, exc.strerror, str(p)) from None
 
 
 def write_text(path: str | Path, text: str, durable: bool = True) -> None:
