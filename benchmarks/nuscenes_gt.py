@@ -19,6 +19,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from nightbench.builders.nuscenes import frame_gt  # noqa: E402
@@ -37,21 +39,25 @@ def frames_of(nusc, limit: int):
     return pairs[:limit]
 
 
-def one_pass(fn, items) -> float:
-    """Seconds for one pass of ``fn`` over ``items``."""
+def one_pass(fn, items, loops: int = 1) -> float:
+    """Seconds for ``loops`` passes of ``fn`` over ``items``."""
     t0 = time.perf_counter()
-    for it in items:
-        fn(it)
+    for _ in range(loops):
+        for it in items:
+            fn(it)
     return time.perf_counter() - t0
 
 
-def bench_pair(fn_a, items_a, fn_b, items_b, repeat: int) -> tuple[float, float, float]:
-    """Interleaved passes (a, b, a, b, ...) so both see the same machine load: best frames/s of each and the median
-    of the per-pass speed ratios b/a."""
+def bench_pair(fn_a, items_a, fn_b, items_b, repeat: int, min_pass_s: float = 0.5) -> tuple[float, float, float]:
+    """Interleaved passes (a, b, a, b, ...) so both see the same machine load, each long enough (``min_pass_s``)
+    that timer and scheduler noise do not matter: best frames/s of each and the median of the per-pass speed
+    ratios b/a."""
+    loops = [max(1, int(np.ceil(min_pass_s / max(one_pass(fn, items), 1e-6)))) for fn, items in
+             ((fn_a, items_a), (fn_b, items_b))]
     ta, tb = [], []
     for _ in range(repeat):
-        ta.append(one_pass(fn_a, items_a))
-        tb.append(one_pass(fn_b, items_b))
+        ta.append(one_pass(fn_a, items_a, loops[0]) / loops[0])
+        tb.append(one_pass(fn_b, items_b, loops[1]) / loops[1])
     ratios = sorted(a / b for a, b in zip(ta, tb))
     return len(items_a) / min(ta), len(items_b) / min(tb), ratios[len(ratios) // 2]
 
@@ -61,7 +67,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--dataroot")
     ap.add_argument("--version", default="v1.0-mini")
     ap.add_argument("--frames", type=int, default=40)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args(argv)
     from nuscenes.nuscenes import NuScenesExplorer
 

@@ -52,21 +52,31 @@ def project_xyz(x: np.ndarray, y: np.ndarray, z: np.ndarray, K: np.ndarray, widt
                      inside)
 
 
-def nearest_per_pixel(col: np.ndarray, row: np.ndarray, depth: np.ndarray, width: int) -> np.ndarray:
-    """Indices (into the inputs) of the nearest point in each occupied pixel (a z-buffer, vectorized).
+def nearest_depths(col: np.ndarray, row: np.ndarray, depth: np.ndarray, width: int
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The occupied pixels (K,) (flat index ``row * width + col``, ascending) and each one's nearest depth (K,)
+    float32 metres: the z-buffer of the points.
 
-    Ties keep the point listed first, so the result is deterministic.
+    One sort of 64-bit keys (pixel, then the float32 depth's bits, which order like the depths since they are
+    positive): the first key of each pixel holds its nearest depth. The float32 minimum is the float32 of the
+    float64 minimum (rounding is monotone), so nothing depends on which of two nearly equal points wins.
     """
-    pixel = row.astype(np.int64) * width + col.astype(np.int64)
-    order = np.lexsort((depth, pixel))  # by pixel, then depth; lexsort is stable, so then input order
-    first = np.ones(len(order), dtype=bool)
-    first[1:] = pixel[order][1:] != pixel[order][:-1]
-    return order[first]
+    pixel = np.asarray(row, dtype=np.int64) * width + np.asarray(col, dtype=np.int64)
+    bits = np.asarray(depth, dtype=np.float32).view(np.uint32).astype(np.int64)
+    key = np.sort((pixel << 32) | bits)
+    first = np.ones(len(key), dtype=bool)
+    first[1:] = (key[1:] >> 32) != (key[:-1] >> 32)
+    key = key[first]
+    return key >> 32, (key & 0xFFFFFFFF).astype(np.uint32).view(np.float32)
+
+
+def pixel_image(pixels: np.ndarray, values: np.ndarray, width: int, height: int) -> np.ndarray:
+    """A (height, width) float32 image, 0 except ``values`` at the flat indices ``pixels``."""
+    img = np.zeros(height * width, dtype=np.float32)
+    img[pixels] = values
+    return img.reshape(height, width)
 
 
 def depth_image(col: np.ndarray, row: np.ndarray, depth: np.ndarray, width: int, height: int) -> np.ndarray:
-    """Sparse depth image (height, width) float32 in metres, 0 where no point lands; nearest point wins."""
-    keep = nearest_per_pixel(col, row, depth, width)
-    img = np.zeros((height, width), dtype=np.float32)
-    img[row[keep], col[keep]] = depth[keep]
-    return img
+    """Sparse depth image (height, width) float32 in metres, 0 where no point lands; the nearest point wins."""
+    return pixel_image(*nearest_depths(col, row, depth, width), width, height)

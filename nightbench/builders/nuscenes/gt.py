@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from nightbench.geometry.projection import nearest_per_pixel, project_xyz
+from nightbench.geometry.projection import nearest_depths, pixel_image, project_xyz
 
 
 @dataclass(frozen=True)
@@ -160,13 +160,10 @@ def gt_from_sweeps(sweeps: list[tuple[np.ndarray, np.ndarray]], K: np.ndarray, w
         keep = visible(proj, width, height, occlusion_params.surface_slope(K[0, 0], camera_height), occlusion_params)
     else:
         keep = np.ones(len(proj.depth), bool)
-    col, row, z = proj.col[keep], proj.row[keep], proj.depth[keep]
-    nearest = nearest_per_pixel(col, row, z, width)
-    depth = np.zeros((height, width), dtype=np.float32)
-    depth[row[nearest], col[nearest]] = z[nearest]
+    pixels, values = nearest_depths(proj.col[keep], proj.row[keep], proj.depth[keep], width)
     stats = {"sweeps": len(sweeps), "points": proj.points_total, "points_in_image": int(len(proj.depth)),
-             "points_occluded": int((~keep).sum()), **value_stats(depth[row[nearest], col[nearest]], depth.size)}
-    return depth, stats
+             "points_occluded": int((~keep).sum()), **value_stats(values, width * height)}
+    return pixel_image(pixels, values, width, height), stats
 
 
 def depth_stats(depth: np.ndarray) -> dict:
