@@ -10,7 +10,7 @@ the LIDAR_TOP file and write the GT map's bytes. GT computation (projection, occ
 Prints frames/s of each run and its ratio to the floor (1.0 = the build costs no more than that loop; with 2 workers
 the ratio can exceed 1), each the best of ``--repeats`` interleaved rounds (the kernel's writeback of the previous
 run's files slows whichever run comes next). The Dask run includes starting its LocalCluster. Run:
-``.venv/bin/python benchmarks/build_scale.py [--rc-frames 48] [--ns-seconds 2] [--repeats 3]``.
+``.venv/bin/python benchmarks/build_scale.py [--rc-frames 48] [--ns-seconds 2] [--repeats 5]``.
 """
 
 from __future__ import annotations
@@ -98,7 +98,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rc-frames", type=int, default=48)
     ap.add_argument("--ns-seconds", type=float, default=2.0)
-    ap.add_argument("--repeats", type=int, default=3, help="rounds; the best time of each run is reported")
+    ap.add_argument("--repeats", type=int, default=5, help="rounds; the best time of each run is reported")
     ap.add_argument("--keep", type=Path, help="work in this folder and keep it (the raw logs are reused)")
     args = ap.parse_args()
     work = args.keep or Path(tempfile.mkdtemp(prefix="nightbench_bench_build_"))

@@ -9,7 +9,8 @@ Writes a synthetic RobotCar sequence, then stretches its gps/ins.csv to a realis
   weights by integer division, and one scan at a time (what robotcar-dataset-sdk's build_pointcloud and
   interpolate_ins_poses do), timed on a few frames.
 
-Run: ``.venv/bin/python benchmarks/robotcar_gt.py [--frames 32] [--gt-frames 16] [--sdk-frames 2]``.
+Each is the best of ``--rounds`` interleaved rounds. Run:
+``.venv/bin/python benchmarks/robotcar_gt.py [--frames 32] [--gt-frames 16] [--sdk-frames 2] [--rounds 3]``.
 
 ``--accuracy ROOT`` instead checks the GT of a synthetic RobotCar ROOT (both sequences, every 8th frame, +-4 s)
 against the analytic truth: share of occluded points removed, of visible points kept, and the relative GT error
@@ -34,7 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from nightbench.builders.robotcar import BuildOptions, build_robotcar  # noqa: E402
 from nightbench.builders.robotcar.frames import SelectionParams  # noqa: E402
-from nightbench.builders.robotcar.gt import GtParams, frame_gt, scans_in_window  # noqa: E402
+from nightbench.builders.robotcar.gt import GtParams, clear_scan_cache, frame_gt, scans_in_window  # noqa: E402
 from nightbench.builders.robotcar.sequence import load_sequence  # noqa: E402
 from nightbench.builders.runner import Execution  # noqa: E402
 from nightbench.geometry.projection import depth_image, project_points  # noqa: E402
@@ -123,6 +124,13 @@ def _gt_task(t: int):
     return stats["points_projected"]
 
 
+def _timed_cold_frame(seq, t_img: int) -> float:
+    clear_scan_cache()
+    t = time.perf_counter()
+    frame_gt(seq, t_img, GtParams())
+    return time.perf_counter() - t
+
+
 def accuracy(root: Path, step: int = 8) -> None:
     """Print the GT-vs-truth table for every sequence under a synthetic ROOT."""
     from nightbench.builders.robotcar.truthcheck import check_frame, summarize
@@ -144,7 +152,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--frames", type=int, default=32, help="stereo frames of the synthetic sequence")
     ap.add_argument("--gt-frames", type=int, default=16, help="frames timed in the GT stage")
-    ap.add_argument("--sdk-frames", type=int, default=2, help="frames timed the SDK way (slow)")
+    ap.add_argument("--sdk-frames", type=int, default=2, help="frames timed the SDK way, in turn (slow)")
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds; the best of each is reported")
     ap.add_argument("--keep", type=Path, help="keep the synthetic data in this directory")
     ap.add_argument("--accuracy", type=Path, help="check GT against the truth of this synthetic ROOT and exit")
     args = ap.parse_args()
@@ -165,8 +174,9 @@ def main() -> None:
           f"{time.perf_counter() - t:.2f} s")
     frames = [int(x) for x in seq.stereo_t[np.linspace(0, len(seq.stereo_t) - 1, args.gt_frames).astype(int)]]
 
-    gt_fps = {}
-    for workers in (1, 2):
+    def gt_stage(workers: int) -> float:
+        """Seconds for the GT of every timed frame, in time order, each scan read once (the cache starts empty)."""
+        clear_scan_cache()
         t = time.perf_counter()
         if workers == 1:
             _init(seq)
@@ -174,19 +184,30 @@ def main() -> None:
         else:
             with multiprocessing.get_context("fork").Pool(workers, initializer=_init, initargs=(seq,)) as pool:
                 pool.map(_gt_task, frames, chunksize=4)
-        dt = time.perf_counter() - t
-        gt_fps[workers] = len(frames) / dt
-        print(f"GT stage (+-4 s, 400 scans/frame), --workers {workers}: {gt_fps[workers]:.2f} frames/s "
-              f"({1000 * dt / len(frames):.0f} ms/frame)")
+        return time.perf_counter() - t
 
-    sdk_times = []
-    for f in frames[-args.sdk_frames:]:
+    def sdk_frame(f: int) -> float:
         t = time.perf_counter()
         sdk_style_frame(seq, root, f, 4.0)
-        sdk_times.append(time.perf_counter() - t)
-    sdk = float(np.mean(sdk_times))
+        return time.perf_counter() - t
+
+    # Interleaved rounds (GT stage with 1 and 2 workers, then one SDK-style frame), best of each: the machine's
+    # speed drifts by tens of percent between minutes, and both sides of the ratio must see the same machine.
+    best: dict[str, float] = {}
+    for k in range(args.rounds):
+        for name, seconds in (("1", gt_stage(1)), ("2", gt_stage(2)),
+                              ("sdk", sdk_frame(frames[-1 - k % max(1, args.sdk_frames)]))):
+            best[name] = min(best.get(name, np.inf), seconds)
+    gt_fps = {w: len(frames) / best[str(w)] for w in (1, 2)}
+    for w in (1, 2):
+        print(f"GT stage (+-4 s, 400 scans/frame), --workers {w}: {gt_fps[w]:.2f} frames/s "
+              f"({1000 / gt_fps[w]:.0f} ms/frame, best of {args.rounds})")
+    clear_scan_cache()
+    cold = min(_timed_cold_frame(seq, frames[-1]) for _ in range(3))
+    print(f"one GT frame with the scan cache cleared: {1000 * cold:.0f} ms")
+    sdk = best["sdk"]
     print(f"SDK-style GT frame (INS re-parsed per frame, per-row matrices): {sdk:.2f} s/frame "
-          f"({1 / sdk:.3f} frames/s)")
+          f"({1 / sdk:.3f} frames/s, best of {args.rounds})")
     print(f"speed-up of the GT stage over the SDK approach: {gt_fps[1] * sdk:.0f}x (1 worker), "
           f"{gt_fps[2] * sdk:.0f}x (2 workers)")
 
