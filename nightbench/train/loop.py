@@ -72,6 +72,16 @@ def grad_scaler(enabled: bool) -> torch.cuda.amp.GradScaler:
     return torch.cuda.amp.GradScaler(enabled=enabled)
 
 
+def adam(params: list[torch.nn.Parameter], lr: float) -> torch.optim.Adam:
+    """Adam as RNW's code builds it (default betas and eps, no weight decay), in PyTorch's fused kernel where this
+    torch has one for the parameters' device (CPU from torch 2.4): the same update, about 3x faster on CPU than
+    the per-parameter loop; older versions fall back to the multi-tensor kernel."""
+    try:
+        return torch.optim.Adam(params, lr=lr, fused=True)
+    except RuntimeError:
+        return torch.optim.Adam(params, lr=lr, foreach=True)
+
+
 def learning_rate(recipe: dict[str, Any], step: int, epoch: int) -> float:
     """Linear warm-up from lr_start to lr over warmup_iters, times lr_decay per passed lr_decay_epochs."""
     lr, warm = float(recipe["lr"]), int(recipe["warmup_iters"])
@@ -110,8 +120,7 @@ class Trainer:
             self._initialise(depth.encoder, pose.encoder)
         self.depth = dist_.wrap(depth.to(self.dev), ctx)
         self.pose = dist_.wrap(pose.to(self.dev), ctx)
-        self.optim_g = torch.optim.Adam(list(self.depth.parameters()) + list(self.pose.parameters()),
-                                        lr=learning_rate(r, 0, 0), foreach=True)
+        self.optim_g = adam(list(self.depth.parameters()) + list(self.pose.parameters()), learning_rate(r, 0, 0))
         self.scaler_g = grad_scaler(self.amp)
         self.sbm = StatisticsBasedMask(float(r["sbm_epsilon"]), float(r["sbm_beta"])) if r["sbm"] else None
         self.noise = torch.Generator().manual_seed(self.seed + 4242)
@@ -119,7 +128,7 @@ class Trainer:
             self.day_data = FrameDataset(day_dataset, train_split_name(day_dataset, "day"), self.width, self.height,
                                          bool(r["flip"]), self.seed, cache_mb)
             self.disc = dist_.wrap(PatchDiscriminator(bool(r["pbr_coords"])).to(self.dev), ctx)
-            self.optim_d = torch.optim.Adam(self.disc.parameters(), lr=learning_rate(r, 0, 0), foreach=True)
+            self.optim_d = adam(list(self.disc.parameters()), learning_rate(r, 0, 0))
             self.scaler_d = grad_scaler(self.amp)
             self.pool = ImagePool(int(r["pool_size"]), self.seed + 99)
         self.step = self.epoch = self.batch_in_epoch = 0
