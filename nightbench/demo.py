@@ -104,7 +104,8 @@ def run_demo(out: str | Path = "nightbench-demo", quick: bool = False, seed: int
             summary["results"][f"{dataset}/{bench}-{key}"] = str(res_dir / "results.json")
             abs_rel[key] = results["metrics"]["abs_rel"]
             echo(format_results(results))
-        comparison.append(_comparison_line(dataset, abs_rel))
+        comparison.append(_comparison_line(dataset, abs_rel, _significance(summary["results"], dataset, bench,
+                                                                           abs_rel)))
     summary["comparison"] = comparison
     echo("\n".join(comparison))
 
@@ -232,18 +233,40 @@ def _constant_predictions(dataset: str, out: Path, size: tuple[int, int]) -> Pat
     return out
 
 
-def comparison_verdict(abs_rel: dict[str, float]) -> str:
-    """Whether a trained model (RNW or the day model) beats both references on AbsRel."""
-    best = min(abs_rel["rnw"], abs_rel["day"])
-    if best < min(abs_rel["constant"], abs_rel["untrained"]):
-        return "learned: a trained model beats both references"
+CLEAR_MARGIN = 0.9  # "clearly better": at most 90 % of the better reference's AbsRel (and a significant difference)
+TRAINED, REFERENCES = ("rnw", "day"), ("constant", "untrained")
+
+
+def comparison_verdict(abs_rel: dict[str, float], significant: dict[str, bool]) -> str:
+    """Whether the better trained model (RNW or the day model) beats both references clearly on AbsRel: at most
+    ``CLEAR_MARGIN`` times the better reference's, and significantly better than each (``significant``: reference
+    -> the paired bootstrap's 95 % interval of the improvement lies above 0)."""
+    best = min(TRAINED, key=lambda k: abs_rel[k])
+    reference = min(abs_rel[k] for k in REFERENCES)
+    name = "RNW" if best == "rnw" else "the day model"
+    if abs_rel[best] <= CLEAR_MARGIN * reference and all(significant[k] for k in REFERENCES):
+        return (f"learned: {name} beats both references clearly (AbsRel at most {CLEAR_MARGIN:g}x theirs, "
+                "significantly lower in a paired bootstrap)")
+    if abs_rel[best] < reference:
+        return (f"no clear learning: {name} is below both references by {100 * (1 - abs_rel[best] / reference):.1f} %"
+                f" (learning needs at least {100 * (1 - CLEAR_MARGIN):g} % and a significant difference)")
     return "no learning shown: neither trained model beats both references"
 
 
-def _comparison_line(dataset: str, abs_rel: dict[str, float]) -> str:
+def _significance(results: dict[str, str], dataset: str, bench: str, abs_rel: dict[str, float]) -> dict[str, bool]:
+    """Reference -> whether the better trained model's AbsRel is significantly lower (``nightbench compare``'s
+    paired bootstrap over the test images)."""
+    from nightbench.metrics.compare import compare_results
+
+    best = min(TRAINED, key=lambda k: abs_rel[k])
+    return {ref: compare_results(results[f"{dataset}/{bench}-{ref}"], results[f"{dataset}/{bench}-{best}"])
+            ["metrics"]["abs_rel"]["b_significantly_better"] for ref in REFERENCES}
+
+
+def _comparison_line(dataset: str, abs_rel: dict[str, float], significant: dict[str, bool]) -> str:
     return (f"{dataset} AbsRel: RNW {abs_rel['rnw']:.4f}, day model {abs_rel['day']:.4f} | references: constant "
             f"depth {abs_rel['constant']:.4f}, untrained network {abs_rel['untrained']:.4f} -> "
-            f"{comparison_verdict(abs_rel)}")
+            f"{comparison_verdict(abs_rel, significant)}")
 
 
 def _where(summary: dict[str, Any], out: Path) -> str:

@@ -4,6 +4,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 pytestmark = pytest.mark.slow
@@ -70,12 +71,56 @@ def test_rerun_reuses_everything(demo_run):
     assert again["results"] == summary["results"]
 
 
-def test_comparison_verdict_needs_a_trained_model_better_than_both_references():
+def test_comparison_verdict_needs_a_trained_model_clearly_better_than_both_references():
     from nightbench.demo import comparison_verdict
 
     refs = {"constant": 0.40, "untrained": 0.55}
-    assert comparison_verdict({"rnw": 0.30, "day": 0.60, **refs}).startswith("learned")
-    assert comparison_verdict({"rnw": 0.45, "day": 0.39, **refs}).startswith("learned")
-    assert comparison_verdict({"rnw": 0.41, "day": 0.40, **refs}).startswith("no learning")
-    assert comparison_verdict({"rnw": 0.50, "day": 0.45, "constant": 0.60, "untrained": 0.44}).startswith("no learn")
+    both = {"constant": True, "untrained": True}
+    assert comparison_verdict({"rnw": 0.30, "day": 0.60, **refs}, both).startswith("learned: RNW")
+    assert comparison_verdict({"rnw": 0.45, "day": 0.36, **refs}, both).startswith("learned: the day model")
+    # below both references, but by less than 10 %, or not significantly: no clear learning
+    assert comparison_verdict({"rnw": 0.45, "day": 0.39, **refs}, both).startswith("no clear learning: the day model "
+                                                                                   "is below both references by 2.5 %")
+    assert comparison_verdict({"rnw": 0.30, "day": 0.60, **refs}, {"constant": False, "untrained": True}
+                              ).startswith("no clear learning")
+    assert comparison_verdict({"rnw": 0.41, "day": 0.40, **refs}, both).startswith("no learning shown")
+    assert comparison_verdict({"rnw": 0.50, "day": 0.45, "constant": 0.60, "untrained": 0.44}, both
+                              ).startswith("no learning shown")
 
+
+def test_demo_scoring_of_a_prepared_output_says_whether_it_learned(tmp_path):
+    """The demo's comparison on a prepared tiny output scored by ``nightbench eval``: a trained row close to the GT
+    learned; rows whose errors are a little below the references' on every image, or far below on average but
+    only on some images, did not learn clearly."""
+    from test_eval_helpers import make_nightbench, write_preds
+
+    from nightbench.demo import _comparison_line, _significance
+    from nightbench.metrics.run import run_eval
+
+    ids, gts = make_nightbench(tmp_path / "ds", n=12)
+    rng = np.random.default_rng(0)
+    noise = [rng.uniform(0.5, 1.5, g.shape) for g in gts]
+
+    def score(key, error_scale):  # prediction = GT with the shared noise scaled per image (0: exact)
+        preds = [(np.where(g > 0, g, 10) * (1 + k * (n - 1))).astype(np.float32)
+                 for g, n, k in zip(gts, noise, error_scale)]
+        write_preds(tmp_path / key, ids, preds)
+        run_eval(tmp_path / "ds", "rnw-nuscenes", pred=tmp_path / key, out_dir=tmp_path / f"r_{key}", force=True,
+                 progress=False)
+        res = json.loads((tmp_path / f"r_{key}" / "results.json").read_text())
+        return str(tmp_path / f"r_{key}" / "results.json"), res["metrics"]["abs_rel"]
+
+    def verdict(rows):
+        results, abs_rel = {}, {}
+        for key, scale in rows.items():
+            results[f"ns-night/ns-{key}"], abs_rel[key] = score(key, scale)
+        return _comparison_line("ns-night", abs_rel, _significance(results, "ns-night", "ns", abs_rel))
+
+    refs = {"constant": [1.0] * 12, "untrained": [1.05] * 12}
+    assert "-> learned: the day model beats both references clearly" in verdict(
+        {**refs, "day": [0.3] * 12, "rnw": [0.9] * 12})
+    assert "-> no clear learning: RNW is below both references" in verdict(
+        {**refs, "day": [1.2] * 12, "rnw": [0.97] * 12})
+    # a large mean gain from two images only: not significant over 12 images
+    assert "-> no clear learning: the day model" in verdict(
+        {**refs, "day": [0.0, 0.0] + [1.0] * 10, "rnw": [1.2] * 12})
