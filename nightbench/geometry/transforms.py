@@ -113,8 +113,8 @@ def se3_from_quat(translation, rotation_wxyz) -> np.ndarray:
 
 
 def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Apply one 4x4 transform to points (N, 3) -> (N, 3), in float64, element by element (no BLAS product, whose
-    rounding may differ between CPUs: a build must give the same bytes on every worker)."""
+    """Apply one 4x4 transform to points (N, 3) -> (N, 3), in float64, element by element: IEEE products and sums
+    in a fixed order, where a BLAS product's kernel (and so its rounding) is chosen per CPU."""
     T = np.asarray(T, dtype=np.float64)
     p = np.asarray(points, dtype=np.float64)
     x, y, z = p[:, 0], p[:, 1], p[:, 2]
