@@ -10,6 +10,12 @@ def synth() -> None:
     """Render the synthetic world into raw RobotCar / nuScenes logs (day, night, rain) with analytic truth."""
 
 
+RENDER_SCALE = click.option("--render-scale", default=1.0, show_default=True,
+                             type=click.FloatRange(0, 1, min_open=True),
+                             help="Render the camera at this fraction of its size and resize (faster; the files keep "
+                                  "their size, the truth is unchanged).")
+
+
 @synth.command("robotcar")
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="RobotCar ROOT to write into.")
 @click.option("--night", is_flag=True, help="Night sequence 2014-12-16-18-44-24 (day: 2014-12-09-13-21-02).")
@@ -17,14 +23,15 @@ def synth() -> None:
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(0), help="World seed.")
 @click.option("--sequence", default=None, help="Sequence folder name (YYYY-MM-DD-HH-MM-SS).")
 @click.option("--moving-car", is_flag=True, help="Add an oncoming car (truth follows it per timestamp).")
+@RENDER_SCALE
 @click.option("--resume", is_flag=True, help="Continue an interrupted run, keeping written frames.")
 @click.option("--force", is_flag=True, help="Rewrite an existing synthetic sequence.")
-def synth_robotcar(out, night, frames, seed, sequence, moving_car, resume, force) -> None:
+def synth_robotcar(out, night, frames, seed, sequence, moving_car, render_scale, resume, force) -> None:
     """Write ROOT/<sequence>/ (stereo/left, lms_front, gps/ins.csv, vo/vo.csv) plus extrinsics/ and models/."""
     from nightbench.synth.robotcar import write_robotcar_logs
 
     root = write_robotcar_logs(out, night=night, frames=frames, seed=seed, sequence=sequence,
-                               moving_car=moving_car, resume=resume, force=force)
+                               moving_car=moving_car, render_scale=render_scale, resume=resume, force=force)
     click.echo(str(root))
 
 
@@ -39,10 +46,11 @@ def synth_robotcar(out, night, frames, seed, sequence, moving_car, resume, force
 @click.option("--night-scenes", default=2, show_default=True, type=click.IntRange(0))
 @click.option("--rain-scenes", default=1, show_default=True, type=click.IntRange(0))
 @click.option("--moving-car", is_flag=True, help="Add an oncoming car in every scene.")
+@RENDER_SCALE
 @click.option("--resume", is_flag=True, help="Continue an interrupted run, keeping written files.")
 @click.option("--force", is_flag=True, help="Rewrite an existing synthetic dataroot.")
-def synth_nuscenes(out, night, frames, seed, version, day_scenes, night_scenes, rain_scenes, moving_car, resume,
-                   force) -> None:
+def synth_nuscenes(out, night, frames, seed, version, day_scenes, night_scenes, rain_scenes, moving_car,
+                   render_scale, resume, force) -> None:
     """Write DATAROOT/<version>/ (13 tables), samples/, sweeps/ and maps/ for CAM_FRONT and LIDAR_TOP."""
     from nightbench.synth.nuscenes import write_nuscenes_logs
 
@@ -50,5 +58,5 @@ def synth_nuscenes(out, night, frames, seed, version, day_scenes, night_scenes, 
         day_scenes, rain_scenes = 0, 0
     root = write_nuscenes_logs(out, version=version, day_scenes=day_scenes, night_scenes=night_scenes,
                                rain_scenes=rain_scenes, seconds_per_scene=(frames - 1) / 2.0, seed=seed,
-                               moving_car=moving_car, resume=resume, force=force)
+                               moving_car=moving_car, render_scale=render_scale, resume=resume, force=force)
     click.echo(str(root))

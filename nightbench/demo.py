@@ -32,12 +32,13 @@ class DemoScale:
     ns_size: tuple[int, int]  # (width, height): the 1536x768 crop's aspect, divisible by 32
     encoder_layers: int
     batch_size: int
+    render_scale: float  # the synthetic cameras render at this fraction of their size (the files keep theirs)
 
 
 FULL = DemoScale(robotcar_frames=128, nuscenes_seconds=3.0, train_steps=30, rc_size=(288, 160),
-                 ns_size=(256, 128), encoder_layers=18, batch_size=2)
+                 ns_size=(256, 128), encoder_layers=18, batch_size=2, render_scale=0.5)
 QUICK = DemoScale(robotcar_frames=32, nuscenes_seconds=0.5, train_steps=2, rc_size=(288, 160),
-                  ns_size=(128, 64), encoder_layers=18, batch_size=1)
+                  ns_size=(128, 64), encoder_layers=18, batch_size=1, render_scale=0.5)
 
 # (model key, leaderboard method) of every row the demo scores on each night benchmark: the two trained models,
 # then the two references a trained model has to beat to show that it learned anything.
@@ -158,7 +159,7 @@ def _synth_robotcar(root: Path, scale: DemoScale, seed: int, progress: bool) -> 
 
     for sequence, night in RC_SEQUENCES.values():
         write_robotcar_logs(root, night=night, frames=scale.robotcar_frames, seed=seed, sequence=sequence,
-                            resume=True, progress=progress)
+                            render_scale=scale.render_scale, resume=True, progress=progress)
     return root
 
 
@@ -166,7 +167,8 @@ def _synth_nuscenes(root: Path, scale: DemoScale, seed: int, progress: bool) -> 
     from nightbench.synth import write_nuscenes_logs
 
     return write_nuscenes_logs(root, version="v1.0-mini", **DEMO_NUSCENES_SCENES,
-                               seconds_per_scene=scale.nuscenes_seconds, seed=seed, resume=True, progress=progress)
+                               seconds_per_scene=scale.nuscenes_seconds, seed=seed, render_scale=scale.render_scale,
+                               resume=True, progress=progress)
 
 
 def _build_robotcar(raw: Path, out: Path, preset: str, progress: bool) -> Path:

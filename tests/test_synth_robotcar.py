@@ -315,3 +315,26 @@ def test_deterministic_and_overwrite_rules(tmp_path):
     with pytest.raises(NightbenchError, match="not written by nightbench synth"):
         write_robotcar_logs(tmp_path / "c", frames=2, force=True, progress=False)
     assert (foreign / "keep.txt").exists()
+
+
+def test_render_scale_gives_the_same_frames_faster_and_the_same_truth(synth_robotcar_root, tmp_path):
+    """--render-scale 0.5 (the demo's) renders a quarter of the rays and resizes: the stored files keep their size,
+    the image is the full-resolution one up to fine detail, and every non-image file is byte-identical."""
+    truth = load_truth(synth_robotcar_root)
+    t_img, _ = _timestamps(synth_robotcar_root / NIGHT_SEQUENCE / "stereo.timestamps")
+    full = FrameRenderer(truth.record(NIGHT_SEQUENCE), "night", 0).raw_bayer(int(t_img[3]), 3, noise=False)
+    half = FrameRenderer(truth.record(NIGHT_SEQUENCE), "night", 0, 0.5).raw_bayer(int(t_img[3]), 3, noise=False)
+    assert half.shape == full.shape == (H, W) and half.dtype == full.dtype == np.uint8
+    a, b = cv2.blur(full.astype(np.float64), (8, 8)), cv2.blur(half.astype(np.float64), (8, 8))
+    assert np.corrcoef(a.ravel(), b.ravel())[0, 1] > 0.98 and abs(a.mean() - b.mean()) < 0.03 * a.mean()
+    assert not np.array_equal(full, half)
+    with pytest.raises(ValueError, match="render_scale"):
+        FrameRenderer(truth.record(NIGHT_SEQUENCE), "night", 0, 1.5)
+    write_robotcar_logs(tmp_path / "full", frames=2, seed=3, progress=False)
+    write_robotcar_logs(tmp_path / "half", frames=2, seed=3, progress=False, render_scale=0.5)
+    mf, mh = (json.loads((tmp_path / k / DAY_SEQUENCE / "synth_world.json").read_text()) for k in ("full", "half"))
+    assert mh["provenance"]["parameters"]["render_scale"] == 0.5
+    assert "render_scale" not in mf["provenance"]["parameters"]  # the default keeps earlier logs resumable
+    others = {k: v for k, v in mf["manifest"].items() if not k.startswith("stereo/left/")}
+    assert len(others) > 600 and others == {k: v for k, v in mh["manifest"].items() if not k.startswith("stereo/left/")}
+    assert set(mf["manifest"]) == set(mh["manifest"])

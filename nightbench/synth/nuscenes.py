@@ -163,14 +163,15 @@ def _map_png(path: Path) -> None:
 
 def write_nuscenes_logs(out_dir: str | Path, version: str = "v1.0-mini", day_scenes: int = 2, night_scenes: int = 2,
                         rain_scenes: int = 1, seconds_per_scene: float = 4.0, seed: int = 0, *,
-                        moving_car: bool = False, resume: bool = False, force: bool = False,
-                        progress: bool = True) -> Path:
+                        moving_car: bool = False, render_scale: float = 1.0, resume: bool = False,
+                        force: bool = False, progress: bool = True) -> Path:
     """Render synthetic scenes into a nuScenes dataroot ``out_dir`` and return it.
 
     Scenes are numbered scene-0001.. in the order day, night, rain. ``seconds_per_scene`` (>= 0.5) is the
     time from the first to the last key frame. A finished dataroot (synth_world/provenance.json present) is
     refused unless ``force`` (rewrite) or ``resume`` (keep as is); a folder holding a nuScenes version that
-    this generator did not write is always refused.
+    this generator did not write is always refused. ``render_scale``: see
+    :class:`~nightbench.synth.render.FrameRenderer` (recorded in the parameters when not 1).
     """
     root = Path(out_dir)
     if seconds_per_scene < 0.5:
@@ -200,6 +201,8 @@ def write_nuscenes_logs(out_dir: str | Path, version: str = "v1.0-mini", day_sce
     params = {"version": version, "day_scenes": int(day_scenes), "night_scenes": int(night_scenes),
               "rain_scenes": int(rain_scenes), "seconds_per_scene": float(seconds_per_scene), "seed": int(seed),
               "moving_car": bool(moving_car)}
+    if render_scale != 1:
+        params["render_scale"] = float(render_scale)
     n_samples = int(np.floor(seconds_per_scene / 0.5 + 1e-9)) + 1
     plan = scene_plan(day_scenes, night_scenes, rain_scenes)
 
@@ -303,7 +306,7 @@ def write_nuscenes_logs(out_dir: str | Path, version: str = "v1.0-mini", day_sce
             write_data_file(path, lidar_file_points(rec, row["timestamp"]).tobytes())
         else:
             if rec.key not in renderers:
-                renderers[rec.key] = FrameRenderer(rec, cond, seed)
+                renderers[rec.key] = FrameRenderer(rec, cond, seed, render_scale)
             rgb = renderers[rec.key].rgb(row["timestamp"], i)
             write_data_file(path, encode_image(".jpg", rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 92]))
     files = [root / r["filename"] for r in T["sample_data"]] + [root / version / f"{n}.json" for n in T]

@@ -45,12 +45,22 @@ def frame_lighting(mode: str, n_lamps: int, seed_parts: list[int]) -> FrameLight
 
 
 class FrameRenderer:
-    """Renders the stored camera images of one drive (raw Bayer for RobotCar, RGB for nuScenes)."""
+    """Renders the stored camera images of one drive (raw Bayer for RobotCar, RGB for nuScenes).
 
-    def __init__(self, record: WorldRecord, mode: str, seed: int):
+    ``render_scale`` < 1 casts and shades ``render_scale``^2 of the rays (the same camera at a lower resolution) and
+    resizes the radiance to the stored image's size before light bloom, mosaicking and sensor noise: about 3x faster
+    at 0.5, for callers that use the images at a fraction of their size (the demo trains at 288x160). The files keep
+    their formats and sizes; the truth (depth, poses, LiDAR) does not depend on it.
+    """
+
+    def __init__(self, record: WorldRecord, mode: str, seed: int, render_scale: float = 1.0):
+        if not 0 < render_scale <= 1:
+            raise ValueError(f"render_scale must lie in (0, 1], got {render_scale}")
         self.record = record
         self.mode = mode
         self.seed = int(seed)
+        self.render_scale = float(render_scale)
+        self._grids: dict[bool, object] = {}
         self.shader = Shader(record.world)
         self.noise = NoiseBank(seed)
         # headlight: 2 m ahead of the base, 0.7 m up, aimed slightly down (in the base frame, FLU)
@@ -59,7 +69,10 @@ class FrameRenderer:
 
     def radiance(self, t_us: int, frame_index: int, distorted: bool) -> tuple[np.ndarray, FrameLighting]:
         rec = self.record
-        grid = rec.raw_grid if distorted else rec.pinhole_grid
+        full = rec.raw_grid if distorted else rec.pinhole_grid
+        if distorted not in self._grids:
+            self._grids[distorted] = full if self.render_scale == 1 else full.scaled(self.render_scale)
+        grid = self._grids[distorted]
         T_S_cam = rec.T_S_camera(t_us)
         boxes = rec.world.boxes_at(t_us)
         cast = cast_camera(grid, T_S_cam, boxes)
@@ -70,7 +83,9 @@ class FrameRenderer:
             T_S_base = rec.trajectory.T_S_base([t_us])[0]
             light.headlight_pos = T_S_base[:3, :3] @ self.headlight_base + T_S_base[:3, 3]
             light.headlight_dir = T_S_base[:3, :3] @ self.headlight_dir_base
-        rad = self.shader.radiance(cast, grid.xn, grid.yn, T_S_cam, boxes, float(rec.K[0, 0]), light)
+        rad = self.shader.radiance(cast, grid.xn, grid.yn, T_S_cam, boxes, float(grid.K[0, 0]), light)
+        if grid is not full:
+            rad = cv2.resize(rad, (full.width, full.height), interpolation=cv2.INTER_LINEAR)
         if self.mode == "night":
             bloom(rad)
         if self.mode == "rain":

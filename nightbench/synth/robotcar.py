@@ -259,15 +259,16 @@ def _prepare_sequence_dir(seq_dir: Path, meta_path: Path, params: dict, resume: 
 
 
 def write_robotcar_logs(out_dir: str | Path, night: bool = False, frames: int = 64, seed: int = 0,
-                        sequence: str | None = None, *, moving_car: bool = False, resume: bool = False,
-                        force: bool = False, progress: bool = True) -> Path:
+                        sequence: str | None = None, *, moving_car: bool = False, render_scale: float = 1.0,
+                        resume: bool = False, force: bool = False, progress: bool = True) -> Path:
     """Render one synthetic RobotCar sequence into ``out_dir`` (the RobotCar ROOT) and return ``out_dir``.
 
     ``frames`` stereo frames at ~16 Hz; INS and LiDAR logs extend 6.5 s beyond both ends; the car stops in the
     middle of the image span. ``<sequence>/synth_world.json`` is written first (``"complete": false``) and
     rewritten last with the file manifest (``"complete": true``). An existing sequence is refused unless
     ``force`` (rewrite) or ``resume`` with the same parameters (finished: kept as is; unfinished: continued,
-    keeping written files). A non-empty folder without the metadata file is never touched.
+    keeping written files). A non-empty folder without the metadata file is never touched. ``render_scale``: see
+    :class:`~nightbench.synth.render.FrameRenderer` (recorded in the parameters when not 1).
     """
     root = Path(out_dir)
     sequence = sequence or (NIGHT_SEQUENCE if night else DAY_SEQUENCE)
@@ -275,6 +276,8 @@ def write_robotcar_logs(out_dir: str | Path, night: bool = False, frames: int = 
     meta_path = seq_dir / ROBOTCAR_METADATA
     params = {"night": bool(night), "frames": int(frames), "seed": int(seed), "sequence": sequence,
               "moving_car": bool(moving_car)}
+    if render_scale != 1:
+        params["render_scale"] = float(render_scale)
     if _prepare_sequence_dir(seq_dir, meta_path, params, resume, force):
         return root
     keep_freed_memory()
@@ -306,7 +309,7 @@ def write_robotcar_logs(out_dir: str | Path, night: bool = False, frames: int = 
         if resume and p.is_file():
             continue
         write_data_file(p, lms_scan_bytes(record, t))
-    renderer = FrameRenderer(record, "night" if night else "day", seed)
+    renderer = FrameRenderer(record, "night" if night else "day", seed, render_scale)
     img_dir = seq_dir / "stereo" / "left"
     for k, t in enumerate(tqdm(t_img.tolist(), desc=f"synth {sequence} stereo", unit="frame", file=sys.stderr,
                                disable=not progress)):
