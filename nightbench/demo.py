@@ -261,8 +261,11 @@ def _significance(results: dict[str, str], dataset: str, bench: str, abs_rel: di
     from nightbench.metrics.compare import compare_results
 
     best = min(TRAINED, key=lambda k: abs_rel[k])
-    return {ref: compare_results(results[f"{dataset}/{bench}-{ref}"], results[f"{dataset}/{bench}-{best}"])
-            ["metrics"]["abs_rel"]["b_significantly_better"] for ref in REFERENCES}
+    trained = results[f"{dataset}/{bench}-{best}"]
+    if json.loads(Path(trained).read_text())["counts"]["images"] < 2:  # one image proves nothing (--quick)
+        return dict.fromkeys(REFERENCES, False)
+    return {ref: compare_results(results[f"{dataset}/{bench}-{ref}"], trained)["metrics"]["abs_rel"]
+            ["b_significantly_better"] for ref in REFERENCES}
 
 
 def _comparison_line(dataset: str, abs_rel: dict[str, float], significant: dict[str, bool]) -> str:
