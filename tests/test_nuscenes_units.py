@@ -13,9 +13,9 @@ from nightbench.builders.nuscenes.gt import (
     depth_stats,
     project_sweeps,
     remove_close,
-    scale_intrinsics,
 )
 from nightbench.errors import NightbenchError
+from nightbench.geometry.projection import scale_intrinsics
 from nightbench.readers.nuscenes import open_nuscenes, read_lidar_points, scene_condition, sweeps_nearest
 
 K = np.array([[1266.4, 0.0, 816.3], [0.0, 1266.4, 491.5], [0.0, 0.0, 1.0]])

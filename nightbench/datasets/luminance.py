@@ -4,9 +4,8 @@ bytes they write (stored in the layout's record under ``luminance``), by eval on
 Luminance is Rec.601 luma Y = 0.299 R + 0.587 G + 0.114 B as OpenCV decodes a file to 8-bit greyscale (a JPEG's own Y
 channel; a PNG converted with those weights), averaged over the region of the image matching a GT crop box. A PNG is
 lossless, so for one the builders compute the same greyscale from the array they encode (:func:`png_grey`) instead
-of decoding the file again. The
-stored values are keyed by that box, ``"x,y,w,h"`` in GT pixels: the full GT frame, and the dataset's train crop
-when it has one (the crops of the shipped protocols).
+of decoding the file again. The stored values are keyed by that box, ``"x,y,w,h"`` in GT pixels: the full GT frame,
+and the dataset's train crop when it has one (the crops of the shipped protocols).
 """
 
 from __future__ import annotations

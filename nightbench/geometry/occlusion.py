@@ -99,7 +99,8 @@ class _DepthLevels:
         np.minimum.at(lowest, self.level, depth)
         self.lower = np.minimum.accumulate(lowest[::-1])[::-1]
         self.upper[_EMPTY_LEVEL] = np.inf
-        # a level no point has never is a window minimum, but keep it ordered: the largest depth of any level <= q
+        # levels no point has are never a window minimum; filling them keeps upper ordered (largest depth of any
+        # level <= q)
         self.upper = np.maximum.accumulate(self.upper)
 
     def zbuffer(self, at_points: np.ndarray, height: int, width: int) -> np.ndarray:

@@ -12,6 +12,18 @@ from dataclasses import dataclass
 import numpy as np
 
 
+def scale_intrinsics(K: np.ndarray, scale: float) -> np.ndarray:
+    """3x3 intrinsics after resizing an image by ``scale`` (pixel centres at integers, as OpenCV's resize maps
+    them: ``c' = (c + 0.5) * scale - 0.5``)."""
+    K2 = np.array(K, dtype=np.float64)
+    K2[0, 0] *= scale
+    K2[1, 1] *= scale
+    K2[0, 1] *= scale
+    K2[0, 2] = (K2[0, 2] + 0.5) * scale - 0.5
+    K2[1, 2] = (K2[1, 2] + 0.5) * scale - 0.5
+    return K2
+
+
 def project_points(points_cam: np.ndarray, K: np.ndarray, width: int, height: int,
                    min_depth: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Project camera-frame points (N, 3) with intrinsics K (3, 3).

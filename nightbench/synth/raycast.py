@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from nightbench.geometry.projection import scale_intrinsics
 from nightbench.synth.world import Boxes
 
 _EPS = 1e-9
@@ -100,15 +101,10 @@ class CameraGrid:
         self.bounds = (self.xn.min(), self.xn.max(), self.yn.min(), self.yn.max())
 
     def scaled(self, scale: float) -> CameraGrid:
-        """The same camera for an image resized by ``scale`` (pixel centres at integers, as OpenCV's resize maps
-        them: ``c' = (c + 0.5) * scale - 0.5``), same distortion in normalised coordinates."""
-        K = self.K.copy()
-        K[0, 0] *= scale
-        K[0, 1] *= scale
-        K[1, 1] *= scale
-        K[0, 2] = (K[0, 2] + 0.5) * scale - 0.5
-        K[1, 2] = (K[1, 2] + 0.5) * scale - 0.5
-        return CameraGrid(K, int(round(self.width * scale)), int(round(self.height * scale)), self.dist)
+        """The same camera for an image resized by ``scale`` (:func:`~nightbench.geometry.projection.scale_intrinsics`),
+        same distortion in normalised coordinates."""
+        return CameraGrid(scale_intrinsics(self.K, scale), int(round(self.width * scale)),
+                          int(round(self.height * scale)), self.dist)
 
     def to_pixels(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pixel coordinates of undistorted normalised points (distorted if this grid has distortion)."""

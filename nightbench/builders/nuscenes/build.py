@@ -21,7 +21,6 @@ from nightbench.builders.nuscenes.gt import (
     Crop,
     crop_intrinsics,
     gt_from_sweeps,
-    scale_intrinsics,
 )
 from nightbench.builders.nuscenes.plan import BuildPlan, PlannedFrame, plan_build
 from nightbench.builders.runner import Execution, FrameResults, run_frames
@@ -30,6 +29,7 @@ from nightbench.datasets import layouts
 from nightbench.datasets.luminance import luminance_of_encoded, split_luminance
 from nightbench.datasets.writer import JPEG_QUALITY, DatasetWriter
 from nightbench.errors import NightbenchError
+from nightbench.geometry.projection import scale_intrinsics
 from nightbench.io.images import read_image_strict
 from nightbench.readers import nuscenes as nsr
 

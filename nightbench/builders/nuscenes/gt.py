@@ -43,18 +43,6 @@ def crop_intrinsics(K: np.ndarray, crop: Crop) -> np.ndarray:
     return K2
 
 
-def scale_intrinsics(K: np.ndarray, scale: float) -> np.ndarray:
-    """3x3 intrinsics after resizing an image by ``scale`` (pixel centres at integers, as OpenCV's resize maps
-    them: ``c' = (c + 0.5) * scale - 0.5``)."""
-    K2 = np.array(K, dtype=np.float64)
-    K2[0, 0] *= scale
-    K2[1, 1] *= scale
-    K2[0, 1] *= scale
-    K2[0, 2] = (K2[0, 2] + 0.5) * scale - 0.5
-    K2[1, 2] = (K2[1, 2] + 0.5) * scale - 0.5
-    return K2
-
-
 def remove_close(points: np.ndarray, radius: float) -> np.ndarray:
     """Drop points within ``radius`` of the sensor in both x and y (the ego vehicle's own returns), exactly the
     devkit's ``PointCloud.remove_close`` that its multi-sweep loader applies to every sweep; (N, k) -> (M, k)."""
