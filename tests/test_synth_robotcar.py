@@ -330,6 +330,9 @@ def test_render_scale_gives_the_same_frames_faster_and_the_same_truth(synth_robo
     assert not np.array_equal(full, half)
     with pytest.raises(ValueError, match="render_scale"):
         FrameRenderer(truth.record(NIGHT_SEQUENCE), "night", 0, 1.5)
+    with pytest.raises(ValueError, match="render_scale"):
+        write_robotcar_logs(tmp_path / "bad", frames=2, progress=False, render_scale=0)
+    assert not (tmp_path / "bad").exists()  # refused before anything is written
     write_robotcar_logs(tmp_path / "full", frames=2, seed=3, progress=False)
     write_robotcar_logs(tmp_path / "half", frames=2, seed=3, progress=False, render_scale=0.5)
     mf, mh = (json.loads((tmp_path / k / DAY_SEQUENCE / "synth_world.json").read_text()) for k in ("full", "half"))

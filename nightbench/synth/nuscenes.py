@@ -33,7 +33,13 @@ from nightbench.geometry.transforms import euler_to_matrix, matrix_to_quat
 from nightbench.io import atomic
 from nightbench.io.hashing import build_manifest, manifest_hash
 from nightbench.provenance import provenance
-from nightbench.synth.render import FrameRenderer, encode_image, keep_freed_memory, write_data_file
+from nightbench.synth.render import (
+    FrameRenderer,
+    check_render_scale,
+    encode_image,
+    keep_freed_memory,
+    write_data_file,
+)
 from nightbench.synth.trajectory import Trajectory, random_profile
 from nightbench.synth.truth import METADATA_FORMAT, NUSCENES_METADATA_DIR, WorldRecord
 from nightbench.synth.world import MovingCar, Path2D, car_parts, generate_world
@@ -174,6 +180,7 @@ def write_nuscenes_logs(out_dir: str | Path, version: str = "v1.0-mini", day_sce
     :class:`~nightbench.synth.render.FrameRenderer` (recorded in the parameters when not 1).
     """
     root = Path(out_dir)
+    render_scale = check_render_scale(render_scale)
     if seconds_per_scene < 0.5:
         raise NightbenchError(f"seconds per scene must be at least 0.5 (got {seconds_per_scene})")
     if min(day_scenes, night_scenes, rain_scenes) < 0 or day_scenes + night_scenes + rain_scenes == 0:

@@ -44,6 +44,13 @@ def frame_lighting(mode: str, n_lamps: int, seed_parts: list[int]) -> FrameLight
     return FrameLighting(gain, lamp_gain, rng)
 
 
+def check_render_scale(render_scale: float) -> float:
+    """``render_scale`` as a float; ValueError unless 0 < scale <= 1 (the writers check before they touch disk)."""
+    if not 0 < render_scale <= 1:
+        raise ValueError(f"render_scale must lie in (0, 1], got {render_scale}")
+    return float(render_scale)
+
+
 class FrameRenderer:
     """Renders the stored camera images of one drive (raw Bayer for RobotCar, RGB for nuScenes).
 
@@ -54,12 +61,10 @@ class FrameRenderer:
     """
 
     def __init__(self, record: WorldRecord, mode: str, seed: int, render_scale: float = 1.0):
-        if not 0 < render_scale <= 1:
-            raise ValueError(f"render_scale must lie in (0, 1], got {render_scale}")
+        self.render_scale = check_render_scale(render_scale)
         self.record = record
         self.mode = mode
         self.seed = int(seed)
-        self.render_scale = float(render_scale)
         self._grids: dict[bool, object] = {}
         self.shader = Shader(record.world)
         self.noise = NoiseBank(seed)

@@ -33,7 +33,13 @@ from nightbench.io import atomic
 from nightbench.io.hashing import build_manifest, manifest_hash
 from nightbench.provenance import provenance
 from nightbench.synth.raycast import distort_normalized
-from nightbench.synth.render import FrameRenderer, encode_image, keep_freed_memory, write_data_file
+from nightbench.synth.render import (
+    FrameRenderer,
+    check_render_scale,
+    encode_image,
+    keep_freed_memory,
+    write_data_file,
+)
 from nightbench.synth.trajectory import Trajectory, random_profile
 from nightbench.synth.truth import METADATA_FORMAT, ROBOTCAR_METADATA, WorldRecord
 from nightbench.synth.world import MovingCar, Path2D, car_parts, generate_world
@@ -271,6 +277,7 @@ def write_robotcar_logs(out_dir: str | Path, night: bool = False, frames: int = 
     :class:`~nightbench.synth.render.FrameRenderer` (recorded in the parameters when not 1).
     """
     root = Path(out_dir)
+    render_scale = check_render_scale(render_scale)
     sequence = sequence or (NIGHT_SEQUENCE if night else DAY_SEQUENCE)
     seq_dir = root / sequence
     meta_path = seq_dir / ROBOTCAR_METADATA
