@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
+import os
 import sys
 import tempfile
 import time
@@ -97,9 +98,11 @@ def main(argv: list[str] | None = None) -> None:
         def ours(frame):
             frame_gt(frame, RNW_CROP, 1.0)
 
+        load = os.getloadavg()[0]
         fps_dev, fps_ours, ratio = bench_pair(devkit, pairs, ours, planned, args.repeat)
         n_points = sum(len(nsr.read_lidar_points(nsr.sample_data_path(nusc.dataroot, p[1]))) for p in pairs)
-        print(f"{len(pairs)} frames, {n_points / len(pairs):.0f} LiDAR points per sweep (best of {args.repeat})")
+        print(f"{len(pairs)} frames, {n_points / len(pairs):.0f} LiDAR points per sweep (best of {args.repeat}; "
+              f"{os.cpu_count()} cores, load average {load:.2f} at the start)")
         print(f"devkit map_pointcloud_to_image (points only):        {fps_dev:8.1f} frames/s "
               f"({1000 / fps_dev:.2f} ms/frame)")
         print(f"nightbench frame_gt (fused float64 + depth image):   {fps_ours:8.1f} frames/s "
