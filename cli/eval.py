@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from cli.predict import resize_to_option
+
 
 @click.command("eval")
 @click.option("--dataset", "dataset_dir", required=True, type=click.Path(file_okay=False, path_type=str),
@@ -26,15 +28,16 @@ import click
               help="Score GT / split files that differ from the build manifest; results.json lists them and names "
                    "the data actually read.")
 @click.option("--device", default="cpu", show_default=True, help="Device for --model checkpoints.")
+@resize_to_option
 @click.option("--force", is_flag=True, help="Overwrite results already in OUT.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def eval_cmd(dataset_dir, pred, model, protocol, split, out_dir, workers, pred_type, pred_scale, allow_modified,
-             device, force, quiet):
+             device, resize_to, force, quiet):
     """Score predictions: writes OUT/results.json and OUT/per_image.csv and prints the table."""
     from nightbench.metrics.run import format_results, run_eval
 
     results = run_eval(dataset_dir, protocol, pred=pred, model=model, split=split, out_dir=out_dir,
                        workers=workers, pred_type=pred_type, force=force, device=device, progress=not quiet,
-                       pred_scale=pred_scale, allow_modified=allow_modified)
+                       pred_scale=pred_scale, allow_modified=allow_modified, resize_to=resize_to)
     click.echo(format_results(results))
     click.echo(f"\nwrote {results['_out_dir']}/results.json and per_image.csv")

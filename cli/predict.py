@@ -5,6 +5,22 @@ from __future__ import annotations
 import click
 
 
+def _size(ctx, param, value: str | None) -> tuple[int, int] | None:
+    """``WxH`` -> (W, H), positive integers."""
+    if value is None:
+        return None
+    w, sep, h = value.lower().partition("x")
+    if not (sep and w.isdigit() and h.isdigit() and int(w) > 0 and int(h) > 0):
+        raise click.BadParameter(f"expected WIDTHxHEIGHT in pixels (e.g. 1152x640), got '{value}'")
+    return int(w), int(h)
+
+
+resize_to_option = click.option(
+    "--resize-to", callback=_size, default=None, metavar="WxH",
+    help="Resize each prediction to W x H (nearest neighbour, the RNW protocols' rule) before writing, e.g. to the "
+         "GT crop 1152x640 for a network trained on the crop squeezed to another aspect.")
+
+
 @click.command("predict")
 @click.option("--model", required=True, help="Checkpoint (RUN_DIR/best.pt) or entry point 'package.module:function'.")
 @click.option("--dataset", required=True, type=click.Path(file_okay=False), help="Dataset directory.")
@@ -12,11 +28,12 @@ import click
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Prediction directory.")
 @click.option("--device", default="cpu", show_default=True)
 @click.option("--force", is_flag=True, help="Replace predictions of another model in --out.")
-def predict(model, dataset, split, out, device, force) -> None:
-    """Predict depth (float32 metres, the model's resolution) for every frame of a split."""
+@resize_to_option
+def predict(model, dataset, split, out, device, force, resize_to) -> None:
+    """Predict depth (float32 metres, the model's resolution or --resize-to) for every frame of a split."""
     from nightbench.datasets.reader import open_dataset
     from nightbench.predictors.run import predict_split
 
     ds = open_dataset(dataset)
-    out_dir = predict_split(model, ds, split, out, device=device, force=force)
+    out_dir = predict_split(model, ds, split, out, device=device, force=force, resize_to=resize_to)
     click.echo(f"wrote {len(ds.split_ids(split))} predictions to {out_dir}")

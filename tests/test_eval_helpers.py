@@ -93,3 +93,11 @@ def half_res_brightness_depth(rgb: np.ndarray) -> np.ndarray:
     """A toy predictor entry point: half-resolution depth from the image brightness (for --model tests)."""
     h, w = rgb.shape[:2]
     return np.full((h // 2, w // 2), 1.0 + rgb.mean() / 10.0, np.float32)
+
+
+def squeezed_gradient_depth(rgb: np.ndarray) -> np.ndarray:
+    """A toy predictor entry point at another aspect (half the height, a quarter of the width), depth growing
+    down and right: what a network trained on a squeezed crop returns (for --resize-to tests)."""
+    h, w = rgb.shape[:2]
+    rows, cols = np.mgrid[0:h // 2, 0:w // 4]
+    return (2.0 + rows + 0.5 * cols + rgb.mean() / 50.0).astype(np.float32)

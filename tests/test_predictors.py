@@ -8,7 +8,7 @@ import types
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from test_eval_helpers import half_res_brightness_depth, make_nightbench
+from test_eval_helpers import half_res_brightness_depth, make_nightbench, squeezed_gradient_depth
 
 from cli.main import cli
 from nightbench.datasets import open_dataset
@@ -94,6 +94,43 @@ def test_eval_with_model_predicts_into_out_pred_then_scores(tmp_path):
     via_model = json.loads((tmp_path / "o" / "results.json").read_text())
     assert via_model["metrics"] == direct["metrics"]
     assert via_model["provenance"]["parameters"]["model"] == SPEC
+
+
+SQUEEZED = "test_eval_helpers:squeezed_gradient_depth"
+
+
+def test_resize_to_scores_a_squeezed_network_as_the_protocol_would_score_its_own_output(tmp_path, monkeypatch):
+    """--resize-to W x H: nearest-neighbour resizing of the model's output before writing. Resized to the GT size,
+    the result equals the protocol's own nearest-neighbour rule applied to the raw output (scored here with the
+    aspect check switched off), which the aspect check refuses as it is."""
+    import nightbench.metrics.align as align
+
+    ids, _ = make_nightbench(tmp_path / "ds", n=3)  # 32x24 frames and GT
+    ds = open_dataset(tmp_path / "ds")
+    base = ["eval", "--dataset", str(tmp_path / "ds"), "--model", SQUEEZED, "--protocol", "rnw-nuscenes", "--quiet"]
+    refused = CliRunner().invoke(cli, [*base, "--out", str(tmp_path / "raw")])
+    assert refused.exit_code == 2 and "more than 1 % apart" in refused.output
+    ok = CliRunner().invoke(cli, [*base, "--out", str(tmp_path / "o"), "--resize-to", "32x24"])
+    assert ok.exit_code == 0, ok.output
+    for fid in ids:
+        raw = squeezed_gradient_depth(ds.load_image(fid))  # (12, 8)
+        rows, cols = np.arange(24) * 12 // 24, np.arange(32) * 8 // 32  # nearest: source index floor(i * src / dst)
+        np.testing.assert_array_equal(np.load(tmp_path / "o" / "pred" / f"{fid}.npy"), raw[rows][:, cols])
+    resized = json.loads((tmp_path / "o" / "results.json").read_text())
+    assert resized["provenance"]["parameters"]["resize_to"] == [32, 24]
+    predict_split(SQUEEZED, ds, "test", tmp_path / "raw_pred", progress=False)
+    monkeypatch.setattr(align, "check_aspect", lambda *a, **k: None)
+    direct = run_eval(tmp_path / "ds", "rnw-nuscenes", pred=tmp_path / "raw_pred", out_dir=tmp_path / "o2",
+                      progress=False)
+    assert resized["metrics"] == direct["metrics"]
+    # the size is part of the prediction directory's identity; --resize-to needs --model; a bad size is one line
+    with pytest.raises(NightbenchError, match="written for another model"):
+        predict_split(SQUEEZED, ds, "test", tmp_path / "o" / "pred", progress=False, resize_to=(64, 48))
+    with pytest.raises(NightbenchError, match="--resize-to resizes the predictions of --model"):
+        run_eval(tmp_path / "ds", "rnw-nuscenes", pred=tmp_path / "raw_pred", resize_to=(32, 24), progress=False)
+    bad = CliRunner().invoke(cli, ["predict", "--model", SQUEEZED, "--dataset", str(tmp_path / "ds"), "--out",
+                                   str(tmp_path / "p"), "--resize-to", "32"])
+    assert bad.exit_code == 2 and "expected WIDTHxHEIGHT" in bad.output and "Traceback" not in bad.output
 
 
 def test_open_predictions_ignores_hidden_and_foreign_files(tmp_path):

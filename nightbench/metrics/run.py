@@ -24,11 +24,15 @@ def default_out_dir(dataset_name: str, protocol_id: str, split: str) -> Path:
 def run_eval(dataset_dir: str | Path, protocol: str, pred: str | Path | None = None, model: str | None = None,
              split: str = "test", out_dir: str | Path | None = None, workers: int = 1, pred_type: str = "depth",
              force: bool = False, device: str = "cpu", progress: bool = True,
-             pred_scale: float | None = None, allow_modified: bool = False) -> dict[str, Any]:
-    """Score ``pred`` (or the predictions of ``model``, written to OUT/pred) and write OUT/results.json +
-    OUT/per_image.csv. Returns the results dict (with ``_out_dir``)."""
+             pred_scale: float | None = None, allow_modified: bool = False,
+             resize_to: tuple[int, int] | None = None) -> dict[str, Any]:
+    """Score ``pred`` (or the predictions of ``model``, written to OUT/pred, resized to ``resize_to`` = (width,
+    height) when given) and write OUT/results.json + OUT/per_image.csv. Returns the results dict (with
+    ``_out_dir``)."""
     if (pred is None) == (model is None):
         raise NightbenchError("give exactly one of --pred (prediction files) or --model (a predictor to run)")
+    if resize_to is not None and model is None:
+        raise NightbenchError("--resize-to resizes the predictions of --model; resize prediction files yourself")
     if workers < 1:
         raise NightbenchError(f"--workers must be >= 1, got {workers}")
     proto = load_protocol(protocol)
@@ -39,13 +43,14 @@ def run_eval(dataset_dir: str | Path, protocol: str, pred: str | Path | None = N
     if model is not None:
         from nightbench.predictors.run import predict_split
 
-        pred = predict_split(model, dataset, split, out / "pred", device=device, force=force, progress=progress)
+        pred = predict_split(model, dataset, split, out / "pred", device=device, force=force, progress=progress,
+                             resize_to=resize_to)
         pred_type = "depth"
     ev = evaluate(dataset, split, pred, proto, pred_type=pred_type, workers=workers, progress=progress,
                   pred_scale=pred_scale, allow_modified=allow_modified)
     parameters = {"dataset": str(Path(dataset_dir)), "protocol": proto.id, "split": split,
                   "predictions": str(pred), "pred_type": pred_type, "model": model, "pred_scale": pred_scale,
-                  "allow_modified": allow_modified}
+                  "allow_modified": allow_modified, "resize_to": None if resize_to is None else list(resize_to)}
     results = build_results(ev, proto, dataset, split, pred, pred_type, parameters)
     write_results(out, results, ev)
     results["_out_dir"] = str(out)

@@ -64,9 +64,19 @@ def _spec_identity(spec: str) -> dict:
     return {"model": spec}
 
 
+def resize_depth(depth: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """A depth map (h, w) resized to ``size`` = (width, height) by nearest neighbour: the rule of both RNW protocols,
+    so a map resized to the protocol's GT crop scores exactly as the network's own output would."""
+    import cv2
+
+    return cv2.resize(np.ascontiguousarray(depth, dtype=np.float32), tuple(size), interpolation=cv2.INTER_NEAREST)
+
+
 def predict_split(spec: str, dataset: Dataset, split: str, out_dir: str | Path, device: str = "cpu",
-                  force: bool = False, progress: bool = True) -> Path:
-    """Predict depth for every frame of ``split`` into ``out_dir/<id>.npy`` (float32 (h, w) metres).
+                  force: bool = False, progress: bool = True, resize_to: tuple[int, int] | None = None) -> Path:
+    """Predict depth for every frame of ``split`` into ``out_dir/<id>.npy`` (float32 (h, w) metres), at the model's
+    resolution or resized to ``resize_to`` = (width, height) (:func:`resize_depth`; e.g. to the GT crop for a network
+    trained on the crop squeezed to another aspect, which the protocols' aspect check would refuse as it is).
 
     Resumes an interrupted run of the same model (existing files kept); refuses a directory filled by another
     model unless ``force`` (then its prediction files are replaced). Returns ``out_dir``.
@@ -75,7 +85,8 @@ def predict_split(spec: str, dataset: Dataset, split: str, out_dir: str | Path, 
 
     out = Path(out_dir)
     ids = dataset.split_ids(split)
-    ident = {**_spec_identity(spec), "dataset": dataset.identity(), "split": split}
+    resize_to = None if resize_to is None else [int(v) for v in resize_to]
+    ident = {**_spec_identity(spec), "dataset": dataset.identity(), "split": split, "resize_to": resize_to}
     marker = out / MARKER
     if marker.is_file():
         try:
@@ -94,8 +105,8 @@ def predict_split(spec: str, dataset: Dataset, split: str, out_dir: str | Path, 
                               "replace them", out)
     predictor = load_predictor(spec, device)
     out.mkdir(parents=True, exist_ok=True)
-    atomic.write_json(marker, {**ident, "provenance": provenance("nightbench predict", {"spec": spec,
-                                                                                         "split": split})})
+    atomic.write_json(marker, {**ident, "provenance": provenance("nightbench predict", {"spec": spec, "split": split,
+                                                                                         "resize_to": resize_to})})
     todo = [i for i in ids if not (out / f"{i}.npy").is_file() or force]
     for fid in tqdm(todo, desc="predict", unit="img", disable=not progress, file=None):
         rgb = dataset.load_image(fid)
@@ -106,5 +117,7 @@ def predict_split(spec: str, dataset: Dataset, split: str, out_dir: str | Path, 
         except Exception as exc:
             raise NightbenchError(f"predictor failed on '{fid}' ({type(exc).__name__}: {exc})", spec) from exc
         depth = as_2d_prediction(depth, fid, spec)
+        if resize_to is not None:
+            depth = resize_depth(depth, resize_to)
         atomic.write_npy(out / f"{fid}.npy", depth.astype(np.float32))
     return out
