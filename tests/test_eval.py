@@ -217,10 +217,10 @@ def test_cli_subprocess_and_refusal_of_existing_results(tiny):
     assert ok.returncode == 0, ok.stderr
     assert "rmse_log" in ok.stdout
     before = (tmp / "o" / "results.json").read_bytes()
-    again = subprocess.run(cmd, capture_output=True, text=True)
-    assert again.returncode == 2
-    assert again.stderr.strip().splitlines()[-1].startswith("error: ") and "--force" in again.stderr
-    assert "Traceback" not in again.stderr
+    again = CliRunner().invoke(cli, cmd[3:])  # in-process: one subprocess per command is enough
+    assert again.exit_code == 2
+    assert again.output.strip().splitlines()[-1].startswith("error: ") and "--force" in again.output
+    assert "Traceback" not in again.output
     assert (tmp / "o" / "results.json").read_bytes() == before
-    forced = subprocess.run(cmd + ["--force", "--quiet"], capture_output=True, text=True)
-    assert forced.returncode == 0, forced.stderr
+    forced = CliRunner().invoke(cli, cmd[3:] + ["--force", "--quiet"])
+    assert forced.exit_code == 0, forced.output

@@ -225,7 +225,7 @@ def test_cli_add_show_export_and_refusal(tmp_path, board):
     assert res.exit_code == 2 and "does not exist" in res.output
 
 
-def test_cli_subprocess_uses_board_from_environment(tmp_path):
+def test_cli_subprocess_uses_board_from_environment(tmp_path, monkeypatch):
     res_path = make_results(tmp_path / "r", 0.2)
     env = dict(os.environ, NIGHTBENCH_BOARD=str(tmp_path / "env_board.csv"))
     cmd = [sys.executable, "-m", "cli.main", "leaderboard"]
@@ -233,14 +233,15 @@ def test_cli_subprocess_uses_board_from_environment(tmp_path):
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     assert (tmp_path / "env_board.csv").is_file()
-    p = subprocess.run(cmd + ["export", "--format", "md", "--published", "main", "--dataset", "rc-night"],
-                       cwd=REPO, env=env, capture_output=True, text=True, timeout=120)
-    assert p.returncode == 0, p.stderr
-    assert "| 1 | Sub | user |" in p.stdout and "| ref | RNW | published | 0.1205 |" in p.stdout
-    p = subprocess.run(cmd + ["show", "--dataset", "rc-night", "--dataset", "ns-night"], cwd=REPO, env=env,
-                       capture_output=True, text=True, timeout=120)
-    assert p.returncode == 2 and p.stderr.startswith("error: ") and "one dataset" in p.stderr
-    assert len(p.stderr.strip().splitlines()) == 1
+    monkeypatch.setenv("NIGHTBENCH_BOARD", env["NIGHTBENCH_BOARD"])  # the rest in-process
+    runner = CliRunner()
+    res = runner.invoke(cli, ["leaderboard", "export", "--format", "md", "--published", "main", "--dataset",
+                              "rc-night"])
+    assert res.exit_code == 0, res.output
+    assert "| 1 | Sub | user |" in res.stdout and "| ref | RNW | published | 0.1205 |" in res.stdout
+    res = runner.invoke(cli, ["leaderboard", "show", "--dataset", "rc-night", "--dataset", "ns-night"])
+    assert res.exit_code == 2 and res.stderr.startswith("error: ") and "one dataset" in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
 
 
 def test_published_rows_are_complete_and_well_formed():

@@ -399,12 +399,11 @@ def test_cli_runner_and_subprocess(tiny, tmp_path):
                         str(tmp_path / "c3")], cwd=REPO, capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     assert open_dataset(tmp_path / "c3" / SEQ).split_ids("test") == open_dataset(tmp_path / "c1").split_ids("test")
-    p = subprocess.run([sys.executable, "-m", "cli.main", "build", "robotcar", "--raw", str(raw), "--calib",
-                        str(calib), "--preset", "rc-day", "--out", str(tmp_path / "c2")],
-                       cwd=REPO, capture_output=True, text=True)
-    assert p.returncode == 2
-    assert p.stderr.strip().startswith("error: ") and "2014-12-09-13-21-02" in p.stderr
-    assert "Traceback" not in p.stderr
+    r = CliRunner().invoke(cli, ["build", "robotcar", "--raw", str(raw), "--calib", str(calib), "--preset", "rc-day",
+                                 "--out", str(tmp_path / "c2")])
+    assert r.exit_code == 2
+    assert r.output.strip().startswith("error: ") and "2014-12-09-13-21-02" in r.output
+    assert "Traceback" not in r.output
 
 
 def test_a_build_without_test_or_training_frames_is_an_error(tiny, tmp_path):

@@ -49,6 +49,5 @@ def test_cli_subprocess(tmp_path):
     assert proc.stdout.strip() == str(out)
     assert "synth robotcar:" in proc.stderr  # summary (and the progress bar) go to stderr
     assert (out / "2014-12-09-13-21-02" / "synth_world.json").is_file()
-    proc = subprocess.run([sys.executable, "-m", "cli.main", "synth", "robotcar", "--out", str(out), "--frames", "2"],
-                          cwd=REPO, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 2 and proc.stderr.startswith("error: ") and "Traceback" not in proc.stderr
+    res = CliRunner().invoke(cli, ["synth", "robotcar", "--out", str(out), "--frames", "2"])
+    assert res.exit_code == 2 and res.stderr.startswith("error: ") and "Traceback" not in res.stderr
