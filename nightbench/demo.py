@@ -27,18 +27,26 @@ class DemoScale:
 
     robotcar_frames: int
     nuscenes_seconds: float
-    train_steps: int
-    rc_size: tuple[int, int]  # (width, height): the 1152x640 crop's aspect, divisible by 32
-    ns_size: tuple[int, int]  # (width, height): the 1536x768 crop's aspect, divisible by 32
+    day_steps: int  # iterations of each day model
+    rnw_steps: dict[str, int]  # iterations of each RNW model, per benchmark ("rc", "ns")
+    train_size: tuple[int, int]  # (width, height) of both benchmarks' networks, divisible by 32
     encoder_layers: int
     batch_size: int
+    lr: float  # constant (no warm-up, no decay): the recipes' 1e-4 needs far more iterations than a demo has
     render_scale: float  # the synthetic cameras render at this fraction of their size (the files keep theirs)
+    learns: bool  # trained long enough to beat the references (what the demo prints before training)
 
 
-FULL = DemoScale(robotcar_frames=128, nuscenes_seconds=3.0, train_steps=30, rc_size=(288, 160),
-                 ns_size=(256, 128), encoder_layers=18, batch_size=2, render_scale=0.5)
-QUICK = DemoScale(robotcar_frames=32, nuscenes_seconds=0.5, train_steps=2, rc_size=(288, 160),
-                  ns_size=(128, 64), encoder_layers=18, batch_size=1, render_scale=0.5)
+# 128x64 squeezes RC-Night's 1152x640 crop (aspect 1.8) to aspect 2, as the CI learning test does: the smallest
+# size at the protocol's aspect that the networks take (288x160) costs 4x the time per iteration. The RobotCar
+# predictions are resized to the protocol's GT crop (nightbench eval --resize-to), which scores them as the
+# protocol's nearest-neighbour rule would score the network's own output.
+# Iterations, measured on this world (AbsRel on the night test split; docs/getting_started.md): RNW on NS-Night is
+# still above a constant depth after 120 iterations and well below it from 160 on; on RC-Night 60 suffice.
+FULL = DemoScale(robotcar_frames=128, nuscenes_seconds=3.0, day_steps=60, rnw_steps={"rc": 60, "ns": 160},
+                 train_size=(128, 64), encoder_layers=18, batch_size=4, lr=3e-4, render_scale=0.5, learns=True)
+QUICK = DemoScale(robotcar_frames=32, nuscenes_seconds=0.5, day_steps=2, rnw_steps={"rc": 2, "ns": 2},
+                  train_size=(128, 64), encoder_layers=18, batch_size=1, lr=3e-4, render_scale=0.5, learns=False)
 
 # (model key, leaderboard method) of every row the demo scores on each night benchmark: the two trained models,
 # then the two references a trained model has to beat to show that it learned anything.
@@ -73,15 +81,16 @@ def run_demo(out: str | Path = "nightbench-demo", quick: bool = False, seed: int
         summary["datasets"][name] = str(_build_nuscenes(ns_raw, out / "datasets" / name, name, progress))
 
     clock.start("[3/5] training (day model, then RNW) on CPU")
-    echo(f"note: {scale.train_steps} training steps per model at batch {scale.batch_size} is a check that every stage "
-         "connects, not enough to learn depth: the scores below are those of barely trained networks")
-    for bench, recipe, size in (("rc", "rc", scale.rc_size), ("ns", "ns", scale.ns_size)):
+    echo(_training_note(scale))
+    for bench in ("rc", "ns"):
         day_ds, night_ds = summary["datasets"][f"{bench}-day"], summary["datasets"][f"{bench}-night"]
-        overrides = _overrides(scale, size, seed)
-        day_run = _train("day", recipe, day_ds, out / "runs" / f"{bench}-day", overrides, progress=progress)
-        rnw_run = _train("rnw", recipe, night_ds, out / "runs" / f"{bench}-rnw", overrides, day_dataset=day_ds,
+        overrides = _overrides(scale, seed)
+        day_run = _train("day", bench, day_ds, out / "runs" / f"{bench}-day",
+                         overrides + [f"max_steps={scale.day_steps}"], progress=progress)
+        rnw_run = _train("rnw", bench, night_ds, out / "runs" / f"{bench}-rnw",
+                         overrides + [f"max_steps={scale.rnw_steps[bench]}"], day_dataset=day_ds,
                          day_model=day_run / "best.pt", progress=progress)
-        untrained = _train("day", recipe, day_ds, out / "runs" / f"{bench}-untrained", overrides + ["max_steps=0"],
+        untrained = _train("day", bench, day_ds, out / "runs" / f"{bench}-untrained", overrides + ["max_steps=0"],
                            progress=progress)
         summary["models"][f"{bench}-day"] = str(day_run / "best.pt")
         summary["models"][f"{bench}-rnw"] = str(rnw_run / "best.pt")
@@ -91,17 +100,18 @@ def run_demo(out: str | Path = "nightbench-demo", quick: bool = False, seed: int
     from nightbench.leaderboard.board import add_result
 
     comparison = []
-    for dataset, protocol, bench, size in (("rc-night", "rnw-robotcar", "rc", scale.rc_size),
-                                           ("ns-night", "rnw-nuscenes", "ns", scale.ns_size)):
+    for dataset, protocol, bench in (("rc-night", "rnw-robotcar", "rc"), ("ns-night", "rnw-nuscenes", "ns")):
+        resize_to = _protocol_crop(protocol)
         constant = _constant_predictions(summary["datasets"][dataset], out / "predictions" / dataset / "constant",
-                                         size)
+                                         resize_to or scale.train_size)
         abs_rel = {}
         for key, method in REFERENCE_ROWS:
             model = summary["models"].get(f"{bench}-{key}")
             res_dir = out / "results" / dataset / f"{bench}-{key}"
             results = _evaluate(summary["datasets"][dataset], protocol, res_dir, progress,
-                                model=model, pred=None if model else constant)
-            add_result(res_dir / "results.json", f"{method} (nightbench demo)", board, replace=True)
+                                model=model, pred=None if model else constant, resize_to=resize_to)
+            if not _on_board(board, res_dir / "results.json"):
+                add_result(res_dir / "results.json", f"{method} (nightbench demo)", board, replace=True)
             summary["results"][f"{dataset}/{bench}-{key}"] = str(res_dir / "results.json")
             abs_rel[key] = results["metrics"]["abs_rel"]
             echo(format_results(results))
@@ -113,10 +123,9 @@ def run_demo(out: str | Path = "nightbench-demo", quick: bool = False, seed: int
     clock.start("[5/5] reports")
     from nightbench.leaderboard.board import all_rows, select
     from nightbench.leaderboard.render import render_md
-    from nightbench.report.html import build_report
 
     for key, res_path in summary["results"].items():
-        summary["reports"][key] = str(build_report(Path(res_path).parent, board=board, progress=progress))
+        summary["reports"][key] = str(_report(Path(res_path).parent, board, progress))
     summary["leaderboard"] = {"csv": str(board)}
     for dataset, protocol in (("rc-night", "rnw-robotcar"), ("ns-night", "rnw-nuscenes")):
         md = out / f"leaderboard_{dataset}.md"
@@ -147,11 +156,34 @@ class _StageClock:
         self._name, self._t0 = name, now
 
 
-def _overrides(scale: DemoScale, size: tuple[int, int], seed: int) -> list[str]:
-    return [f"width={size[0]}", f"height={size[1]}", f"max_steps={scale.train_steps}",
-            f"batch_size={scale.batch_size}", f"encoder_layers={scale.encoder_layers}", f"seed={seed}",
-            "warmup_iters=20", "num_workers=0", "preview_every=50", "checkpoint_every=0", "epoch_checkpoint_every=0",
-            "pretrained=none", "pose_pretrained=none"]
+def _training_note(scale: DemoScale) -> str:
+    rnw = set(scale.rnw_steps.values())
+    rnw_text = str(rnw.pop()) if len(rnw) == 1 else ", ".join(f"{n} on {b.upper()}" for b, n in
+                                                               scale.rnw_steps.items())
+    steps = (f"{scale.day_steps} iterations per day model and {rnw_text} per RNW model at batch "
+             f"{scale.batch_size}, {scale.train_size[0]}x{scale.train_size[1]}, from scratch")
+    if scale.learns:
+        return (f"note: {steps}: far from the paper's training, but on this synthetic world enough for RNW to beat a "
+                "constant depth and the untrained network clearly (the comparison lines after the scores say whether "
+                "it did)")
+    return (f"note: {steps} is a check that every stage connects, not enough to learn depth: the scores below are "
+            "those of untrained-looking networks (run the demo without --quick to see learning)")
+
+
+def _overrides(scale: DemoScale, seed: int) -> list[str]:
+    return [f"width={scale.train_size[0]}", f"height={scale.train_size[1]}", f"batch_size={scale.batch_size}",
+            f"encoder_layers={scale.encoder_layers}", f"seed={seed}", f"lr={scale.lr}", "warmup_iters=0",
+            "lr_decay_epochs=[]", "epochs=1000", "num_workers=0", "preview_every=50", "checkpoint_every=0",
+            "epoch_checkpoint_every=0", "pretrained=none", "pose_pretrained=none"]
+
+
+def _protocol_crop(protocol: str) -> tuple[int, int] | None:
+    """(width, height) of the protocol's GT crop, to which the demo resizes RobotCar predictions; None when the
+    protocol has no crop (nuScenes: the demo's 128x64 already has the 1536x768 GT's aspect)."""
+    from nightbench.protocols import load_protocol
+
+    crop = load_protocol(protocol).gt_crop
+    return None if crop is None else (int(crop["width"]), int(crop["height"]))
 
 
 def _synth_robotcar(root: Path, scale: DemoScale, seed: int, progress: bool) -> Path:
@@ -211,13 +243,33 @@ def _train(mode: str, recipe: str, dataset: str, run_dir: Path, overrides: list[
 
 
 def _evaluate(dataset: str, protocol: str, res_dir: Path, progress: bool, model: str | None = None,
-              pred: Path | None = None) -> dict[str, Any]:
+              pred: Path | None = None, resize_to: tuple[int, int] | None = None) -> dict[str, Any]:
     from nightbench.metrics.run import run_eval
 
     if (res_dir / "results.json").is_file():
         return json.loads((res_dir / "results.json").read_text())
     return run_eval(dataset, protocol, pred=pred, model=model, out_dir=res_dir, force=res_dir.exists(),
-                    progress=progress)
+                    progress=progress, resize_to=resize_to if model else None)
+
+
+def _on_board(board: Path, results: Path) -> bool:
+    """Whether ``results`` (this very file, by content) already has its row on ``board``."""
+    from nightbench.io.hashing import sha256_file
+    from nightbench.leaderboard.board import load_board
+
+    return board.is_file() and sha256_file(results) in set(load_board(board)["results_sha256"])
+
+
+def _report(res_dir: Path, board: Path, progress: bool) -> Path:
+    """RES_DIR/report.html, rendered again only when it is older than its results or the board (which embeds the
+    board's rows), so a re-run that changed nothing renders none."""
+    from nightbench.report.html import build_report
+
+    html = res_dir / "report.html"
+    inputs = (res_dir / "results.json", board)
+    if html.is_file() and html.stat().st_mtime_ns >= max(p.stat().st_mtime_ns for p in inputs):
+        return html
+    return build_report(res_dir, board=board, progress=progress)
 
 
 def _constant_predictions(dataset: str, out: Path, size: tuple[int, int]) -> Path:

@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -44,7 +45,8 @@ def test_every_named_artefact_exists(demo_run):
         assert "<table" in html and "data:image/png;base64" in html and key.split("/")[0] in html
     board = open(summary["leaderboard"]["csv"]).read()
     assert board.count("nightbench demo") == 8  # RNW, the day model and the two references on both benchmarks
-    assert "2 training steps per model at batch 1 is a check that every stage connects, not enough to learn" in stdout
+    assert ("2 iterations per day model and 2 per RNW model at batch 1, 128x64, from scratch is a check that every "
+            "stage connects, not enough to learn depth") in stdout
     for line, dataset in zip(summary["comparison"], ("rc-night", "ns-night")):
         assert line in stdout and line.startswith(f"{dataset} AbsRel")
         bench = dataset[:2]
@@ -60,15 +62,25 @@ def test_every_named_artefact_exists(demo_run):
 
 
 def test_rerun_reuses_everything(demo_run):
+    """A re-run (in-process: the subprocess above is the command's one) writes nothing but its summary; a deleted
+    report is rendered again, and only that one."""
+    from click.testing import CliRunner
+
+    from cli.main import cli
+
     out, _, summary = demo_run
-    stamps = {p: (out / p).stat().st_mtime_ns for p in ("datasets/rc-night/dataset.json", "runs/rc-rnw/best.pt",
-                                                          "results/ns-night/ns-rnw/results.json")}
-    proc = subprocess.run([sys.executable, "-m", "cli.main", "demo", "--quick", "--no-progress", "--out", str(out)],
-                          capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    assert {p: (out / p).stat().st_mtime_ns for p in stamps} == stamps
+    kept = ["datasets/rc-night/dataset.json", "runs/rc-rnw/best.pt", "results/ns-night/ns-rnw/results.json",
+            "leaderboard.csv", *(str(Path(p).relative_to(out)) for p in summary["reports"].values())]
+    gone = Path(summary["reports"]["rc-night/rc-day"])
+    gone.unlink()
+    kept.remove(str(gone.relative_to(out)))
+    stamps = {p: (out / p).stat().st_mtime_ns for p in kept}
+    res = CliRunner().invoke(cli, ["demo", "--quick", "--no-progress", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert {p: (out / p).stat().st_mtime_ns for p in kept} == stamps
+    assert gone.is_file()
     again = json.loads((out / "demo_summary.json").read_text())
-    assert again["results"] == summary["results"]
+    assert again["results"] == summary["results"] and again["reports"] == summary["reports"]
 
 
 def test_comparison_verdict_needs_a_trained_model_clearly_better_than_both_references():
