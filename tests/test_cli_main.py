@@ -31,7 +31,7 @@ def test_every_command_is_importable():
 def test_file_system_refusal_is_one_line(tmp_path):
     """An OSError (here: writing under a regular file) becomes `error: <path>: <reason>`, exit 2, no traceback."""
     from click.testing import CliRunner
-    from test_eval_helpers import make_nightbench
+    from support.eval_data import make_nightbench
 
     make_nightbench(tmp_path / "ds", n=2)
     (tmp_path / "afile").write_text("x")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 from click.testing import CliRunner
-from test_eval_helpers import make_nightbench, write_preds
+from support.eval_data import make_nightbench, write_preds
 
 from cli.main import cli
 from nightbench.errors import NightbenchError

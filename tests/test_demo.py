@@ -104,7 +104,7 @@ def test_demo_scoring_of_a_prepared_output_says_whether_it_learned(tmp_path):
     """The demo's comparison on a prepared tiny output scored by ``nightbench eval``: a trained row close to the GT
     learned; rows whose errors are a little below the references' on every image, or far below on average but
     only on some images, did not learn clearly."""
-    from test_eval_helpers import make_nightbench, write_preds
+    from support.eval_data import make_nightbench, write_preds
 
     from nightbench.demo import _comparison_line, _significance
     from nightbench.metrics.run import run_eval

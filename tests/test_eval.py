@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from test_eval_helpers import dense_from, make_nightbench, sparse_gt, write_preds
+from support.eval_data import dense_from, make_nightbench, sparse_gt, write_preds
 
 from cli.main import cli
 from nightbench.datasets import open_dataset

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from test_eval_helpers import make_nightbench, sparse_gt, write_preds
+from support.eval_data import make_nightbench, sparse_gt, write_preds
 
 from cli.main import cli
 from nightbench.errors import NightbenchError

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from test_eval_helpers import make_rnw_nuscenes, make_rnw_robotcar
+from support.eval_data import make_rnw_nuscenes, make_rnw_robotcar
 
 from cli.main import cli
 from nightbench.errors import NightbenchError

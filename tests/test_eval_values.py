@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 from click.testing import CliRunner
-from test_eval_helpers import make_nightbench, write_preds
+from support.eval_data import make_nightbench, write_preds
 
 from cli.main import cli
 

@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from test_eval_helpers import make_nightbench, make_rnw_robotcar, sparse_gt, write_preds
+from support.eval_data import make_nightbench, make_rnw_robotcar, sparse_gt, write_preds
 
 from cli.main import cli
 from nightbench.datasets.reader import open_dataset

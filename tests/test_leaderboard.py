@@ -272,7 +272,7 @@ def test_rows_repeated_verbatim_across_paper_tables_are_shown_once_with_their_pr
 
 
 def test_real_eval_output_goes_on_the_board_beside_the_papers_rows(tmp_path, board):
-    from test_report_helpers import scored_scene
+    from support.street_scene import scored_scene
 
     s = scored_scene(tmp_path / "scene")
     res = s["res"]

@@ -8,7 +8,7 @@ import types
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from test_eval_helpers import half_res_brightness_depth, make_nightbench, squeezed_gradient_depth
+from support.eval_data import half_res_brightness_depth, make_nightbench, squeezed_gradient_depth
 
 from cli.main import cli
 from nightbench.datasets import open_dataset
@@ -17,7 +17,7 @@ from nightbench.metrics.run import run_eval
 from nightbench.predictors import load_predictor, open_predictions, predict_split
 from nightbench.predictors.files import load_entry
 
-SPEC = "test_eval_helpers:half_res_brightness_depth"
+SPEC = "support.eval_data:half_res_brightness_depth"
 
 
 def test_load_predictor_entry_point_and_errors(tmp_path):
@@ -96,7 +96,7 @@ def test_eval_with_model_predicts_into_out_pred_then_scores(tmp_path):
     assert via_model["provenance"]["parameters"]["model"] == SPEC
 
 
-SQUEEZED = "test_eval_helpers:squeezed_gradient_depth"
+SQUEEZED = "support.eval_data:squeezed_gradient_depth"
 
 
 def test_resize_to_scores_a_squeezed_network_as_the_protocol_would_score_its_own_output(tmp_path, monkeypatch):

@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from click.testing import CliRunner
-from test_report_helpers import scored_scene, write_predictions
+from support.street_scene import scored_scene, write_predictions
 
 from cli.main import cli
 from nightbench.errors import NightbenchError

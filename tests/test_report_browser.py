@@ -14,7 +14,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from test_report_helpers import scored_scene
+from support.street_scene import scored_scene
 
 from nightbench.report.html import PANEL_CSS_WIDTH, build_report
 

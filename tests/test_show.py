@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from test_report_helpers import BOX_Z, CAM_HEIGHT, WALL_Z, make_scene_dataset
+from support.street_scene import BOX_Z, CAM_HEIGHT, WALL_Z, make_scene_dataset
 
 from cli.main import cli
 from nightbench.errors import NightbenchError
