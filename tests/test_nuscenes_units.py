@@ -10,9 +10,9 @@ from nightbench.builders.nuscenes.gt import (
     RNW_CROP,
     Crop,
     crop_intrinsics,
-    depth_stats,
     project_sweeps,
     remove_close,
+    value_stats,
 )
 from nightbench.errors import NightbenchError
 from nightbench.geometry.projection import scale_intrinsics
@@ -119,6 +119,6 @@ def test_project_sweeps_removes_ego_returns_only_in_extra_sweeps():
 def test_depth_stats():
     d = np.zeros((4, 5), np.float32)
     d[0, 0], d[1, 2], d[3, 4] = 2.0, 4.0, 9.0
-    s = depth_stats(d)
+    s = value_stats(d[d > 0], d.size)
     assert s == {"valid_pixels": 3, "coverage": 0.15, "depth_min": 2.0, "depth_median": 4.0, "depth_max": 9.0}
-    assert depth_stats(np.zeros((2, 2), np.float32))["valid_pixels"] == 0
+    assert value_stats(np.zeros(0, np.float32), 4)["valid_pixels"] == 0

@@ -154,13 +154,9 @@ def gt_from_sweeps(sweeps: list[tuple[np.ndarray, np.ndarray]], K: np.ndarray, w
     return pixel_image(pixels, values, width, height), stats
 
 
-def depth_stats(depth: np.ndarray) -> dict:
-    """Valid pixels, coverage (share of pixels with GT) and min/median/max depth (m) of a sparse depth map."""
-    return value_stats(depth[depth > 0], depth.size)
-
-
 def value_stats(valid: np.ndarray, pixels: int) -> dict:
-    """:func:`depth_stats` from the valid depths (float32 values as stored) of an image of ``pixels`` pixels."""
+    """Valid pixels, coverage (share of the image's ``pixels`` with GT) and min/median/max depth (m, rounded) of the
+    valid depths (float32 values as stored) of a sparse depth map."""
     if valid.size == 0:
         return {"valid_pixels": 0, "coverage": 0.0, "depth_min": 0.0, "depth_median": 0.0, "depth_max": 0.0}
     return {"valid_pixels": int(valid.size), "coverage": round(float(valid.size / pixels), 6),
