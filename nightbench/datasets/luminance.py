@@ -42,8 +42,7 @@ def luminance_of_encoded(data: bytes, gt_shape: tuple[int, int], crops: list[tup
     luminance} for each crop box."""
     import cv2
 
-    grey = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
-    return {crop_key(c): round(mean_luminance(grey, c, gt_shape), 6) for c in crops}
+    return _luminance_of_grey(cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE), gt_shape, crops)
 
 
 # OpenCV's PNG decoder asks libpng for greyscale with png_set_rgb_to_gray(png, 1, 0.299, 0.587); libpng turns the
@@ -65,7 +64,12 @@ def luminance_of_png_image(rgb: np.ndarray, gt_shape: tuple[int, int], crops: li
                            ) -> dict[str, float]:
     """What a builder stores for a test image it writes as PNG: {crop_key: mean luminance} for each crop box, equal
     to :func:`luminance_of_encoded` on the PNG's bytes."""
-    grey = png_grey(rgb)
+    return _luminance_of_grey(png_grey(rgb), gt_shape, crops)
+
+
+def _luminance_of_grey(grey: np.ndarray, gt_shape: tuple[int, int], crops: list[tuple[int, int, int, int]]
+                       ) -> dict[str, float]:
+    """{crop_key: mean luminance, rounded as stored} of a greyscale (H, W) uint8 image for each crop box."""
     return {crop_key(c): round(mean_luminance(grey, c, gt_shape), 6) for c in crops}
 
 

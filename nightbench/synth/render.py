@@ -56,7 +56,7 @@ class FrameRenderer:
 
     ``render_scale`` < 1 casts and shades ``render_scale``^2 of the rays (the same camera at a lower resolution) and
     resizes the radiance to the stored image's size before light bloom, mosaicking and sensor noise: about 3x faster
-    at 0.5, for callers that use the images at a fraction of their size (the demo trains at 288x160). The files keep
+    at 0.5, for callers that use the images at a fraction of their size (the demo trains at 128x64). The files keep
     their formats and sizes; the truth (depth, poses, LiDAR) does not depend on it.
     """
 
