@@ -117,9 +117,8 @@ def test_demo_scoring_of_a_prepared_output_says_whether_it_learned(tmp_path):
         preds = [(np.where(g > 0, g, 10) * (1 + k * (n - 1))).astype(np.float32)
                  for g, n, k in zip(gts, noise, error_scale)]
         write_preds(tmp_path / key, ids, preds)
-        run_eval(tmp_path / "ds", "rnw-nuscenes", pred=tmp_path / key, out_dir=tmp_path / f"r_{key}", force=True,
-                 progress=False)
-        res = json.loads((tmp_path / f"r_{key}" / "results.json").read_text())
+        res = run_eval(tmp_path / "ds", "rnw-nuscenes", pred=tmp_path / key, out_dir=tmp_path / f"r_{key}",
+                       force=True, progress=False)
         return str(tmp_path / f"r_{key}" / "results.json"), res["metrics"]["abs_rel"]
 
     def verdict(rows):
