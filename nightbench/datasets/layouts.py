@@ -69,6 +69,11 @@ def ns_skipped(condition: str) -> str:
 
 # --- nightbench's layout -------------------------------------------------------------------------------------
 FRAMES_CSV = "frames.csv"
+FRAME_COLUMNS = ["id", "sequence", "timestamp", "image", "width", "height",
+                 "fx", "fy", "cx", "cy", "segment", "split", "gt"]
+# Optional columns of frames.csv: written only when a frame has a value, so tables without them stay as they were.
+# ``condition``: the frame's condition label (e.g. ``night-rain``), which protocols with condition groups pool by.
+OPTIONAL_FRAME_COLUMNS = ["condition"]
 GT_STATS_CSV = "gt_stats.csv"
 SKIPPED_CSV = "skipped_frames.csv"
 

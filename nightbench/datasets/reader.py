@@ -24,16 +24,14 @@ from nightbench.errors import NightbenchError
 from nightbench.io.hashing import manifest_hash, sha256_bytes, sha256_file
 from nightbench.io.structured import read_json, read_text
 
-FRAME_COLUMNS = ["id", "sequence", "timestamp", "image", "width", "height",
-                 "fx", "fy", "cx", "cy", "segment", "split", "gt"]
-
 
 @dataclass(frozen=True)
 class Frame:
     """One image of a dataset. ``K`` is the 3x3 pinhole matrix of the stored (undistorted) image.
 
     ``segment`` numbers continuous runs of training frames (-1 when not in a training run);
-    ``gt_path`` is the float32 HxW depth map in metres (0 = no measurement), or None.
+    ``gt_path`` is the float32 HxW depth map in metres (0 = no measurement), or None; ``condition`` the frame's
+    condition label (e.g. ``day-clear``; "" when the dataset labels no frame: :meth:`Dataset.condition_of`).
     """
 
     id: str
@@ -46,6 +44,7 @@ class Frame:
     segment: int = -1
     split: str = ""
     gt_path: Path | None = None
+    condition: str = ""
 
 
 class Dataset:
@@ -120,6 +119,11 @@ class Dataset:
         if split is None:
             return list(self._frames.values())
         return [self.frame(i) for i in self.split_ids(split)]
+
+    def condition_of(self, frame_id: str) -> str:
+        """The condition label of a frame: its own (frames.csv's ``condition``), else the dataset's (``condition``
+        of the build record, e.g. ``night`` for RC-Night), else ""."""
+        return self.frame(frame_id).condition or str(self.meta.get("condition") or "")
 
     def train_segments(self, split: str = "train") -> list[list[Frame]]:
         """Continuous runs of training frames in time order; triplets never cross a run boundary."""
@@ -218,7 +222,7 @@ def _open_nightbench(root: Path) -> Dataset:
     if not frames_csv.is_file():
         raise NightbenchError("frames.csv is missing", root)
     reader = csv.DictReader(io.StringIO(read_text(frames_csv, "frame table")))
-    missing = [c for c in FRAME_COLUMNS if c not in (reader.fieldnames or [])]
+    missing = [c for c in layouts.FRAME_COLUMNS if c not in (reader.fieldnames or [])]
     if missing:
         raise NightbenchError(f"frame table lacks column(s) {', '.join(missing)}", frames_csv)
     frames = []
@@ -230,7 +234,7 @@ def _open_nightbench(root: Path) -> Dataset:
                 id=row["id"], sequence=row["sequence"], timestamp=int(row["timestamp"]),
                 image_path=root / row["image"], width=int(row["width"]), height=int(row["height"]),
                 K=K, segment=int(row["segment"]), split=row["split"],
-                gt_path=(root / row["gt"]) if row["gt"] else None))
+                gt_path=(root / row["gt"]) if row["gt"] else None, condition=row.get("condition") or ""))
         except (TypeError, ValueError):
             raise NightbenchError(f"line {line}: a non-number in a number column, or a short row",
                                   frames_csv) from None
@@ -276,7 +280,8 @@ def _open_rnw_nuscenes(root: Path) -> Dataset:
             for i in ids:
                 frames[i] = Frame(id=i, sequence="", timestamp=_timestamp_of_name(i),
                                   image_path=root / layouts.ns_test_image(i), width=0, height=0,
-                                  K=np.eye(3), split=name, gt_path=root / layouts.ns_test_gt(i))
+                                  K=np.eye(3), split=name, gt_path=root / layouts.ns_test_gt(i),
+                                  condition=name[: -len("_test")])
         else:  # train splits list scene tokens; frames come from sequences/<token>/file_list.txt
             train_ids = []
             for seg, token in enumerate(ids):

@@ -19,7 +19,6 @@ import numpy as np
 
 from nightbench.datasets import layouts
 from nightbench.datasets.layouts import Layout
-from nightbench.datasets.reader import FRAME_COLUMNS
 from nightbench.io import atomic
 from nightbench.io.hashing import manifest_hash, sha256_bytes, sha256_file
 from nightbench.provenance import provenance
@@ -73,9 +72,10 @@ class DatasetWriter:
         self.write_text(rel, buf.getvalue())
 
     def write_nightbench_tables(self, frames: list[dict[str, Any]], splits: dict[str, list[str]]) -> None:
-        """nightbench's ``frames.csv`` (dicts with the keys of ``FRAME_COLUMNS``, paths relative to the root) and
-        ``splits/<name>.txt`` (one id per line)."""
-        self.write_csv(layouts.FRAMES_CSV, frames, FRAME_COLUMNS)
+        """nightbench's ``frames.csv`` (dicts with the keys of ``layouts.FRAME_COLUMNS``, and of the optional columns
+        that some frame has a value for; paths relative to the root) and ``splits/<name>.txt`` (one id per line)."""
+        optional = [c for c in layouts.OPTIONAL_FRAME_COLUMNS if any(f.get(c) for f in frames)]
+        self.write_csv(layouts.FRAMES_CSV, frames, layouts.FRAME_COLUMNS + optional)
         for split, ids in splits.items():
             self.write_text(layouts.nightbench_split(split), "".join(f"{i}\n" for i in ids))
 
