@@ -1,9 +1,12 @@
 """Evaluation protocols: named, versioned YAML definitions in ``splits/protocols/`` (docs/protocols.md).
 
-A protocol fixes every detail that makes published night-depth numbers differ: the GT crop, how a prediction is
-resized to the GT (nearest/bilinear, on depth or disparity), the valid GT range, the scaling rule, whether predictions
-are clipped after scaling, and the aggregation. Names carry a version (``rnw-robotcar@1``); every result embeds the
-full definition (:meth:`Protocol.definition`).
+A protocol fixes every detail that makes published night-depth numbers differ: the GT crop (centre or a box), how a
+prediction is resized to the GT (nearest, OpenCV bilinear or torch's align_corners bilinear, on depth or disparity),
+the aspect tolerance, the valid GT range (and whether its upper bound is inclusive), the pixels and the median rule
+of the scale, the clip range after scaling, the arithmetic precision of the per-pixel steps, the order of stacked
+predictions, the condition groups results are pooled by, and the aggregation. Names carry a version
+(``rnw-robotcar@1``); every result embeds the full definition (:meth:`Protocol.definition`), and
+:func:`protocol_from_definition` turns an embedded definition back into the protocol that scored it.
 """
 
 from __future__ import annotations
@@ -13,18 +16,36 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from nightbench.errors import NightbenchError
 from nightbench.io.structured import read_yaml
 
 PROTOCOL_DIR_ENV = "NIGHTBENCH_PROTOCOL_DIR"
 REQUIRED = ("name", "version", "description", "gt_crop", "resize", "min_depth", "max_depth", "scaling",
             "clip_after_scaling", "aggregation")
-OPTIONAL = ("dataset_kind", "citation", "notes", "not_comparable_with", "depth_bins", "luminance_bins")
-RESIZE_METHODS = ("nearest", "bilinear")
+OPTIONAL = ("dataset_kind", "citation", "notes", "not_comparable_with", "depth_bins", "luminance_bins",
+            "aspect_tolerance", "max_inclusive", "median", "median_pixels", "clip", "arithmetic", "pred_order",
+            "condition_groups", "superseded_by")
+# nearest: OpenCV INTER_NEAREST; bilinear: OpenCV INTER_LINEAR (half-pixel centres);
+# bilinear_align_corners: torch's interpolate(mode='bilinear', align_corners=True) in float32 (corner pixels map to
+# corner pixels, source coordinate i * (in - 1) / (out - 1)).
+RESIZE_METHODS = ("nearest", "bilinear", "bilinear_align_corners")
 RESIZE_ON = ("depth", "disparity")
 SCALINGS = ("median", "none")
 AGGREGATIONS = ("per_image_mean",)
-CROP_MODES = ("centre",)
+CROP_MODES = ("centre", "box")
+# mean_of_middle: numpy's median (the mean of the two middle values for an even count); lower: torch.median's (the
+# lower of the two).
+MEDIANS = ("mean_of_middle", "lower")
+# Pixels the median scale is taken over: the valid GT pixels, or every pixel with GT > 0 (ADDS-DepthNet's rule).
+MEDIAN_PIXELS = ("valid", "positive_gt")
+# float64: differences and ratios in float64, the scale as median(gt) / median(pred) (RNW's numpy scripts);
+# float32: every per-pixel step in float32 with the scale applied as (pred * median(gt)) / median(pred) (torch).
+ARITHMETICS = ("float64", "float32")
+# Row order of a stacked predictions.npy: the split file's order, or the ids sorted (STEPS sorts its test list).
+PRED_ORDERS = ("split", "sorted")
+DEFAULT_ASPECT_TOLERANCE = 0.01
 # Darkness bins: edges in mean Rec.601 luminance (0-255) of the test image inside the protocol crop.
 DEFAULT_LUMINANCE_BINS = [0.0, 10.0, 20.0, 30.0, 40.0, 60.0, 80.0, 120.0, 256.0]
 
@@ -56,7 +77,8 @@ def default_depth_bins(min_depth: float, max_depth: float) -> list[float]:
 
 @dataclass(frozen=True)
 class Protocol:
-    """One validated protocol. ``gt_crop`` is None or ``{mode, width, height[, expect_width, expect_height]}``."""
+    """One validated protocol. ``gt_crop`` is None or ``{mode: centre|box, width, height[, x, y (box)]
+    [, expect_width, expect_height]}``; ``clip`` the [lo, hi] metres clipped to after scaling (None: no clip)."""
 
     name: str
     version: int
@@ -75,6 +97,15 @@ class Protocol:
     not_comparable_with: tuple[str, ...] = ()
     depth_bins: tuple[float, ...] = field(default=())
     luminance_bins: tuple[float, ...] = field(default=())
+    aspect_tolerance: float = DEFAULT_ASPECT_TOLERANCE
+    max_inclusive: bool = False
+    median: str = "mean_of_middle"
+    median_pixels: str = "valid"
+    clip: tuple[float, float] | None = None
+    arithmetic: str = "float64"
+    pred_order: str = "split"
+    condition_groups: tuple[str, ...] = ()
+    superseded_by: str = ""
 
     @property
     def id(self) -> str:
@@ -93,15 +124,24 @@ class Protocol:
             "resize": {"method": self.resize_method, "domain": self.resize_domain},
             "min_depth": self.min_depth,
             "max_depth": self.max_depth,
-            "valid_gt": "min_depth < gt < max_depth (open interval), gt > 0",
+            "max_inclusive": self.max_inclusive,
+            "valid_gt": f"min_depth < gt {'<=' if self.max_inclusive else '<'} max_depth, gt > 0",
+            "aspect_tolerance": self.aspect_tolerance,
             "scaling": self.scaling,
+            "median": self.median,
+            "median_pixels": self.median_pixels,
             "clip_after_scaling": self.clip_after_scaling,
+            "clip": None if self.clip is None else list(self.clip),
+            "arithmetic": self.arithmetic,
+            "pred_order": self.pred_order,
             "aggregation": self.aggregation,
+            "condition_groups": list(self.condition_groups),
             "depth_bins": list(self.depth_bins),
             "luminance_bins": list(self.luminance_bins),
             "citation": self.citation,
             "notes": self.notes,
             "not_comparable_with": list(self.not_comparable_with),
+            "superseded_by": self.superseded_by,
         }
 
     def crop_box(self, width: int, height: int, path: str | Path | None = None) -> tuple[int, int, int, int]:
@@ -116,9 +156,29 @@ class Protocol:
         if c["width"] > width or c["height"] > height:
             raise NightbenchError(f"GT map is {width}x{height}, smaller than protocol {self.id}'s crop "
                                   f"{c['width']}x{c['height']}", path)
-        x = (width - c["width"]) // 2
-        y = (height - c["height"]) // 2
+        if c["mode"] == "box":
+            x, y = int(c["x"]), int(c["y"])
+            if x + c["width"] > width or y + c["height"] > height:
+                raise NightbenchError(f"GT map is {width}x{height}, too small for protocol {self.id}'s crop box "
+                                      f"{c['width']}x{c['height']} at ({x}, {y})", path)
+        else:
+            x = (width - c["width"]) // 2
+            y = (height - c["height"]) // 2
         return x, y, int(c["width"]), int(c["height"])
+
+    def valid_gt(self, gt: np.ndarray) -> np.ndarray:
+        """Boolean mask of the valid GT values: ``min_depth < gt < max_depth`` (``<= max_depth`` when
+        ``max_inclusive``); NaN is never valid."""
+        with np.errstate(invalid="ignore"):
+            upper = gt <= self.max_depth if self.max_inclusive else gt < self.max_depth
+            return (gt > self.min_depth) & upper
+
+    def in_groups(self, condition: str) -> list[bool]:
+        """For each of ``condition_groups``, whether an image labelled ``condition`` belongs to it: ``all`` holds
+        every image, any other group the images whose label contains each of the group's ``-``-separated words
+        (``night`` pools night-clear and night-rain; ``day-rain`` only day-rain)."""
+        words = set(condition.split("-"))
+        return [g == "all" or set(g.split("-")) <= words for g in self.condition_groups]
 
 
 def _check(cond: bool, msg: str, path: Path | str) -> None:
@@ -128,6 +188,20 @@ def _check(cond: bool, msg: str, path: Path | str) -> None:
 
 def _number(v: Any) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _integer(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+CROP_FIELDS = ("mode", "x", "y", "width", "height", "expect_width", "expect_height")
+
+
+def _choice(d: dict, key: str, choices: tuple[str, ...], path: Path | str) -> str:
+    """``d[key]`` (its first choice when absent), which must be one of ``choices``."""
+    value = d.get(key, choices[0])
+    _check(value in choices, f"'{key}' must be one of {', '.join(choices)}", path)
+    return value
 
 
 def protocol_from_dict(d: Any, path: Path | str = "<protocol>") -> Protocol:
@@ -147,15 +221,19 @@ def protocol_from_dict(d: Any, path: Path | str = "<protocol>") -> Protocol:
     crop = d["gt_crop"]
     if crop is not None:
         _check(isinstance(crop, dict), "'gt_crop' must be null or a mapping", path)
-        bad = sorted(set(crop) - {"mode", "width", "height", "expect_width", "expect_height"})
+        bad = sorted(set(crop) - set(CROP_FIELDS))
         _check(not bad, f"unknown gt_crop field(s) {', '.join(bad)}", path)
         _check(crop.get("mode") in CROP_MODES, f"gt_crop.mode must be one of {', '.join(CROP_MODES)}", path)
         for k in ("width", "height"):
-            _check(isinstance(crop.get(k), int) and crop[k] > 0, f"gt_crop.{k} must be a positive integer", path)
+            _check(_integer(crop.get(k)) and crop[k] > 0, f"gt_crop.{k} must be a positive integer", path)
         for k in ("expect_width", "expect_height"):
-            _check(crop.get(k) is None or (isinstance(crop[k], int) and crop[k] > 0),
+            _check(crop.get(k) is None or (_integer(crop[k]) and crop[k] > 0),
                    f"gt_crop.{k} must be a positive integer", path)
-        crop = {k: crop[k] for k in ("mode", "width", "height", "expect_width", "expect_height") if k in crop}
+        box = crop["mode"] == "box"
+        for k in ("x", "y"):
+            _check((_integer(crop.get(k)) and crop[k] >= 0) if box else k not in crop,
+                   f"gt_crop.{k} must be an integer >= 0 with mode box (and absent with mode centre)", path)
+        crop = {k: crop[k] for k in CROP_FIELDS if k in crop}
     rs = d["resize"]
     _check(isinstance(rs, dict) and set(rs) == {"method", "domain"},
            "'resize' must be {method: nearest|bilinear, domain: depth|disparity}", path)
@@ -176,8 +254,9 @@ def protocol_from_dict(d: Any, path: Path | str = "<protocol>") -> Protocol:
         _check(isinstance(edges, list) and len(edges) >= 2 and all(_number(e) for e in edges)
                and all(a < b for a, b in zip(edges, edges[1:])),
                f"'{key}' must be an increasing list of at least two numbers", path)
-    for k in ("description", "citation", "notes"):
+    for k in ("description", "citation", "notes", "superseded_by"):
         _check(isinstance(d.get(k, ""), str), f"'{k}' must be text", path)
+    extra = _optional_rules(d, min_d, max_d, path)
     return Protocol(
         name=name, version=int(d["version"]), description=" ".join(d["description"].split()), gt_crop=crop,
         resize_method=rs["method"], resize_domain=rs["domain"], min_depth=min_d, max_depth=max_d,
@@ -185,7 +264,42 @@ def protocol_from_dict(d: Any, path: Path | str = "<protocol>") -> Protocol:
         clip_after_scaling=d["clip_after_scaling"], aggregation=d["aggregation"], dataset_kind=kind,
         citation=" ".join(str(d.get("citation", "")).split()), notes=" ".join(str(d.get("notes", "")).split()),
         not_comparable_with=tuple(ncw), depth_bins=tuple(float(e) for e in bins),
-        luminance_bins=tuple(float(e) for e in lum))
+        luminance_bins=tuple(float(e) for e in lum), superseded_by=str(d.get("superseded_by", "")), **extra)
+
+
+def _optional_rules(d: dict, min_d: float, max_d: float, path: Path | str) -> dict[str, Any]:
+    """The optional scoring rules, validated, as :class:`Protocol` keyword arguments (absent = RNW's behaviour)."""
+    tol = d.get("aspect_tolerance", DEFAULT_ASPECT_TOLERANCE)
+    _check(_number(tol) and 0 <= tol < 1, "'aspect_tolerance' must be a number in [0, 1)", path)
+    inclusive = d.get("max_inclusive", False)
+    _check(isinstance(inclusive, bool), "'max_inclusive' must be true or false", path)
+    clip = d.get("clip")
+    if clip is None:
+        clip = (min_d, max_d) if d["clip_after_scaling"] else None
+    else:
+        _check(d["clip_after_scaling"], "'clip' needs clip_after_scaling: true", path)
+        _check(isinstance(clip, list) and len(clip) == 2 and all(_number(c) for c in clip) and 0 < clip[0] < clip[1],
+               "'clip' must be [lo, hi] metres with 0 < lo < hi", path)
+    groups = d.get("condition_groups") or []
+    _check(isinstance(groups, list) and all(isinstance(g, str) and g and g.strip() == g for g in groups)
+           and len(set(groups)) == len(groups), "'condition_groups' must be a list of distinct names", path)
+    return {"aspect_tolerance": float(tol), "max_inclusive": inclusive,
+            "median": _choice(d, "median", MEDIANS, path),
+            "median_pixels": _choice(d, "median_pixels", MEDIAN_PIXELS, path),
+            "clip": None if clip is None else (float(clip[0]), float(clip[1])),
+            "arithmetic": _choice(d, "arithmetic", ARITHMETICS, path),
+            "pred_order": _choice(d, "pred_order", PRED_ORDERS, path),
+            "condition_groups": tuple(groups)}
+
+
+def protocol_from_definition(definition: dict, path: Path | str = "<results>") -> Protocol:
+    """The protocol a result was scored under, from the definition embedded in its results.json (fields written by
+    an older nightbench take their defaults); the report and the leaderboard apply it through the same code as
+    eval."""
+    d = dict(definition)
+    d["name"] = str(d.get("base_name") or str(d.get("name", "")).split("@")[0])
+    keep = set(REQUIRED) | set(OPTIONAL)
+    return protocol_from_dict({k: v for k, v in d.items() if k in keep and v is not None or k == "gt_crop"}, path)
 
 
 def load_protocol_file(path: str | Path) -> Protocol:

@@ -142,19 +142,17 @@ def test_bad_prediction_values_name_id_and_count(bad, what):
 def test_sparse_nearest_sampling_equals_cv2_resize(src, dst):
     import cv2
 
-    from nightbench.metrics.align import resize_prediction, sample_prediction
+    from nightbench.metrics.align import sample_prediction
 
     rng = np.random.default_rng(0)
     d = rng.uniform(0.5, 50, src).astype(np.float32)
     rows = rng.integers(0, dst[0], 500)
     cols = rng.integers(0, dst[1], 500)
     ref = cv2.resize(d, (dst[1], dst[0]), interpolation=cv2.INTER_NEAREST)
-    for domain in ("depth", "disparity"):
+    ref_disp = 1.0 / cv2.resize(1.0 / d, (dst[1], dst[0]), interpolation=cv2.INTER_NEAREST)
+    for domain, want in (("depth", ref), ("disparity", ref_disp)):
         p = custom(resize={"method": "nearest", "domain": domain})
-        got = sample_prediction(d, rows, cols, dst[1], dst[0], p)
-        assert np.array_equal(got, resize_prediction(d, dst[1], dst[0], p)[rows, cols])
-        if domain == "depth":
-            assert np.array_equal(got, ref[rows, cols])
+        assert np.array_equal(sample_prediction(d, rows, cols, dst[1], dst[0], p), want[rows, cols])
 
 
 def test_bilinear_resize_matches_torch_interpolate_align_corners_false():

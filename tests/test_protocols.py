@@ -36,7 +36,7 @@ def test_steps_is_rnw_robotcar_at_60m_and_says_it_is_not_comparable():
     s, r = load_protocol("steps-robotcar"), load_protocol("rnw-robotcar")
     assert s.max_depth == 60.0
     diff = {k for k in s.definition() if s.definition()[k] != r.definition()[k]}
-    assert diff <= {"name", "base_name", "description", "max_depth", "depth_bins", "citation", "notes",
+    assert diff <= {"name", "base_name", "description", "max_depth", "clip", "depth_bins", "citation", "notes",
                     "not_comparable_with"}
     assert "rnw-robotcar@1" in s.not_comparable_with and "steps-robotcar@1" in r.not_comparable_with
     out = CliRunner().invoke(cli, ["protocols", "show", "steps-robotcar"]).output

@@ -1,15 +1,22 @@
 """Apply a protocol to one (GT, prediction) pair: crop, check, resize, mask, scale, clip -> valid pixel values.
 
-Order (each step pinned by tests/test_metrics_protocol_rules.py):
-1. crop the GT with the protocol's ``gt_crop`` (centre crop, e.g. 1152x640 of 1280x960);
+This is the one implementation of a protocol's rules: ``nightbench eval`` scores what :func:`align` returns, and the
+report draws the dense map of :func:`dense_prediction`, which runs the same sampling, scale and clip code.
+
+Order (each step pinned by tests/test_metrics_protocol_rules.py and tests/test_protocol_fields.py):
+1. crop the GT with the protocol's ``gt_crop`` (a centre crop, e.g. 1152x640 of 1280x960, or a box, e.g. md4all's
+   top 1280x768);
 2. check the prediction: 2-D; integer arrays only with an explicit ``pred_scale`` (metres = value / scale); every
    pixel finite and > 0 before and after the float32 conversion the scorer uses (float64 values beyond float32's
-   normal range are refused, not turned into inf or 0); aspect ratio within 1 % of the cropped GT's;
-3. turn it into depth (``1 / disparity`` for disparity predictions) and resize it to the cropped GT size with the
-   protocol's interpolation, on depth or on disparity (OpenCV ``cv2.resize``, as RNW's script does);
-4. valid pixels: ``min_depth < gt < max_depth``;
-5. scale: ``median(gt[valid]) / median(pred[valid])`` (``scaling: median``) or 1 (``none``);
-6. clip the scaled prediction to ``[min_depth, max_depth]`` when ``clip_after_scaling``.
+   normal range are refused, not turned into inf or 0); aspect ratio within the protocol's ``aspect_tolerance``
+   (1 % unless the protocol says otherwise) of the cropped GT's;
+3. resize it to the cropped GT size with the protocol's interpolation, on depth or on disparity (OpenCV's
+   ``cv2.resize`` as RNW's scripts, or torch's align_corners bilinear as md4all's), evaluated only at the pixels
+   that are needed;
+4. valid pixels: ``min_depth < gt < max_depth`` (``<= max_depth`` when ``max_inclusive``);
+5. scale: ``median(gt) / median(pred)`` over the valid pixels (or every pixel with GT > 0, ``median_pixels:
+   positive_gt``), with numpy's or torch's median (``median``), or 1 (``scaling: none``);
+6. clip the scaled prediction to ``clip`` (``[min_depth, max_depth]`` unless the protocol gives another range).
 """
 
 from __future__ import annotations
@@ -23,17 +30,19 @@ from nightbench.errors import NightbenchError
 from nightbench.predictors.files import as_2d_prediction
 from nightbench.protocols import Protocol
 
-ASPECT_TOLERANCE = 0.01
-
 
 @dataclass
 class Aligned:
-    """Valid pixels of one image after the protocol: ``gt``, ``pred`` (N,) float32 metres; ``scale`` applied."""
+    """Valid pixels of one image after the protocol: ``gt``, ``pred`` (N,) float32 metres at the flat ``pixels``
+    (N,) of the cropped GT (row-major); ``scale`` = median(gt) / median(pred) (1 without scaling), ``medians`` the
+    two medians it came from (None without scaling); ``crop`` (x, y, w, h) of the GT crop."""
 
     gt: np.ndarray
     pred: np.ndarray
     scale: float
     crop: tuple[int, int, int, int]
+    pixels: np.ndarray
+    medians: tuple[float, float] | None = None
 
 
 def check_values(pred: np.ndarray, frame_id: str, path: str | Path | None, kind: str = "depth") -> None:
@@ -79,18 +88,18 @@ def scored_values(pred: np.ndarray, frame_id: str, path: str | Path | None, kind
 
 def check_aspect(pred_hw: tuple[int, int], gt_hw: tuple[int, int], frame_id: str, path: str | Path | None,
                  protocol: Protocol) -> None:
-    """Error when the prediction's aspect ratio differs by more than 1 % from the cropped GT's."""
+    """Error when the prediction's aspect ratio differs from the cropped GT's by more than the protocol allows."""
     ph, pw = pred_hw
     gh, gw = gt_hw
     ratio = (pw / ph) / (gw / gh)
-    if abs(ratio - 1.0) > ASPECT_TOLERANCE:
+    if abs(ratio - 1.0) > protocol.aspect_tolerance:
         hint = ""
         if protocol.gt_crop is not None:
             hint = (f"; under {protocol.id} predictions cover the GT crop ({gw}x{gh}), e.g. the network output on "
                     "the cropped image")
         raise NightbenchError(f"prediction for '{frame_id}' is {pw}x{ph} (aspect {pw / ph:.4f}) but the GT after "
-                              f"the protocol crop is {gw}x{gh} (aspect {gw / gh:.4f}), more than 1 % apart{hint}",
-                              path)
+                              f"the protocol crop is {gw}x{gh} (aspect {gw / gh:.4f}), more than "
+                              f"{protocol.aspect_tolerance * 100:g} % apart{hint}", path)
 
 
 def nearest_indices(src_len: int, dst_len: int) -> np.ndarray:
@@ -103,56 +112,127 @@ def nearest_indices(src_len: int, dst_len: int) -> np.ndarray:
     return np.minimum(np.floor(np.arange(dst_len) * inv).astype(np.int64), src_len - 1)
 
 
-def resize_prediction(depth: np.ndarray, width: int, height: int, protocol: Protocol) -> np.ndarray:
-    """Resize a depth map (h, w) to (height, width) by the protocol's rule (interpolation, on depth or disparity)."""
-    import cv2
+def align_corners_taps(src_len: int, dst_len: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(index0, index1, weight0, weight1), each (dst_len,), of torch's linear interpolation with
+    ``align_corners=True`` on one axis, in torch's float32 arithmetic: scale = float32(src - 1) / (dst - 1), source
+    position = scale * i, index0 = min(floor(position), src - 1), weight1 = clamp(position - index0, 0, 1),
+    weight0 = 1 - weight1, index1 = index0 + 1 except at the last source index (aten UpSample.h,
+    ``area_pixel_compute_source_index`` and ``guard_index_and_lambda``)."""
+    scale = np.float32(src_len - 1) / np.float32(dst_len - 1) if dst_len > 1 else np.float32(0.0)
+    pos = scale * np.arange(dst_len, dtype=np.float32)
+    i0 = np.minimum(np.floor(pos).astype(np.int64), src_len - 1)
+    w1 = np.clip(pos - i0.astype(np.float32), np.float32(0.0), np.float32(1.0)).astype(np.float32)
+    w0 = (np.float32(1.0) - w1).astype(np.float32)
+    i1 = i0 + (i0 < src_len - 1)
+    return i0, i1, w0, w1
 
-    d = np.ascontiguousarray(depth, dtype=np.float32)
-    if d.shape == (height, width):
-        return d
-    interp = cv2.INTER_NEAREST if protocol.resize_method == "nearest" else cv2.INTER_LINEAR
-    if protocol.resize_domain == "disparity":
-        return (1.0 / cv2.resize(1.0 / d, (width, height), interpolation=interp)).astype(np.float32)
-    return cv2.resize(d, (width, height), interpolation=interp)
+
+def _align_corners_at(src: np.ndarray, rows: np.ndarray, cols: np.ndarray, width: int, height: int) -> np.ndarray:
+    """torch ``interpolate(mode='bilinear', align_corners=True)`` of ``src`` (h, w) float32 to (height, width),
+    evaluated at the pixels (rows, cols) only, with torch's float32 operations in its order: each row pair is
+    interpolated along x, then the two results along y."""
+    y0, y1, wy0, wy1 = (a[rows] for a in align_corners_taps(src.shape[0], height))
+    x0, x1, wx0, wx1 = (a[cols] for a in align_corners_taps(src.shape[1], width))
+    top = src[y0, x0] * wx0 + src[y0, x1] * wx1
+    bottom = src[y1, x0] * wx0 + src[y1, x1] * wx1
+    return (top * wy0 + bottom * wy1).astype(np.float32)
 
 
-def sample_prediction(depth: np.ndarray, rows: np.ndarray, cols: np.ndarray, width: int, height: int,
-                      protocol: Protocol) -> np.ndarray:
-    """The resized prediction at pixels (rows, cols) of the (height, width) GT, without resizing the whole map
-    when the rule is nearest-neighbour (sparse GT: a few thousand samples instead of a full-size map)."""
-    if protocol.resize_method != "nearest":
-        return resize_prediction(depth, width, height, protocol)[rows, cols]
-    d = np.asarray(depth, dtype=np.float32)
-    src = 1.0 / d if protocol.resize_domain == "disparity" else d
-    vals = src[nearest_indices(d.shape[0], height)[rows], nearest_indices(d.shape[1], width)[cols]]
-    return (1.0 / vals).astype(np.float32) if protocol.resize_domain == "disparity" else vals
+def sample_prediction(pred: np.ndarray, rows: np.ndarray, cols: np.ndarray, width: int, height: int,
+                      protocol: Protocol, pred_type: str = "depth") -> np.ndarray:
+    """Depth (N,) float32 of the prediction ``pred`` (h, w) resized to (height, width) by the protocol's rule, at the
+    pixels (rows, cols). The map is put into the resize domain (depth or disparity) first, and the sampled values
+    back into depth after. Nearest and align_corners bilinear are evaluated at those pixels only (sparse GT: a few
+    thousand samples, not a full-size map); OpenCV's bilinear resizes the whole map, then gathers."""
+    p = np.asarray(pred, dtype=np.float32)
+    if p.shape == (height, width):  # nothing to resize: no round trip through the other domain
+        vals = p[rows, cols]
+        return vals if pred_type == "depth" else (np.float32(1.0) / vals).astype(np.float32)
+    src = p if pred_type == protocol.resize_domain else (np.float32(1.0) / p).astype(np.float32)
+    if protocol.resize_method == "nearest":
+        vals = src[nearest_indices(src.shape[0], height)[rows], nearest_indices(src.shape[1], width)[cols]]
+    elif protocol.resize_method == "bilinear_align_corners":
+        vals = _align_corners_at(src, rows, cols, width, height)
+    else:
+        import cv2
+
+        vals = cv2.resize(np.ascontiguousarray(src), (width, height), interpolation=cv2.INTER_LINEAR)[rows, cols]
+    return (np.float32(1.0) / vals).astype(np.float32) if protocol.resize_domain == "disparity" else vals
+
+
+def median(values: np.ndarray, rule: str) -> float:
+    """The median of ``values`` (N,) by the protocol's rule: numpy's (the mean of the two middle values for an even
+    count, computed in the array's dtype) or torch's (``lower``: the lower of the two)."""
+    if rule == "lower":
+        k = (values.size - 1) // 2
+        return float(np.partition(values, k)[k])
+    return float(np.median(values))
+
+
+def apply_scale(pred: np.ndarray, protocol: Protocol, medians: tuple[float, float] | None) -> np.ndarray:
+    """Scale (when ``medians`` = (median gt, median pred)) and clip a float32 prediction (N,) or (h, w) by the
+    protocol: float64 arithmetic multiplies by float32(median gt / median pred) (RNW's numpy scripts), float32
+    computes (pred * median gt) / median pred (md4all's torch code); then clip to the protocol's ``clip``."""
+    out = pred
+    if medians is not None:
+        m_gt, m_pred = medians
+        if protocol.arithmetic == "float32":
+            out = (out * np.float32(m_gt)) / np.float32(m_pred)
+        else:
+            out = out * np.float32(m_gt / m_pred)
+    if protocol.clip is not None:
+        out = np.clip(out, protocol.clip[0], protocol.clip[1])
+    return out.astype(np.float32, copy=False)
+
+
+def prepare_prediction(pred: np.ndarray, gt_hw: tuple[int, int], protocol: Protocol, frame_id: str,
+                       pred_type: str = "depth", pred_path: str | Path | None = None,
+                       pred_scale: float | None = None) -> np.ndarray:
+    """Step 2: the checked float32 map (h, w) of a raw prediction (its own type, depth or disparity) for a cropped
+    GT of ``gt_hw`` = (height, width)."""
+    p = scored_values(as_2d_prediction(pred, frame_id, pred_path), frame_id, pred_path, pred_type, pred_scale)
+    check_aspect(p.shape, gt_hw, frame_id, pred_path, protocol)
+    return p
+
+
+def crop_gt(gt_full: np.ndarray, protocol: Protocol, gt_path: str | Path | None = None
+            ) -> tuple[np.ndarray, tuple[int, int, int, int]]:
+    """Step 1: the GT inside the protocol's crop (a view) and the crop box (x, y, w, h)."""
+    H, W = gt_full.shape
+    x, y, w, h = protocol.crop_box(W, H, gt_path)
+    return gt_full[y:y + h, x:x + w], (x, y, w, h)
 
 
 def align(gt_full: np.ndarray, pred: np.ndarray, protocol: Protocol, frame_id: str,
           pred_type: str = "depth", gt_path: str | Path | None = None,
           pred_path: str | Path | None = None, pred_scale: float | None = None) -> Aligned | None:
     """Run steps 1-6 above; None when the GT has no valid pixel under the protocol (the caller reports it)."""
-    H, W = gt_full.shape
-    x, y, w, h = protocol.crop_box(W, H, gt_path)
-    gt = gt_full[y:y + h, x:x + w]
-    pred = as_2d_prediction(pred, frame_id, pred_path)
-    p = scored_values(pred, frame_id, pred_path, pred_type, pred_scale)
-    check_aspect(p.shape, gt.shape, frame_id, pred_path, protocol)
-    depth = 1.0 / p if pred_type == "disparity" else p
+    gt, crop = crop_gt(gt_full, protocol, gt_path)
+    p = prepare_prediction(pred, gt.shape, protocol, frame_id, pred_type, pred_path, pred_scale)
     flat = gt.ravel()
     with np.errstate(invalid="ignore"):
-        idx = np.flatnonzero(flat > protocol.min_depth)
-        vals = flat[idx]
-        keep = vals < protocol.max_depth
-    idx, gt_v = idx[keep], vals[keep].astype(np.float32)
-    if idx.size == 0:
+        lowest = 0.0 if protocol.median_pixels == "positive_gt" else protocol.min_depth
+        idx = np.flatnonzero(flat > lowest)  # the pixels any step needs: scale pixels include the valid ones
+    gt_v = flat[idx].astype(np.float32)
+    valid = protocol.valid_gt(gt_v)
+    if not valid.any():
         return None
-    rows, cols = np.divmod(idx, w)
-    pred_v = sample_prediction(depth, rows, cols, w, h, protocol).astype(np.float32)
-    scale = 1.0
+    rows, cols = np.divmod(idx, crop[2])
+    pred_v = sample_prediction(p, rows, cols, crop[2], crop[3], protocol, pred_type)
+    medians = None
     if protocol.scaling == "median":
-        scale = float(np.median(gt_v)) / float(np.median(pred_v))
-        pred_v = pred_v * np.float32(scale)
-    if protocol.clip_after_scaling:
-        pred_v = np.clip(pred_v, protocol.min_depth, protocol.max_depth)
-    return Aligned(gt=gt_v, pred=pred_v, scale=scale, crop=(x, y, w, h))
+        on = slice(None) if protocol.median_pixels == "positive_gt" else valid
+        medians = (median(gt_v[on], protocol.median), median(pred_v[on], protocol.median))
+    pred_v = apply_scale(pred_v[valid], protocol, medians)
+    scale = 1.0 if medians is None else medians[0] / medians[1]
+    return Aligned(gt=gt_v[valid], pred=pred_v, scale=scale, crop=crop, pixels=idx[valid], medians=medians)
+
+
+def dense_prediction(pred: np.ndarray, aligned: Aligned, protocol: Protocol, pred_type: str = "depth") -> np.ndarray:
+    """The whole aligned prediction (h, w) float32 metres of the GT crop: every pixel through the same sampling,
+    scale and clip as :func:`align` (what the report draws; at the GT pixels it equals ``aligned.pred``)."""
+    _, _, w, h = aligned.crop
+    rows, cols = np.divmod(np.arange(w * h), w)
+    p = np.asarray(pred, dtype=np.float32)
+    return apply_scale(sample_prediction(p, rows, cols, w, h, protocol, pred_type), protocol,
+                       aligned.medians).reshape(h, w)

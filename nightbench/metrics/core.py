@@ -21,15 +21,18 @@ HIGHER_IS_BETTER: frozenset[str] = frozenset({"a1", "a2", "a3"})
 
 
 def binned_metrics(gt: np.ndarray, pred: np.ndarray, labels: np.ndarray | None = None,
-                   n_bins: int = 1) -> tuple[dict[str, np.ndarray], np.ndarray]:
+                   n_bins: int = 1, arithmetic: str = "float64") -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Every metric over each group of pixels at once.
 
     ``gt``, ``pred``: (N,) depths in metres, > 0. ``labels``: (N,) int group of each pixel in [0, n_bins)
-    (pixels labelled outside that range are ignored); None puts every pixel in group 0.
+    (pixels labelled outside that range are ignored); None puts every pixel in group 0. ``arithmetic``: the dtype
+    of the per-pixel differences, ratios and logs (``float32`` as md4all's torch code computes them, so that a
+    ratio at a threshold falls on the same side); the means over pixels are always accumulated in float64.
     Returns ({metric: (n_bins,) float64}, counts (n_bins,) int64); metrics of an empty group are NaN.
     """
-    gt = np.asarray(gt, dtype=np.float64).ravel()
-    pred = np.asarray(pred, dtype=np.float64).ravel()
+    dtype = np.float32 if arithmetic == "float32" else np.float64
+    gt = np.asarray(gt, dtype=dtype).ravel()
+    pred = np.asarray(pred, dtype=dtype).ravel()
     if labels is None:
         labels = np.zeros(gt.shape, dtype=np.int64)
     else:
@@ -51,7 +54,7 @@ def binned_metrics(gt: np.ndarray, pred: np.ndarray, labels: np.ndarray | None =
         "a2": thresh < 1.25 ** 2,
         "a3": thresh < 1.25 ** 3,
         "log_d": log_d,
-        "log10": np.abs(log_d) / np.log(10.0),
+        "log10": np.abs(log_d) / dtype(np.log(10.0)),
     }
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = {k: np.bincount(labels, weights=v.astype(np.float64), minlength=n_bins) / counts
@@ -71,9 +74,9 @@ def binned_metrics(gt: np.ndarray, pred: np.ndarray, labels: np.ndarray | None =
     return out, counts
 
 
-def compute_metrics(gt: np.ndarray, pred: np.ndarray) -> dict[str, float]:
+def compute_metrics(gt: np.ndarray, pred: np.ndarray, arithmetic: str = "float64") -> dict[str, float]:
     """The nine metrics of one image from its valid pixels ``gt``, ``pred`` (N,) metres, N >= 1."""
     if np.size(gt) == 0:
         raise ValueError("compute_metrics needs at least one valid pixel")
-    out, _ = binned_metrics(gt, pred)
+    out, _ = binned_metrics(gt, pred, arithmetic=arithmetic)
     return {k: float(out[k][0]) for k in METRIC_NAMES}

@@ -81,8 +81,8 @@ def score_frame(task: tuple[str, str, str, Entry, dict | None], protocol: Protoc
         return ImageResult(frame_id, None, 0, None, lum, pred_sha256=sha, gt_sha256=gt_sha)
     edges = np.asarray(protocol.depth_bins)
     labels = np.digitize(aligned.gt, edges) - 1
-    per_bin, counts = binned_metrics(aligned.gt, aligned.pred, labels, len(edges) - 1)
-    overall, _ = binned_metrics(aligned.gt, aligned.pred)
+    per_bin, counts = binned_metrics(aligned.gt, aligned.pred, labels, len(edges) - 1, protocol.arithmetic)
+    overall, _ = binned_metrics(aligned.gt, aligned.pred, arithmetic=protocol.arithmetic)
     metrics = {k: float(overall[k][0]) for k in METRIC_NAMES}
     bins = {k: [float(v) for v in per_bin[k]] for k in METRIC_NAMES}
     return ImageResult(frame_id, metrics, int(aligned.gt.size), aligned.scale, lum, bins,
