@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -95,6 +96,26 @@ def scene_condition(description: str) -> str:
     if "rain" in text:
         return "rain"
     return "day"
+
+
+MD4ALL_LABELS = ("day-clear", "day-rain", "night-clear", "night-rain")
+
+
+def md4all_condition(description: str) -> str:
+    """md4all's condition label of a scene description: ``night`` if the lower-cased text contains "night", else
+    ``day``; then ``-rain`` if it contains "rain", else ``-clear`` (plain substring tests, as md4all's
+    ``get_scenes_weather_info``, data/nuscenes_dataset.py:377-390: "drain" or "train" count as rain)."""
+    text = description.lower()
+    return ("night" if "night" in text else "day") + ("-rain" if "rain" in text else "-clear")
+
+
+def rain_only_inside_words(description: str) -> list[str]:
+    """The words holding "rain" in a description where "rain" is never a word of its own (e.g. ``["drain"]`` for
+    "Day, drain cover"); [] when the description has the word "rain" or no "rain" at all. These are the scenes
+    :func:`md4all_condition` labels rain by its substring test only."""
+    words = re.findall(r"[a-z]+", description.lower())
+    holding = [w for w in words if "rain" in w]
+    return [] if "rain" in words else holding
 
 
 def scenes_by_condition(nusc, condition: str) -> list[dict]:
@@ -191,6 +212,32 @@ def T_cam_lidar(nusc, cam: dict, lidar: dict) -> np.ndarray:
 
     return (inv_se3(T_ego_sensor(nusc, cam)) @ inv_se3(T_global_ego(nusc, cam))
             @ T_global_ego(nusc, lidar) @ T_ego_sensor(nusc, lidar))
+
+
+def devkit_point_chain(nusc, cam: dict, lidar: dict) -> tuple[tuple[str, np.ndarray], ...]:
+    """The devkit's ``map_pointcloud_to_image`` point-cloud steps for a LiDAR sample_data and a camera sample_data,
+    in its order and with its own float64 matrices and vectors (pyquaternion's ``rotation_matrix``, the tables'
+    translations): ``(kind, array)`` with kind ``rotate`` (``R @ p``), ``rotate_transposed`` (``R.T @ p``) or
+    ``translate`` (``p + t``). nuscenes/nuscenes.py:886-903 of devkit 1.2.0: LiDAR -> ego at LiDAR time ->
+    global -> ego at camera time -> camera. Applied by :func:`nightbench.builders.nuscenes.gt_md4all.apply_chain`.
+    """
+    from pyquaternion import Quaternion
+
+    def record(table: str, field: str, rec: dict) -> dict:
+        return nusc.get(table, rec[field])
+
+    cs_lidar = record("calibrated_sensor", "calibrated_sensor_token", lidar)
+    pose_lidar = record("ego_pose", "ego_pose_token", lidar)
+    pose_cam = record("ego_pose", "ego_pose_token", cam)
+    cs_cam = record("calibrated_sensor", "calibrated_sensor_token", cam)
+    return (("rotate", Quaternion(cs_lidar["rotation"]).rotation_matrix),
+            ("translate", np.array(cs_lidar["translation"])),
+            ("rotate", Quaternion(pose_lidar["rotation"]).rotation_matrix),
+            ("translate", np.array(pose_lidar["translation"])),
+            ("translate", -np.array(pose_cam["translation"])),
+            ("rotate_transposed", Quaternion(pose_cam["rotation"]).rotation_matrix),
+            ("translate", -np.array(cs_cam["translation"])),
+            ("rotate_transposed", Quaternion(cs_cam["rotation"]).rotation_matrix))
 
 
 def sweeps_nearest(chain: list[dict], timestamp: int, count: int) -> list[dict]:

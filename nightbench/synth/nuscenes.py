@@ -20,9 +20,10 @@ import json
 import shutil
 import sys
 import time
+from collections.abc import Sequence
 from datetime import datetime, timedelta
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import cv2
 import numpy as np
@@ -109,9 +110,49 @@ def scene_plan(day_scenes: int, night_scenes: int, rain_scenes: int) -> list[tup
             + [("rain", i) for i in range(rain_scenes)])
 
 
+class SceneSpec(NamedTuple):
+    """One synthetic scene: its name (scene table and truth key), its rendering condition (``day`` | ``night`` |
+    ``rain``: light, weather and log) and its scene-table description (free text, what builders classify)."""
+
+    name: str
+    condition: str
+    description: str
+
+
+def default_scenes(day_scenes: int, night_scenes: int, rain_scenes: int) -> list[SceneSpec]:
+    """The default scenes: scene-0001.. in the order day, night, rain, descriptions from ``DESCRIPTIONS``."""
+    return [SceneSpec(f"scene-{number:04d}", cond, DESCRIPTIONS[cond][index % len(DESCRIPTIONS[cond])])
+            for number, (cond, index) in enumerate(scene_plan(day_scenes, night_scenes, rain_scenes), start=1)]
+
+
+def check_scenes(scenes: Sequence[Sequence[str]]) -> list[SceneSpec]:
+    """Validate chosen scenes ``[(name, condition, description), ...]``: at least one, unique names usable as file
+    names, a known condition, a string description."""
+    specs = []
+    for item in scenes:
+        if len(item) != 3 or not all(isinstance(x, str) for x in item):
+            raise NightbenchError(f"a scene is (name, condition, description) strings, got {item!r}")
+        spec = SceneSpec(*item)
+        if not spec.name or spec.name != spec.name.strip() or any(c in spec.name for c in "/\\") \
+                or spec.name.startswith("."):
+            raise NightbenchError(f"scene name {spec.name!r} is not usable as a file name")
+        if spec.condition not in LOGS:
+            raise NightbenchError(f"scene {spec.name}: condition {spec.condition!r} is not one of "
+                                  f"{', '.join(LOGS)}")
+        specs.append(spec)
+    if not specs:
+        raise NightbenchError("need at least one scene")
+    names = [s.name for s in specs]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise NightbenchError(f"scene name(s) given twice: {', '.join(dup)}")
+    return specs
+
+
 def nuscenes_record(condition: str, index: int, number: int, seed: int, seconds: float, start_us: int,
-                    moving_car: bool) -> WorldRecord:
-    """World record of one synthetic nuScenes scene (``number`` = running scene number, 1-based)."""
+                    moving_car: bool, name: str | None = None) -> WorldRecord:
+    """World record of one synthetic nuScenes scene (``number`` = running scene number, 1-based, which seeds its
+    world; ``name`` = its scene name and truth key, default ``scene-<number>``)."""
     rng = np.random.default_rng([int(seed), 40, number])
     duration = seconds + 2 * LEAD_S
     t0 = start_us - int(LEAD_S * 1e6)
@@ -133,7 +174,8 @@ def nuscenes_record(condition: str, index: int, number: int, seed: int, seconds:
     T_global_S[:3, :3] = euler_to_matrix(0.0, 0.0, psi)
     T_global_S[:3, 3] = [300.0 + 650.0 * number, 850.0 + 420.0 * (number % 3), 0.0]
     meta = {
-        "format": METADATA_FORMAT, "format_version": 1, "kind": "nuscenes", "key": f"scene-{number:04d}",
+        "format": METADATA_FORMAT, "format_version": 1, "kind": "nuscenes",
+        "key": name or f"scene-{number:04d}",
         "condition": condition,
         "world": world.to_dict(), "trajectory": traj.to_dict(), "T_world_S": T_global_S.tolist(),
         "world_frame": "nuScenes global (map) frame, z up",
@@ -167,54 +209,34 @@ def _map_png(path: Path) -> None:
     atomic.write_bytes(path, encode_image(".png", img))
 
 
-def write_nuscenes_logs(out_dir: str | Path, version: str = "v1.0-mini", day_scenes: int = 2, night_scenes: int = 2,
-                        rain_scenes: int = 1, seconds_per_scene: float = 4.0, seed: int = 0, *,
-                        moving_car: bool = False, render_scale: float = 1.0, resume: bool = False,
-                        force: bool = False, progress: bool = True) -> Path:
-    """Render synthetic scenes into a nuScenes dataroot ``out_dir`` and return it.
-
-    Scenes are numbered scene-0001.. in the order day, night, rain. ``seconds_per_scene`` (>= 0.5) is the
-    time from the first to the last key frame. A finished dataroot (synth_world/provenance.json present) is
-    refused unless ``force`` (rewrite) or ``resume`` (keep as is); a folder holding a nuScenes version that
-    this generator did not write is always refused. ``render_scale``: see
-    :class:`~nightbench.synth.render.FrameRenderer` (recorded in the parameters when not 1).
-    """
-    root = Path(out_dir)
-    render_scale = check_render_scale(render_scale)
-    if seconds_per_scene < 0.5:
-        raise NightbenchError(f"seconds per scene must be at least 0.5 (got {seconds_per_scene})")
-    if min(day_scenes, night_scenes, rain_scenes) < 0 or day_scenes + night_scenes + rain_scenes == 0:
-        raise NightbenchError("need at least one scene and no negative scene counts")
+def _check_target(root: Path, version: str, resume: bool, force: bool) -> bool:
+    """Refuse a dataroot this generator must not touch; True when a finished one is kept as is (``resume``).
+    With ``force``, remove what an earlier run of ours wrote, so no stale frames stay behind."""
     marker = root / NUSCENES_METADATA_DIR / "provenance.json"
-    table_root = root / version
     if marker.exists() and not force:
         if resume:
-            return root
+            return True
         raise NightbenchError("a finished synthetic nuScenes dataroot is already here; use --force to rewrite "
                               "it or --resume to keep it", root)
-    if table_root.exists() and not (root / NUSCENES_METADATA_DIR).exists():
+    if (root / version).exists() and not (root / NUSCENES_METADATA_DIR).exists():
         raise NightbenchError(f"{version} exists but was not written by nightbench synth; refusing to touch it",
                               root)
     if (root / NUSCENES_METADATA_DIR).exists() and not marker.exists() and not (resume or force):
         raise NightbenchError("an unfinished synthetic dataroot is here; use --resume to continue it or --force "
                               "to rewrite it", root)
     if force and (root / NUSCENES_METADATA_DIR).exists():
-        # ours (synth_world/ present): remove what an earlier run wrote, so no stale frames stay behind
         for name in ("samples", "sweeps", "maps", NUSCENES_METADATA_DIR, version):
             if (root / name).is_dir():
                 shutil.rmtree(root / name)
-    keep_freed_memory()
-    started = time.perf_counter()
-    params = {"version": version, "day_scenes": int(day_scenes), "night_scenes": int(night_scenes),
-              "rain_scenes": int(rain_scenes), "seconds_per_scene": float(seconds_per_scene), "seed": int(seed),
-              "moving_car": bool(moving_car)}
-    if render_scale != 1:
-        params["render_scale"] = float(render_scale)
-    n_samples = int(np.floor(seconds_per_scene / 0.5 + 1e-9)) + 1
-    plan = scene_plan(day_scenes, night_scenes, rain_scenes)
+    return False
 
-    T = {name: [] for name in ["category", "attribute", "visibility", "instance", "sensor", "calibrated_sensor",
-                               "ego_pose", "log", "scene", "sample", "sample_data", "sample_annotation", "map"]}
+
+def _static_tables(seed: int, conditions: set[str]) -> dict[str, list[dict]]:
+    """The 13 tables with their scene-independent rows: categories, attributes, visibility, sensors, the logs of
+    the ``conditions`` used and the map."""
+    T: dict[str, list[dict]] = {name: [] for name in [
+        "category", "attribute", "visibility", "instance", "sensor", "calibrated_sensor", "ego_pose", "log", "scene",
+        "sample", "sample_data", "sample_annotation", "map"]}
     for name, desc in [("vehicle.car", "Vehicle designed primarily for personal use."),
                        ("movable_object.barrier", "Temporary road barrier."),
                        ("static_object.bicycle_rack", "Area or device intended to park or secure bicycles.")]:
@@ -225,84 +247,77 @@ def write_nuscenes_logs(out_dir: str | Path, version: str = "v1.0-mini", day_sce
     for i, level in enumerate(["v0-40", "v40-60", "v60-80", "v80-100"], start=1):
         T["visibility"].append({"token": str(i), "level": level,
                                 "description": f"visibility of the object is {level[1:]} %"})
-    sensor_tok = {ch: _token(seed, "sensor", ch) for ch in ("CAM_FRONT", "LIDAR_TOP")}
-    T["sensor"] = [{"token": sensor_tok["CAM_FRONT"], "channel": "CAM_FRONT", "modality": "camera"},
-                   {"token": sensor_tok["LIDAR_TOP"], "channel": "LIDAR_TOP", "modality": "lidar"}]
-    log_tok = {}
+    T["sensor"] = [{"token": _token(seed, "sensor", ch), "channel": ch, "modality": mod}
+                   for ch, mod in (("CAM_FRONT", "camera"), ("LIDAR_TOP", "lidar"))]
     for cond in ("day", "night", "rain"):
-        if any(c == cond for c, _ in plan):
+        if cond in conditions:
             logfile, location = LOGS[cond]
-            log_tok[cond] = _token(seed, "log", logfile)
-            T["log"].append({"token": log_tok[cond], "logfile": logfile, "vehicle": logfile.split("-")[0],
-                             "date_captured": logfile[5:15], "location": location})
+            T["log"].append({"token": _token(seed, "log", logfile), "logfile": logfile,
+                             "vehicle": logfile.split("-")[0], "date_captured": logfile[5:15], "location": location})
     map_token = _token(seed, "map", "mask")
     T["map"].append({"token": map_token, "log_tokens": [r["token"] for r in T["log"]], "category": "semantic_prior",
                      "filename": f"maps/{map_token}.png"})
+    return T
 
-    records = []
-    jobs = []  # (record, renderer-mode, sample_data row, kind, frame index)
-    for number, (cond, index) in enumerate(plan, start=1):
-        logfile = LOGS[cond][0]
-        start_us = logfile_start_us(logfile) + int((60 + index * (seconds_per_scene + 30.0)) * 1e6)
-        rec = nuscenes_record(cond, index, number, seed, seconds_per_scene, start_us, moving_car)
-        records.append(rec)
-        name = rec.key
-        scene_tok = _token(seed, "scene", name)
-        rng = np.random.default_rng([int(seed), 42, number])
-        cs_cam = _token(seed, "calibrated_sensor", name, "CAM_FRONT")
-        cs_lid = _token(seed, "calibrated_sensor", name, "LIDAR_TOP")
-        Tc, Tl = T_ego_camera(), T_ego_lidar()
-        T["calibrated_sensor"] += [
-            {"token": cs_cam, "sensor_token": sensor_tok["CAM_FRONT"], "translation": Tc[:3, 3].tolist(),
-             "rotation": _quat(Tc[:3, :3]), "camera_intrinsic": CAM_K},
-            {"token": cs_lid, "sensor_token": sensor_tok["LIDAR_TOP"], "translation": Tl[:3, 3].tolist(),
-             "rotation": _quat(Tl[:3, :3]), "camera_intrinsic": []},
-        ]
-        n_lidar = (n_samples - 1) * LIDAR_PER_SAMPLE + 1
-        n_cam = (n_samples - 1) * CAMERA_PER_SAMPLE + 1
-        t_lidar = start_us + 50000 * np.arange(n_lidar, dtype=np.int64) + rng.integers(-300, 301, n_lidar)
-        t_cam = (start_us + CAMERA_OFFSET_US + np.rint(np.arange(n_cam) * SAMPLE_PERIOD_US / CAMERA_PER_SAMPLE)
-                 .astype(np.int64) + rng.integers(-400, 401, n_cam))
-        sample_tok = [_token(seed, "sample", name, k) for k in range(n_samples)]
-        for k in range(n_samples):
-            T["sample"].append({"token": sample_tok[k], "timestamp": int(t_lidar[k * LIDAR_PER_SAMPLE]),
-                                "prev": sample_tok[k - 1] if k else "",
-                                "next": sample_tok[k + 1] if k + 1 < n_samples else "", "scene_token": scene_tok})
-        T["scene"].append({"token": scene_tok, "log_token": log_tok[cond], "nbr_samples": n_samples,
-                           "first_sample_token": sample_tok[0], "last_sample_token": sample_tok[-1], "name": name,
-                           "description": DESCRIPTIONS[cond][index % len(DESCRIPTIONS[cond])]})
-        for channel, ts, per, cs in (("LIDAR_TOP", t_lidar, LIDAR_PER_SAMPLE, cs_lid),
-                                     ("CAM_FRONT", t_cam, CAMERA_PER_SAMPLE, cs_cam)):
-            toks = [_token(seed, "sample_data", name, channel, i) for i in range(len(ts))]
-            poses = rec.T_world_vehicle(ts)
-            for i, t in enumerate(ts.tolist()):
-                key = i % per == 0
-                ep = _token(seed, "ego_pose", name, channel, i)
-                T["ego_pose"].append({"token": ep, "timestamp": t, "translation": poses[i, :3, 3].tolist(),
-                                      "rotation": _quat(poses[i, :3, :3])})
-                ext = "jpg" if channel == "CAM_FRONT" else "pcd.bin"
-                folder = "samples" if key else "sweeps"
-                row = {"token": toks[i], "sample_token": sample_tok[-(-i // per)], "ego_pose_token": ep,
-                       "calibrated_sensor_token": cs, "timestamp": t,
-                       "fileformat": "jpg" if channel == "CAM_FRONT" else "pcd", "is_key_frame": key,
-                       "height": HEIGHT if channel == "CAM_FRONT" else 0,
-                       "width": WIDTH if channel == "CAM_FRONT" else 0,
-                       "filename": f"{folder}/{channel}/{logfile}__{channel}__{t}.{ext}",
-                       "prev": toks[i - 1] if i else "", "next": toks[i + 1] if i + 1 < len(ts) else ""}
-                T["sample_data"].append(row)
-                jobs.append((rec, cond, row, channel, i))
 
-    # truth first (usable while images are still being written), tables, then the data files
-    meta_dir = root / NUSCENES_METADATA_DIR
-    for rec in records:
-        meta = dict(rec.meta)
-        meta["provenance"] = provenance("nightbench synth nuscenes", params)
-        meta["scene_token"] = _token(seed, "scene", rec.key)
-        atomic.write_json(meta_dir / f"{rec.key}.json", meta)
-    for name, rows in T.items():
-        atomic.write_text(table_root / f"{name}.json", json.dumps(rows, indent=0, sort_keys=True) + "\n")
-    _map_png(root / "maps" / f"{map_token}.png")
+def _scene_rows(T: dict[str, list[dict]], rec: WorldRecord, spec: SceneSpec, number: int, seed: int,
+                n_samples: int, start_us: int) -> list[tuple]:
+    """Append one scene's rows (calibration, samples, scene, ego poses, sample_data) to the tables ``T``; return
+    its data-file jobs ``(record, condition, sample_data row, channel, index in the channel)``."""
+    name, cond, logfile = rec.key, spec.condition, LOGS[spec.condition][0]
+    scene_tok = _token(seed, "scene", name)
+    rng = np.random.default_rng([int(seed), 42, number])
+    sensor_tok = {ch: _token(seed, "sensor", ch) for ch in ("CAM_FRONT", "LIDAR_TOP")}
+    cs_cam = _token(seed, "calibrated_sensor", name, "CAM_FRONT")
+    cs_lid = _token(seed, "calibrated_sensor", name, "LIDAR_TOP")
+    Tc, Tl = T_ego_camera(), T_ego_lidar()
+    T["calibrated_sensor"] += [
+        {"token": cs_cam, "sensor_token": sensor_tok["CAM_FRONT"], "translation": Tc[:3, 3].tolist(),
+         "rotation": _quat(Tc[:3, :3]), "camera_intrinsic": CAM_K},
+        {"token": cs_lid, "sensor_token": sensor_tok["LIDAR_TOP"], "translation": Tl[:3, 3].tolist(),
+         "rotation": _quat(Tl[:3, :3]), "camera_intrinsic": []},
+    ]
+    n_lidar = (n_samples - 1) * LIDAR_PER_SAMPLE + 1
+    n_cam = (n_samples - 1) * CAMERA_PER_SAMPLE + 1
+    t_lidar = start_us + 50000 * np.arange(n_lidar, dtype=np.int64) + rng.integers(-300, 301, n_lidar)
+    t_cam = (start_us + CAMERA_OFFSET_US + np.rint(np.arange(n_cam) * SAMPLE_PERIOD_US / CAMERA_PER_SAMPLE)
+             .astype(np.int64) + rng.integers(-400, 401, n_cam))
+    sample_tok = [_token(seed, "sample", name, k) for k in range(n_samples)]
+    for k in range(n_samples):
+        T["sample"].append({"token": sample_tok[k], "timestamp": int(t_lidar[k * LIDAR_PER_SAMPLE]),
+                            "prev": sample_tok[k - 1] if k else "",
+                            "next": sample_tok[k + 1] if k + 1 < n_samples else "", "scene_token": scene_tok})
+    T["scene"].append({"token": scene_tok, "log_token": _token(seed, "log", logfile), "nbr_samples": n_samples,
+                       "first_sample_token": sample_tok[0], "last_sample_token": sample_tok[-1], "name": name,
+                       "description": spec.description})
+    jobs = []
+    for channel, ts, per, cs in (("LIDAR_TOP", t_lidar, LIDAR_PER_SAMPLE, cs_lid),
+                                 ("CAM_FRONT", t_cam, CAMERA_PER_SAMPLE, cs_cam)):
+        toks = [_token(seed, "sample_data", name, channel, i) for i in range(len(ts))]
+        poses = rec.T_world_vehicle(ts)
+        for i, t in enumerate(ts.tolist()):
+            key = i % per == 0
+            ep = _token(seed, "ego_pose", name, channel, i)
+            T["ego_pose"].append({"token": ep, "timestamp": t, "translation": poses[i, :3, 3].tolist(),
+                                  "rotation": _quat(poses[i, :3, :3])})
+            ext = "jpg" if channel == "CAM_FRONT" else "pcd.bin"
+            folder = "samples" if key else "sweeps"
+            row = {"token": toks[i], "sample_token": sample_tok[-(-i // per)], "ego_pose_token": ep,
+                   "calibrated_sensor_token": cs, "timestamp": t,
+                   "fileformat": "jpg" if channel == "CAM_FRONT" else "pcd", "is_key_frame": key,
+                   "height": HEIGHT if channel == "CAM_FRONT" else 0,
+                   "width": WIDTH if channel == "CAM_FRONT" else 0,
+                   "filename": f"{folder}/{channel}/{logfile}__{channel}__{t}.{ext}",
+                   "prev": toks[i - 1] if i else "", "next": toks[i + 1] if i + 1 < len(ts) else ""}
+            T["sample_data"].append(row)
+            jobs.append((rec, cond, row, channel, i))
+    return jobs
 
+
+def _write_data_files(root: Path, jobs: list[tuple], seed: int, render_scale: float, resume: bool,
+                      progress: bool) -> None:
+    """Cast every LiDAR sweep and render every CAM_FRONT image of ``jobs`` (skipping files already there when
+    ``resume``)."""
     renderers = {}
     for rec, cond, row, channel, i in tqdm(jobs, desc="synth nuscenes", unit="file", file=sys.stderr,
                                            disable=not progress):
@@ -316,13 +331,75 @@ def write_nuscenes_logs(out_dir: str | Path, version: str = "v1.0-mini", day_sce
                 renderers[rec.key] = FrameRenderer(rec, cond, seed, render_scale)
             rgb = renderers[rec.key].rgb(row["timestamp"], i)
             write_data_file(path, encode_image(".jpg", rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 92]))
+
+
+def write_nuscenes_logs(out_dir: str | Path, version: str = "v1.0-mini", day_scenes: int = 2, night_scenes: int = 2,
+                        rain_scenes: int = 1, seconds_per_scene: float = 4.0, seed: int = 0, *,
+                        scenes: Sequence[Sequence[str]] | None = None, moving_car: bool = False,
+                        render_scale: float = 1.0, resume: bool = False, force: bool = False,
+                        progress: bool = True) -> Path:
+    """Render synthetic scenes into a nuScenes dataroot ``out_dir`` and return it.
+
+    Scenes are numbered scene-0001.. in the order day, night, rain, unless ``scenes`` chooses them:
+    ``[(name, condition, description), ...]`` in scene-table order (condition ``day`` | ``night`` | ``rain`` sets
+    the light, weather and log; the description is written as given, e.g. to name scenes as the devkit's
+    ``mini_val`` split does), which replaces the three counts. ``seconds_per_scene`` (>= 0.5) is the
+    time from the first to the last key frame. A finished dataroot (synth_world/provenance.json present) is
+    refused unless ``force`` (rewrite) or ``resume`` (keep as is); a folder holding a nuScenes version that
+    this generator did not write is always refused. ``render_scale``: see
+    :class:`~nightbench.synth.render.FrameRenderer` (recorded in the parameters when not 1).
+    """
+    root = Path(out_dir)
+    render_scale = check_render_scale(render_scale)
+    if seconds_per_scene < 0.5:
+        raise NightbenchError(f"seconds per scene must be at least 0.5 (got {seconds_per_scene})")
+    if scenes is None:
+        if min(day_scenes, night_scenes, rain_scenes) < 0 or day_scenes + night_scenes + rain_scenes == 0:
+            raise NightbenchError("need at least one scene and no negative scene counts")
+        specs = default_scenes(day_scenes, night_scenes, rain_scenes)
+    else:
+        specs = check_scenes(scenes)
+        day_scenes, night_scenes, rain_scenes = (sum(s.condition == c for s in specs) for c in ("day", "night", "rain"))
+    if _check_target(root, version, resume, force):
+        return root
+    keep_freed_memory()
+    started = time.perf_counter()
+    params = {"version": version, "day_scenes": int(day_scenes), "night_scenes": int(night_scenes),
+              "rain_scenes": int(rain_scenes), "seconds_per_scene": float(seconds_per_scene), "seed": int(seed),
+              "moving_car": bool(moving_car)}
+    if scenes is not None:
+        params["scenes"] = [list(s) for s in specs]
+    if render_scale != 1:
+        params["render_scale"] = float(render_scale)
+    n_samples = int(np.floor(seconds_per_scene / 0.5 + 1e-9)) + 1
+    T = _static_tables(seed, {s.condition for s in specs})
+
+    records, jobs, seen = [], [], {"day": 0, "night": 0, "rain": 0}
+    for number, spec in enumerate(specs, start=1):
+        index, seen[spec.condition] = seen[spec.condition], seen[spec.condition] + 1  # within the condition
+        start_us = logfile_start_us(LOGS[spec.condition][0]) + int((60 + index * (seconds_per_scene + 30.0)) * 1e6)
+        rec = nuscenes_record(spec.condition, index, number, seed, seconds_per_scene, start_us, moving_car, spec.name)
+        records.append(rec)
+        jobs += _scene_rows(T, rec, spec, number, seed, n_samples, start_us)
+
+    # truth first (usable while images are still being written), tables, then the data files
+    meta_dir = root / NUSCENES_METADATA_DIR
+    for rec in records:
+        meta = dict(rec.meta)
+        meta["provenance"] = provenance("nightbench synth nuscenes", params)
+        meta["scene_token"] = _token(seed, "scene", rec.key)
+        atomic.write_json(meta_dir / f"{rec.key}.json", meta)
+    for name, rows in T.items():
+        atomic.write_text(root / version / f"{name}.json", json.dumps(rows, indent=0, sort_keys=True) + "\n")
+    _map_png(root / T["map"][0]["filename"])
+    _write_data_files(root, jobs, seed, render_scale, resume, progress)
     files = [root / r["filename"] for r in T["sample_data"]] + [root / version / f"{n}.json" for n in T]
     files += [root / T["map"][0]["filename"]] + [meta_dir / f"{r.key}.json" for r in records]
     manifest = build_manifest(root, [f.relative_to(root) for f in files])
-    atomic.write_json(marker, {"format": "nightbench-synth-provenance", "provenance":
-                               provenance("nightbench synth nuscenes", params), "version": version,
-                               "scenes": {r.key: r.meta["condition"] for r in records},
-                               "manifest": manifest, "manifest_hash": manifest_hash(manifest)})
+    atomic.write_json(meta_dir / "provenance.json", {
+        "format": "nightbench-synth-provenance", "provenance": provenance("nightbench synth nuscenes", params),
+        "version": version, "scenes": {r.key: r.meta["condition"] for r in records}, "manifest": manifest,
+        "manifest_hash": manifest_hash(manifest)})
     if progress:
         print(f"synth nuscenes: {len(records)} scenes ({day_scenes} day, {night_scenes} night, {rain_scenes} rain), "
               f"{len(jobs)} files in {time.perf_counter() - started:.1f} s -> {root}", file=sys.stderr)
