@@ -24,7 +24,8 @@ LIDAR = "lms_front"
 
 @dataclass(frozen=True)
 class RobotCarSequence:
-    """A loaded sequence. ``stereo_t``/``lms_t``: int64 microseconds; ``T_img_vehicle``: vehicle -> image axes."""
+    """A loaded sequence. ``stereo_t``/``lms_t``: int64 microseconds; ``T_img_vehicle``: vehicle -> image axes;
+    ``T_camera_vehicle``: vehicle -> the SDK's camera frame (x forward, y right, z down; ``extrinsics/stereo.txt``)."""
 
     name: str
     root: Path
@@ -36,6 +37,7 @@ class RobotCarSequence:
     camera: rc.CameraModel = field(repr=False)
     T_vehicle_laser: np.ndarray = field(repr=False)
     T_img_vehicle: np.ndarray = field(repr=False)
+    T_camera_vehicle: np.ndarray = field(repr=False)
     source_files: tuple[Path, ...] = ()
 
     @property
@@ -90,4 +92,4 @@ def load_sequence(raw_root: str | Path, calib: str | Path, sequence: str, pose: 
         raise NightbenchError(f"unknown pose source {pose!r} (use ins or vo)")
     T_img_vehicle = inv_se3(camera.G_camera_image) @ T_cam_vehicle
     return RobotCarSequence(sequence, root, calib, stereo_t, stereo_chunk, lms_t, poses, camera,
-                            T_vehicle_laser, T_img_vehicle, tuple(files))
+                            T_vehicle_laser, T_img_vehicle, T_cam_vehicle, tuple(files))

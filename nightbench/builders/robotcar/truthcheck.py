@@ -3,14 +3,15 @@
 For one image: every projected point is compared with the analytic depth along the exact ray it projects
 onto (``truth.camera_depth_at`` at its sub-pixel position). A point is *occluded* when it lies more than
 ``occluded_tol`` behind the visible surface, *visible* when within ``visible_tol`` of it. The GT map (after the
-visibility filter and the z-buffer) is also compared with the analytic depth at the pixel centres.
+visibility filter and the per-pixel rule of ``params``) is also compared with the analytic depth at the pixel
+centres.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from nightbench.builders.robotcar.gt import GtParams, central_per_pixel, depth_from_cloud, frame_cloud
+from nightbench.builders.robotcar.gt import GtParams, depth_from_cloud, frame_cloud, kept_points
 from nightbench.builders.robotcar.sequence import RobotCarSequence
 
 
@@ -23,16 +24,14 @@ def check_frame(seq: RobotCarSequence, truth, t_img: int, params: GtParams, occl
         rel = (cloud.depth - d_true) / d_true  # inf truth (sky along the ray) gives nan: neither visible nor hidden
     occluded = rel > occluded_tol
     visible = np.abs(rel) <= visible_tol
-    gt = depth_from_cloud(cloud, seq.camera.width, seq.camera.height)
+    gt = depth_from_cloud(cloud, seq.camera.width, seq.camera.height, params.pixel_rule)
     centre = truth.camera_depth(seq.name, int(t_img))
     m = gt > 0
     c = centre[m]
     # A kept point whose pixel centre sees the sky (a silhouette edge) counts as a 100 % error.
     err_centre = np.where(np.isfinite(c), np.abs(gt[m] - c) / np.where(np.isfinite(c), c, 1.0), 1.0)
     # The same kept pixels, against the truth along each kept point's own ray.
-    v_idx = np.flatnonzero(cloud.visible)
-    keep = v_idx[central_per_pixel(cloud.col[v_idx], cloud.row[v_idx], cloud.u[v_idx], cloud.v[v_idx],
-                                   cloud.depth[v_idx], seq.camera.width)]
+    keep = kept_points(cloud, seq.camera.width, params.pixel_rule)
     err_ray = np.abs(rel[keep])
     return {
         "points": int(len(rel)), "occluded": int(occluded.sum()), "visible": int(visible.sum()),
