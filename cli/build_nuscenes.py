@@ -14,8 +14,11 @@ from cli.build_options import build_execution_options
               "sweeps/, maps/).")
 @click.option("--version", "version", default="v1.0-trainval", show_default=True,
               help="Table version folder, e.g. v1.0-trainval or v1.0-mini.")
-@click.option("--preset", type=click.Choice(["ns-night", "ns-day"]), default="ns-night", show_default=True,
-              help="ns-night: scenes whose description mentions night; ns-day: neither night nor rain.")
+@click.option("--preset", type=click.Choice(["ns-night", "ns-day", "ns-md4all"]), default="ns-night",
+              show_default=True,
+              help="ns-night: scenes whose description mentions night; ns-day: neither night nor rain; ns-md4all: "
+                   "md4all's test set (every CAM_FRONT key frame of the devkit's val scenes, full size, md4all's GT "
+                   "and condition labels; nightbench layout, no training part).")
 @click.option("--out", type=click.Path(file_okay=False), help="Output directory (required unless --counts).")
 @click.option("--train-scenes", type=click.Path(dir_okay=False),
               help="File of training scene tokens or names (e.g. RNW's night_train_split.txt); default: the "
@@ -35,19 +38,23 @@ from cli.build_options import build_execution_options
 @click.option("--scale", type=click.FloatRange(min=0, min_open=True, max=1),
               help="Resize training images after the 1536x768 crop. Default: 0.5 with --layout rnw (768x384, what "
                    "RNW's released nuScenes configs train on without resizing), 1 with --layout nightbench.")
-@click.option("--min-gt-points", type=click.IntRange(min=0), default=500, show_default=True,
+@click.option("--min-gt-points", type=click.IntRange(min=0),
               help="Reject test frames with fewer GT pixels (frames a --test-split names are kept and flagged in "
-                   "gt_stats.csv).")
+                   "gt_stats.csv). Default: 500; ns-md4all keeps every frame.")
 @click.option("--counts", is_flag=True, help="Only print the scenes/frames per condition and the planned build "
-              "(from the tables alone: no image or LiDAR file is opened), then exit.")
+              "(from the tables alone: no image or LiDAR file is opened), then exit. ns-md4all: the frames per "
+              "condition label and the descriptions that matched 'rain' only inside another word.")
 @build_execution_options
 def build_nuscenes(dataroot, version, preset, out, train_scenes, test_split, lidar_sweeps, min_dist, occlusion, layout,
                    scale, min_gt_points, counts, execution, resume, force) -> None:
-    """Build NS-Night / NS-Day from raw nuScenes with projected LIDAR_TOP ground truth."""
+    """Build NS-Night / NS-Day (or md4all's val) from raw nuScenes with projected LIDAR_TOP ground truth."""
     from nightbench.builders.nuscenes import build_nuscenes as build
+    from nightbench.builders.nuscenes.build import check_md4all_options
     from nightbench.builders.nuscenes.plan import planned_counts
     from nightbench.errors import NightbenchError
 
+    if preset == "ns-md4all":  # before anything is read, also for --counts
+        check_md4all_options(layout, min_dist, occlusion, scale, min_gt_points)
     if counts:
         click.echo(json.dumps(planned_counts(dataroot, version, preset, train_scenes, test_split, lidar_sweeps),
                               indent=2))
@@ -59,10 +66,17 @@ def build_nuscenes(dataroot, version, preset, out, train_scenes, test_split, lid
                  min_gt_points=min_gt_points,
                  execution=execution, resume=resume, force=force)
     plan, summary = meta["plan"], meta["stats_summary"]
-    click.echo(f"{out}: {preset} ({layout} layout): {plan['train_scenes']} training scenes, "
-               f"{plan['train_frames']} training frames, {plan['test_frames']} test frames "
-               f"(mean {summary.get('valid_pixels_mean', 0)} GT pixels per frame); training images "
-               f"{'x'.join(map(str, meta['sizes']['train']))}, test images and GT "
-               f"{'x'.join(map(str, meta['sizes']['test']))}; manifest {meta['manifest_hash'][:12]}")
+    if preset == "ns-md4all":
+        counts = ", ".join(f"{k} {v}" for k, v in meta["condition_counts"].items())
+        click.echo(f"{out}: {preset} ({layout} layout): {plan['test_frames']} test frames of "
+                   f"{plan['test_scenes']} {meta['scene_split']} scenes ({counts}; mean "
+                   f"{summary.get('valid_pixels_mean', 0)} GT pixels per frame); test images and GT "
+                   f"{'x'.join(map(str, meta['sizes']['test']))}; manifest {meta['manifest_hash'][:12]}")
+    else:
+        click.echo(f"{out}: {preset} ({layout} layout): {plan['train_scenes']} training scenes, "
+                   f"{plan['train_frames']} training frames, {plan['test_frames']} test frames "
+                   f"(mean {summary.get('valid_pixels_mean', 0)} GT pixels per frame); training images "
+                   f"{'x'.join(map(str, meta['sizes']['train']))}, test images and GT "
+                   f"{'x'.join(map(str, meta['sizes']['test']))}; manifest {meta['manifest_hash'][:12]}")
     if meta.get("skipped_frames"):
         click.echo(f"skipped {len(meta['skipped_frames'])} bad frame(s), listed in skipped_frames.csv", err=True)

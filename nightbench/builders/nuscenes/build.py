@@ -1,4 +1,4 @@
-"""``nightbench build nuscenes``: raw nuScenes (through the devkit) -> NS-Night / NS-Day on disk.
+"""``nightbench build nuscenes``: raw nuScenes (through the devkit) -> NS-Night / NS-Day / md4all's val on disk.
 
 Reads the tables once in the main process (:mod:`nightbench.builders.nuscenes.plan`) and turns every frame into a
 self-contained job (source paths, intrinsics, fused float64 transforms), so workers never import the devkit. The
@@ -6,6 +6,8 @@ shared runner (:mod:`nightbench.builders.runner`) writes training frames (croppe
 images) and test frames (plus the projected LIDAR_TOP GT, :mod:`nightbench.builders.nuscenes.gt`) on local
 processes or Dask; the finishing record (``dataset.json``, or ``nightbench_build_<condition>.json`` in RNW's layout) is
 written last with provenance and a SHA-256 manifest, so an identical input gives a byte-identical output.
+``ns-md4all`` runs the same way with test frames only: full-size images and md4all's GT
+(:mod:`nightbench.builders.nuscenes.gt_md4all`), each frame labelled with its condition in frames.csv.
 """
 
 from __future__ import annotations
@@ -22,7 +24,16 @@ from nightbench.builders.nuscenes.gt import (
     crop_intrinsics,
     gt_from_sweeps,
 )
-from nightbench.builders.nuscenes.plan import BuildPlan, PlannedFrame, plan_build
+from nightbench.builders.nuscenes.gt_md4all import md4all_gt
+from nightbench.builders.nuscenes.plan import (
+    MD4ALL,
+    MD4ALL_FRAME_LIST,
+    MD4ALL_SIZE,
+    BuildPlan,
+    PlannedFrame,
+    condition_counts,
+    plan_build,
+)
 from nightbench.builders.runner import Execution, FrameResults, run_frames
 from nightbench.builders.session import BuildDir, input_fingerprint
 from nightbench.datasets import layouts
@@ -36,6 +47,9 @@ from nightbench.readers import nuscenes as nsr
 TOOL = "nightbench build nuscenes"
 LAYOUTS = ("nightbench", "rnw")
 DEFAULT_SCALE = {"nightbench": 1.0, "rnw": 0.5}  # rnw: the released configs train on the stored 768x384 images
+GT_METHOD_MD4ALL = ("md4all: the sample's key-frame LIDAR_TOP sweep through the devkit's map_pointcloud_to_image "
+                    "(its steps and float32 arithmetic, depth > 1.0, 1 < u < W-1, 1 < v < H-1), pixel (int(v), "
+                    "int(u)) by truncation, the last point in the cloud's order per pixel")
 STATS_COLUMNS = ["id", "status", "checks", "scene", "scene_token", "timestamp", "key_frame", "lidar_token",
                  "lidar_dt_ms", "sweeps",
                  "points", "points_in_image", "points_occluded", "valid_pixels", "coverage", "depth_min",
@@ -55,6 +69,7 @@ class FrameJob:
     occlusion: bool = False
     min_gt_points: int = 0
     explicit_test: bool = False  # a --test-split frame is kept whatever its GT checks say (they are reported)
+    gt_rule: str = "nightbench"  # or "md4all": gt_md4all (the devkit's own arithmetic, md4all's pixel rule)
 
 
 # --- per-frame work (runs in workers) ------------------------------------------------------------------------
@@ -95,11 +110,26 @@ def frame_gt(frame: PlannedFrame, crop: Crop, min_dist: float, occlusion: bool |
         raise NightbenchError(f"frame '{frame.id}' (scene {frame.scene_name}) has no LIDAR_TOP sweep")
     depth, stats = gt_from_sweeps(sweeps, crop_intrinsics(frame.K, crop), crop.width, crop.height, min_dist,
                                   occlusion=occlusion, camera_height=frame.camera_height)
+    return depth, _frame_stats(frame, stats)
+
+
+def frame_gt_md4all(frame: PlannedFrame) -> tuple[np.ndarray, dict]:
+    """md4all's GT (frame.height, frame.width) float32 metres of an ns-md4all frame and its statistics: the
+    frame's own key-frame LIDAR_TOP sweep through the devkit's steps, min_dist 1.0 (md4all's call of
+    ``map_pointcloud_to_image`` keeps the default), :func:`nightbench.builders.nuscenes.gt_md4all.md4all_gt`."""
+    if len(frame.sweeps) != 1 or not frame.sweeps[0].devkit_chain:
+        raise NightbenchError(f"frame '{frame.id}' (scene {frame.scene_name}) has no planned md4all LIDAR_TOP sweep")
+    ref = frame.sweeps[0]
+    depth, stats = md4all_gt(nsr.read_lidar_points(ref.path), ref.devkit_chain, frame.K, frame.width, frame.height)
+    return depth, _frame_stats(frame, stats)
+
+
+def _frame_stats(frame: PlannedFrame, stats: dict) -> dict:
     ref = frame.sweeps[0]
     stats.update({"id": frame.id, "scene": frame.scene_name, "scene_token": frame.scene_token,
                   "timestamp": frame.timestamp, "key_frame": int(frame.is_key_frame), "lidar_token": ref.token,
                   "lidar_dt_ms": round((ref.timestamp - frame.timestamp) / 1000.0, 3)})
-    return depth, stats
+    return stats
 
 
 def _frame_work(root: str, job: FrameJob) -> tuple[dict | None, dict[str, str]]:
@@ -108,7 +138,10 @@ def _frame_work(root: str, job: FrameJob) -> tuple[dict | None, dict[str, str]]:
     writer = DatasetWriter(root, durable=False)  # the frame runner fsyncs the chunk
     stats = None
     if job.gt_rel is not None:
-        depth, stats = frame_gt(job.frame, job.crop, job.min_dist, job.occlusion)
+        if job.gt_rule == "md4all":
+            depth, stats = frame_gt_md4all(job.frame)
+        else:
+            depth, stats = frame_gt(job.frame, job.crop, job.min_dist, job.occlusion)
         ok = stats["valid_pixels"] >= job.min_gt_points
         stats["checks"] = "ok" if ok else f"valid_pixels {stats['valid_pixels']} < {job.min_gt_points}"
         stats["status"] = "ok" if ok or job.explicit_test else "rejected"
@@ -152,47 +185,45 @@ def _file_hash(path: str | Path | None, inputs: dict, label: str) -> dict | None
 def build_nuscenes(dataroot: str | Path, version: str, preset: str, out: str | Path, *,
                    train_scenes: str | Path | None = None, test_split: str | Path | None = None,
                    lidar_sweeps: int = 1, min_dist: float = 1.0, occlusion: bool | None = None,
-                   layout: str = "nightbench", scale: float | None = None, min_gt_points: int = 500,
+                   layout: str = "nightbench", scale: float | None = None, min_gt_points: int | None = None,
                    execution: Execution | None = None, resume: bool = False, force: bool = False, nusc=None) -> dict:
-    """Build NS-Night / NS-Day at ``out``; returns the metadata written to the finishing JSON file.
+    """Build NS-Night / NS-Day / md4all's val (``ns-md4all``) at ``out``; returns the metadata written to the
+    finishing JSON file.
 
     ``scale`` resizes the training images after the 1536x768 crop (default: 1 in nightbench's layout, 0.5 in RNW's,
     the 768x384 its released configs train on unresized); test images and GT stay at 1536x768. Test frames with
-    fewer than ``min_gt_points`` GT pixels are rejected (frames a ``test_split`` names are kept and flagged).
-    ``occlusion`` applies the occlusion test to the GT points (default: when ``lidar_sweeps`` > 1;
-    True also cleans single-sweep GT). The devkit is opened here unless ``nusc`` passes an already loaded one.
+    fewer than ``min_gt_points`` GT pixels (default 500) are rejected (frames a ``test_split`` names are kept and
+    flagged). ``occlusion`` applies the occlusion test to the GT points (default: when ``lidar_sweeps`` > 1;
+    True also cleans single-sweep GT). ``ns-md4all`` fixes all of these (:func:`check_md4all_options`): full-size
+    1600x900 test frames only, md4all's GT, every frame kept. The devkit is opened here unless ``nusc`` passes an
+    already loaded one.
     """
     execution = execution or Execution()
     if layout not in LAYOUTS:
         raise NightbenchError(f"unknown layout '{layout}' (choose {', '.join(LAYOUTS)})")
+    if preset == MD4ALL:
+        check_md4all_options(layout, min_dist, occlusion, scale, min_gt_points)
     scale = DEFAULT_SCALE[layout] if scale is None else scale
+    min_gt_points = (0 if preset == MD4ALL else 500) if min_gt_points is None else min_gt_points
     if not 0 < scale <= 1:
         raise NightbenchError(f"--scale must be in (0, 1], got {scale}")
     if min_dist < 0:
         raise NightbenchError(f"--min-dist must be >= 0, got {min_dist}")
     nusc = nsr.open_nuscenes(dataroot, version) if nusc is None else nusc
     plan = plan_build(nusc, preset, train_scenes, test_split, lidar_sweeps)
-    if not plan.test_frames:
-        raise NightbenchError(f"preset {preset} has no test frame in {version}: the test pool "
-                              f"({len(plan.test_scenes)} scene(s) of the condition outside the training scenes) is "
-                              f"empty{' or the --test-split names none' if test_split else ''}", dataroot)
-    if not any(plan.train_frames.values()):
-        raise NightbenchError(f"preset {preset} has no training frame in {version}: "
-                              f"{len(plan.train_scenes)} training scene(s) with CAM_FRONT frames", dataroot)
-    crop = RNW_CROP
+    _check_plan(plan, version, test_split, dataroot)
     occlusion = lidar_sweeps > 1 if occlusion is None else bool(occlusion)
-    train_jobs = [FrameJob(f, _layout_paths(layout, f, False)[0], None, crop, scale, min_dist)
-                  for frames in plan.train_frames.values() for f in frames]
-    test_jobs = [FrameJob(f, *_layout_paths(layout, f, True), crop, 1.0, min_dist, occlusion, min_gt_points,
-                          test_split is not None) for f in plan.test_frames]
+    train_jobs, test_jobs = _jobs(plan, layout, scale, min_dist, occlusion, min_gt_points, test_split is not None)
     inputs = _inputs(nusc, train_scenes, test_split, train_jobs + test_jobs)
     parameters = {"dataroot": str(Path(dataroot).resolve()), "version": version, "preset": preset,
                   "train_scenes": _file_hash(train_scenes, inputs, "split:train_scenes"),
                   "test_split": _file_hash(test_split, inputs, "split:test_split"),
                   "lidar_sweeps": lidar_sweeps, "min_dist": min_dist, "layout": layout, "scale": scale,
                   "min_gt_points": min_gt_points,
-                  "crop": crop.as_dict(), "jpeg_quality": JPEG_QUALITY,
+                  "crop": RNW_CROP.as_dict(), "jpeg_quality": JPEG_QUALITY,
                   "occlusion": OCCLUSION.as_dict() if occlusion else None, "skip_bad": execution.skip_bad}
+    if preset == MD4ALL:
+        parameters.update({"crop": None, "gt_rule": "md4all"})
     target = layouts.NIGHTBENCH if layout == "nightbench" else layouts.rnw_nuscenes(plan.condition)
     execution.check_reachable()
     with BuildDir(out, target, resume=resume, force=force, parameters=parameters, inputs=inputs) as build:
@@ -203,6 +234,53 @@ def build_nuscenes(dataroot: str | Path, version: str, preset: str, out: str | P
                        inputs, occlusion, build.others)
         build.complete()
     return meta
+
+
+def check_md4all_options(layout: str, min_dist: float, occlusion: bool | None, scale: float | None,
+                         min_gt_points: int | None) -> None:
+    """One-line errors for the options ns-md4all fixes: nightbench's layout only, the devkit's min_dist 1.0, no
+    occlusion test, no scale, every frame kept."""
+    if layout != "nightbench":
+        raise NightbenchError(f"md4all's benchmark ({MD4ALL}) has no RNW layout (RNW's code reads NS-Night / "
+                              "NS-Day only): use --layout nightbench")
+    if min_dist != 1.0:
+        raise NightbenchError(f"--min-dist does not apply to {MD4ALL}: md4all's GT keeps the devkit's default "
+                              f"min_dist 1.0 (got {min_dist})")
+    if occlusion:
+        raise NightbenchError(f"--occlusion does not apply to {MD4ALL}: md4all's GT is the devkit's projection as is")
+    if scale is not None:
+        raise NightbenchError(f"--scale does not apply to {MD4ALL}: it has no training images, and its test images "
+                              "and GT stay at 1600x900")
+    if min_gt_points:
+        raise NightbenchError(f"--min-gt-points does not apply to {MD4ALL}: md4all scores every val key frame "
+                              f"(got {min_gt_points})")
+
+
+def _check_plan(plan: BuildPlan, version: str, test_split: str | Path | None, dataroot: str | Path) -> None:
+    """A preset with no test frame, or (a preset with a training part) no training frame, is an error before
+    anything is written."""
+    if not plan.test_frames:
+        pool = (f"scene(s) of the devkit's {plan.scene_split} split" if plan.scene_split else
+                "scene(s) of the condition outside the training scenes")
+        raise NightbenchError(f"preset {plan.preset} has no test frame in {version}: the test pool "
+                              f"({len(plan.test_scenes)} {pool}) is "
+                              f"empty{' or the --test-split names none' if test_split else ''}", dataroot)
+    if plan.training and not any(plan.train_frames.values()):
+        raise NightbenchError(f"preset {plan.preset} has no training frame in {version}: "
+                              f"{len(plan.train_scenes)} training scene(s) with CAM_FRONT frames", dataroot)
+
+
+def _jobs(plan: BuildPlan, layout: str, scale: float, min_dist: float, occlusion: bool, min_gt_points: int,
+          explicit_test: bool) -> tuple[list[FrameJob], list[FrameJob]]:
+    """The training and test jobs of a plan: RNW's 1536x768 crop, or (ns-md4all) the full frame with md4all's GT."""
+    train_jobs = [FrameJob(f, _layout_paths(layout, f, False)[0], None, RNW_CROP, scale, min_dist)
+                  for frames in plan.train_frames.values() for f in frames]
+    if plan.preset == MD4ALL:
+        return train_jobs, [FrameJob(f, *_layout_paths(layout, f, True), Crop(0, 0, f.width, f.height), 1.0, 1.0,
+                                     gt_rule="md4all") for f in plan.test_frames]
+    test_jobs = [FrameJob(f, *_layout_paths(layout, f, True), RNW_CROP, 1.0, min_dist, occlusion, min_gt_points,
+                          explicit_test) for f in plan.test_frames]
+    return train_jobs, test_jobs
 
 
 def _check_no_conflict(build: BuildDir, jobs: list[FrameJob]) -> None:
@@ -229,9 +307,9 @@ def _finish(writer: DatasetWriter, nusc, plan: BuildPlan, layout: str, train_job
     extra = {"train_crop": None, "crop": RNW_CROP.as_dict(),
              "sources": {"dataroot": str(Path(nusc.dataroot).resolve()), "version": nusc.version,
                          "tables": {t: inputs["sha256"][f"table:{t}"]["sha256"] for t in nsr.TABLES}},
-             "gt": {"method": "LIDAR_TOP sweep(s) nearest in time, devkit map_pointcloud_to_image chain fused in "
-                              "float64, depth > min_dist, nearest point per pixel"
-                              + (", occlusion filter" if occlusion else ""),
+             "gt": {"method": GT_METHOD_MD4ALL if plan.preset == MD4ALL else
+                    "LIDAR_TOP sweep(s) nearest in time, devkit map_pointcloud_to_image chain fused in "
+                    "float64, depth > min_dist, nearest point per pixel" + (", occlusion filter" if occlusion else ""),
                     "lidar_sweeps": parameters["lidar_sweeps"], "min_dist": parameters["min_dist"],
                     "test_source": plan.test_source},
              "scenes": {"train": [{"token": s["token"], "name": s["name"]} for s in plan.train_scenes],
@@ -240,6 +318,10 @@ def _finish(writer: DatasetWriter, nusc, plan: BuildPlan, layout: str, train_job
              "sizes": {"train": list(scaled_size(RNW_CROP, parameters["scale"])), "test": [RNW_CROP.width,
                                                                                       RNW_CROP.height]},
              "skipped_frames": dict(sorted(frames.errors.items())), "luminance": luminance}
+    if plan.preset == MD4ALL:
+        extra.update({"crop": None, "sizes": {"train": None, "test": list(MD4ALL_SIZE)}, "test_order": "sample table",
+                      "frame_list": MD4ALL_FRAME_LIST, "scene_split": plan.scene_split,
+                      "condition_counts": condition_counts(j.frame.condition for j in test_jobs)})
     if frames.errors:
         writer.write_csv(skipped, [{"id": k, "error": v} for k, v in sorted(frames.errors.items())], ["id", "error"])
     if layout == "nightbench":
@@ -259,7 +341,7 @@ def _check_not_empty(plan: BuildPlan, train_jobs: list[FrameJob], test_jobs: lis
             f"{plan.test_source}) gave {len(test_jobs)} candidate(s); {rejected} rejected by the GT check "
             f"(fewer than --min-gt-points {min_gt_points} GT pixels, listed in the GT report), "
             f"{failed['test']} failed (--skip-bad)", root)
-    if len(train_jobs) == failed["train"]:
+    if plan.training and len(train_jobs) == failed["train"]:
         raise NightbenchError(
             f"the build yields no training frame: {len(plan.train_scenes)} training scene(s) gave {len(train_jobs)} "
             f"frame(s), {failed['train']} failed (--skip-bad)", root)
@@ -278,10 +360,13 @@ def summarize(stats: list[dict]) -> dict:
 def _frame_row(job: FrameJob, split: str, segment: int) -> dict:
     K = frame_intrinsics(job)
     w, h = scaled_size(job.crop, job.scale)
-    return {"id": job.frame.id, "sequence": job.frame.scene_token, "timestamp": job.frame.timestamp,
-            "image": job.image_rel, "width": w, "height": h, "fx": float(K[0, 0]), "fy": float(K[1, 1]),
-            "cx": float(K[0, 2]), "cy": float(K[1, 2]), "segment": segment, "split": split,
-            "gt": job.gt_rel or ""}
+    row = {"id": job.frame.id, "sequence": job.frame.scene_token, "timestamp": job.frame.timestamp,
+           "image": job.image_rel, "width": w, "height": h, "fx": float(K[0, 0]), "fy": float(K[1, 1]),
+           "cx": float(K[0, 2]), "cy": float(K[1, 2]), "segment": segment, "split": split,
+           "gt": job.gt_rel or ""}
+    if job.frame.condition:  # frames.csv's optional condition column (ns-md4all)
+        row["condition"] = job.frame.condition
+    return row
 
 
 def _finish_nightbench(writer: DatasetWriter, plan: BuildPlan, train_jobs: list[FrameJob],
@@ -290,6 +375,8 @@ def _finish_nightbench(writer: DatasetWriter, plan: BuildPlan, train_jobs: list[
     rows = [_frame_row(j, "train", segment_of[j.frame.scene_token]) for j in train_jobs]
     rows += [_frame_row(j, "test", -1) for j in test_jobs]
     splits = {"train": [j.frame.id for j in train_jobs], "test": [j.frame.id for j in test_jobs]}
+    if not plan.training:
+        del splits["train"]
     return writer.finalize(name=plan.preset, kind="nuscenes", tool=TOOL, parameters=parameters, frames=rows,
                            splits=splits, extra=extra)
 

@@ -4,6 +4,9 @@ A preset picks the scenes of one condition (:func:`nightbench.readers.nuscenes.s
 come from ``--train-scenes`` (scene tokens or names, e.g. RNW's published ``*_train_split.txt``) or, without it,
 from the devkit's official split (``train`` / ``mini_train``); every other selected scene forms the test pool. Test
 frames are the CAM_FRONT key frames of the test pool, or the frames a ``--test-split`` file names.
+
+``ns-md4all`` (:func:`plan_md4all`) is md4all's test set instead: every CAM_FRONT key frame of the devkit's ``val``
+scenes (``mini_val`` on v1.0-mini) in sample-table order, each labelled with md4all's condition, and no training part.
 """
 
 from __future__ import annotations
@@ -18,6 +21,10 @@ from nightbench.errors import NightbenchError
 from nightbench.readers import nuscenes as nsr
 
 PRESETS = {"ns-night": "night", "ns-day": "day"}
+MD4ALL = "ns-md4all"
+ALL_PRESETS = (*PRESETS, MD4ALL)
+MD4ALL_FRAME_LIST = "md4all val (devkit create_splits_scenes)"
+MD4ALL_SIZE = (1600, 900)  # md4all config/config.py:79-81 DATASET.ORIGINAL_SIZE, the size of its GT maps
 
 
 @dataclass(frozen=True)
@@ -29,6 +36,7 @@ class SweepRef:
     token: str
     timestamp: int
     T_cam_lidar: np.ndarray = field(repr=False)
+    devkit_chain: tuple = field(default=(), repr=False)  # ns-md4all: the devkit's steps (readers.devkit_point_chain)
 
 
 @dataclass(frozen=True)
@@ -48,6 +56,7 @@ class PlannedFrame:
     height: int
     sweeps: tuple[SweepRef, ...] = ()
     camera_height: float = 1.5  # metres above the ego frame's ground plane (from the camera's calibration)
+    condition: str = ""  # ns-md4all: md4all's label of the scene (day-clear, day-rain, night-clear, night-rain)
 
 
 @dataclass
@@ -61,15 +70,28 @@ class BuildPlan:
     train_frames: dict[str, list[PlannedFrame]]  # scene token -> frames in time order
     test_frames: list[PlannedFrame]
     test_source: str  # "key frames of the test scenes" or the --test-split file
+    scene_split: str = ""  # ns-md4all: the devkit split of the test scenes (val / mini_val)
+    training: bool = True  # False for ns-md4all, a test set only
 
     def summary(self) -> dict:
-        """Counts of scenes and frames (what docs/builder_nuscenes.md reports per preset)."""
+        """Counts of scenes and frames (what docs/builder_nuscenes.md reports per preset); ns-md4all adds the
+        frames per condition label and the devkit split."""
         n_train = sum(len(v) for v in self.train_frames.values())
-        return {"preset": self.preset, "condition": self.condition,
-                "train_scenes": len(self.train_scenes), "test_scenes": len(self.test_scenes),
-                "train_frames": n_train,
-                "train_key_frames": sum(f.is_key_frame for v in self.train_frames.values() for f in v),
-                "test_frames": len(self.test_frames), "test_source": self.test_source}
+        out = {"preset": self.preset, "condition": self.condition,
+               "train_scenes": len(self.train_scenes), "test_scenes": len(self.test_scenes),
+               "train_frames": n_train,
+               "train_key_frames": sum(f.is_key_frame for v in self.train_frames.values() for f in v),
+               "test_frames": len(self.test_frames), "test_source": self.test_source}
+        if self.scene_split:
+            out.update({"scene_split": self.scene_split,
+                        "test_conditions": condition_counts(f.condition for f in self.test_frames)})
+        return out
+
+
+def condition_counts(labels) -> dict[str, int]:
+    """How many of ``labels`` carry each of md4all's four condition labels (all four keys, md4all's order)."""
+    labels = list(labels)
+    return {label: labels.count(label) for label in nsr.MD4ALL_LABELS}
 
 
 def read_scene_list(nusc, path: str | Path) -> list[str]:
@@ -114,12 +136,13 @@ def default_train_names(version: str) -> set[str]:
     return set(splits["mini_train"] if "mini" in version else splits["train"])
 
 
-def planned_frame(nusc, dataroot: Path, rec: dict, scene: dict, sweeps: tuple[SweepRef, ...] = ()) -> PlannedFrame:
+def planned_frame(nusc, dataroot: Path, rec: dict, scene: dict, sweeps: tuple[SweepRef, ...] = (),
+                  condition: str = "") -> PlannedFrame:
     return PlannedFrame(id=nsr.frame_id(rec), token=rec["token"], scene_token=scene["token"],
                         scene_name=scene["name"], timestamp=int(rec["timestamp"]),
                         is_key_frame=bool(rec["is_key_frame"]), image=nsr.sample_data_path(dataroot, rec),
                         K=nsr.camera_intrinsic(nusc, rec), width=int(rec["width"]), height=int(rec["height"]),
-                        sweeps=sweeps, camera_height=float(nsr.T_ego_sensor(nusc, rec)[2, 3]))
+                        sweeps=sweeps, camera_height=float(nsr.T_ego_sensor(nusc, rec)[2, 3]), condition=condition)
 
 
 def gt_sweeps(nusc, dataroot: Path, cam: dict, lidar_chain: list[dict], count: int) -> tuple[SweepRef, ...]:
@@ -132,9 +155,13 @@ def gt_sweeps(nusc, dataroot: Path, cam: dict, lidar_chain: list[dict], count: i
 
 def plan_build(nusc, preset: str, train_scenes: str | Path | None = None, test_split: str | Path | None = None,
                lidar_sweeps: int = 1) -> BuildPlan:
-    """Select scenes and frames for ``preset`` (``ns-night`` | ``ns-day``); see the module docstring."""
+    """Select scenes and frames for ``preset`` (``ns-night`` | ``ns-day`` | ``ns-md4all``); see the module
+    docstring."""
+    if preset == MD4ALL:
+        check_md4all_selection(train_scenes, test_split, lidar_sweeps)
+        return plan_md4all(nusc)
     if preset not in PRESETS:
-        raise NightbenchError(f"unknown preset '{preset}' (choose {', '.join(PRESETS)})")
+        raise NightbenchError(f"unknown preset '{preset}' (choose {', '.join(ALL_PRESETS)})")
     if lidar_sweeps < 1:
         raise NightbenchError(f"--lidar-sweeps must be >= 1, got {lidar_sweeps}")
     dataroot = Path(nusc.dataroot)
@@ -184,6 +211,84 @@ def plan_build(nusc, preset: str, train_scenes: str | Path | None = None, test_s
                      train_frames=train_frames, test_frames=test_frames, test_source=source)
 
 
+def check_md4all_selection(train_scenes: str | Path | None, test_split: str | Path | None, lidar_sweeps: int) -> None:
+    """ns-md4all fixes its frames and GT sweep: ``--train-scenes``, ``--test-split`` and ``--lidar-sweeps`` > 1 are
+    one-line errors."""
+    for given, option in ((train_scenes, "--train-scenes"), (test_split, "--test-split")):
+        if given is not None:
+            raise NightbenchError(f"{option} does not apply to {MD4ALL}: md4all's test set is every CAM_FRONT key "
+                                  "frame of the devkit's val scenes, with no training part", given)
+    if lidar_sweeps != 1:
+        raise NightbenchError(f"--lidar-sweeps does not apply to {MD4ALL}: md4all's GT is the key frame's own "
+                              f"LIDAR_TOP sweep (got {lidar_sweeps})")
+
+
+def md4all_scene_split(version: str) -> str:
+    """The devkit split md4all's benchmark takes its scenes from: ``mini_val`` on a mini version, else ``val``."""
+    return "mini_val" if "mini" in version else "val"
+
+
+def md4all_scenes(nusc) -> list[dict]:
+    """The scene records of the devkit's ``val`` (``mini_val``) split, in scene-table order."""
+    from nuscenes.utils.splits import create_splits_scenes
+
+    names = set(create_splits_scenes()[md4all_scene_split(nusc.version)])
+    return [s for s in nusc.scene if s["name"] in names]
+
+
+def md4all_frame(nusc, dataroot: Path, sample: dict, scene: dict, condition: str) -> PlannedFrame:
+    """One ns-md4all test frame: the sample's CAM_FRONT key frame, its GT from the sample's own LIDAR_TOP sweep
+    (md4all data/nuscenes_dataset.py:178-182) with the devkit's transform steps."""
+    data = sample.get("data", {})
+    table = Path(dataroot) / nusc.version / "sample_data.json"
+    missing = [ch for ch in (nsr.CAMERA, nsr.LIDAR) if ch not in data]
+    if missing:
+        raise NightbenchError(f"sample {sample['token']} (scene {scene['name']}) has no {' and no '.join(missing)} "
+                              "key frame", table)
+    cam, lidar = nusc.get("sample_data", data[nsr.CAMERA]), nusc.get("sample_data", data[nsr.LIDAR])
+    if (cam["width"], cam["height"]) != MD4ALL_SIZE:
+        raise NightbenchError(f"CAM_FRONT sample_data {cam['token']} is {cam['width']}x{cam['height']}; md4all's GT "
+                              "maps are 1600x900 (its ORIGINAL_SIZE)", table)
+    sweep = SweepRef(path=nsr.sample_data_path(dataroot, lidar), token=lidar["token"],
+                     timestamp=int(lidar["timestamp"]), T_cam_lidar=nsr.T_cam_lidar(nusc, cam, lidar),
+                     devkit_chain=nsr.devkit_point_chain(nusc, cam, lidar))
+    return planned_frame(nusc, dataroot, cam, scene, (sweep,), condition)
+
+
+def plan_md4all(nusc) -> BuildPlan:
+    """md4all's nuScenes val benchmark: every sample of the devkit's val scenes (``mini_val`` on v1.0-mini), in
+    the order of the sample table (md4all data/nuscenes_dataset.py:327-337), as a CAM_FRONT test frame labelled with
+    md4all's condition of its scene; no training scenes."""
+    dataroot = Path(nusc.dataroot)
+    scenes = md4all_scenes(nusc)
+    by_token = {s["token"]: s for s in scenes}
+    labels = {s["token"]: nsr.md4all_condition(s["description"]) for s in scenes}
+    frames = [md4all_frame(nusc, dataroot, sample, by_token[sample["scene_token"]], labels[sample["scene_token"]])
+              for sample in nusc.sample if sample["scene_token"] in by_token]
+    split = md4all_scene_split(nusc.version)
+    return BuildPlan(preset=MD4ALL, condition="all", train_scenes=[], test_scenes=scenes, train_frames={},
+                     test_frames=frames, test_source=f"CAM_FRONT key frames of the devkit's {split} scenes, "
+                     "sample-table order", scene_split=split, training=False)
+
+
+def md4all_counts(nusc) -> dict:
+    """``--counts`` of ns-md4all: scenes and frames per condition label, and the selected scenes whose description
+    matched "rain" only inside another word (e.g. "drain"), from the tables alone."""
+    plan = plan_md4all(nusc)
+    scenes = {label: 0 for label in nsr.MD4ALL_LABELS}
+    inside = []
+    for s in plan.test_scenes:
+        label = nsr.md4all_condition(s["description"])
+        scenes[label] += 1
+        words = nsr.rain_only_inside_words(s["description"])
+        if words:
+            inside.append({"scene": s["name"], "description": s["description"], "words": words, "condition": label})
+    frames = condition_counts(f.condition for f in plan.test_frames)
+    return {"version": nusc.version, "preset": MD4ALL, "scene_split": plan.scene_split,
+            "conditions": {label: {"scenes": scenes[label], "frames": frames[label]} for label in nsr.MD4ALL_LABELS},
+            "rain_only_inside_another_word": inside, "plan": plan.summary()}
+
+
 def table_counts(nusc) -> list[dict]:
     """Per condition (night / day / rain): scenes, CAM_FRONT key frames and all CAM_FRONT frames (key + sweeps),
     and how many scenes/frames fall in the devkit's official train split, from the tables only (no files opened).
@@ -218,7 +323,10 @@ def table_counts(nusc) -> list[dict]:
 def planned_counts(dataroot: str | Path, version: str, preset: str, train_scenes: str | Path | None = None,
                    test_split: str | Path | None = None, lidar_sweeps: int = 1) -> dict:
     """``nightbench build nuscenes --counts``: the scenes/frames per condition and the plan of a build, from the
-    tables alone (no image or LiDAR file is opened)."""
+    tables alone (no image or LiDAR file is opened); for ns-md4all :func:`md4all_counts`."""
+    if preset == MD4ALL:
+        check_md4all_selection(train_scenes, test_split, lidar_sweeps)
+        return md4all_counts(nsr.open_nuscenes(dataroot, version))
     nusc = nsr.open_nuscenes(dataroot, version)
     return {"version": version, "conditions": table_counts(nusc),
             "plan": plan_build(nusc, preset, train_scenes, test_split, lidar_sweeps).summary()}
