@@ -51,13 +51,13 @@ def apply_chain(points: np.ndarray, chain: Chain) -> None:
 
 def devkit_projection(points_file: np.ndarray, chain: Chain, K: np.ndarray, width: int, height: int,
                       min_dist: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """What ``map_pointcloud_to_image`` returns for a LiDAR file's float32 (N, 5) points: sub-pixel u and v (M,)
-    float64 and depth (M,) float32 metres of the points it keeps, in the cloud's order. ``K`` (3, 3) float64;
-    ``width`` x ``height`` is the image size (the devkit reads it from the JPEG, nightbench from the tables)."""
-    pc = points_file[:, :4].T  # float32 (4, N), the strides of LidarPointCloud.points
-    xyz = pc[:3, :]
+    """What ``map_pointcloud_to_image`` returns for a LiDAR file's float32 (N, >=3) points (x, y, z first; not
+    modified): sub-pixel u and v (M,) float64 and depth (M,) float32 metres of the points it keeps, in the cloud's
+    order. ``K`` (3, 3) float64; ``width`` x ``height`` is the image size (the devkit reads it from the JPEG,
+    nightbench from the tables)."""
+    xyz = np.array(points_file[:, :3], dtype=np.float32).T  # a float32 (3, N) copy, like LidarPointCloud.points[:3]
     apply_chain(xyz, chain)
-    depths = pc[2, :]
+    depths = xyz[2, :]
     n = xyz.shape[1]
     viewpad = np.eye(4)
     viewpad[:3, :3] = K
