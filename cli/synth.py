@@ -45,18 +45,26 @@ def synth_robotcar(out, night, frames, seed, sequence, moving_car, render_scale,
 @click.option("--day-scenes", default=2, show_default=True, type=click.IntRange(0))
 @click.option("--night-scenes", default=2, show_default=True, type=click.IntRange(0))
 @click.option("--rain-scenes", default=1, show_default=True, type=click.IntRange(0))
+@click.option("--scene", "scenes", multiple=True, type=(str, click.Choice(["day", "night", "rain"]), str),
+              metavar="NAME CONDITION DESCRIPTION",
+              help="Write this scene (repeatable, in scene-table order) instead of the numbered day/night/rain "
+                   "scenes, e.g. --scene scene-0916 night 'Night, parking lot' (the devkit's mini_val names).")
 @click.option("--moving-car", is_flag=True, help="Add an oncoming car in every scene.")
 @RENDER_SCALE
 @click.option("--resume", is_flag=True, help="Continue an interrupted run, keeping written files.")
 @click.option("--force", is_flag=True, help="Rewrite an existing synthetic dataroot.")
-def synth_nuscenes(out, night, frames, seed, version, day_scenes, night_scenes, rain_scenes, moving_car,
+def synth_nuscenes(out, night, frames, seed, version, day_scenes, night_scenes, rain_scenes, scenes, moving_car,
                    render_scale, resume, force) -> None:
     """Write DATAROOT/<version>/ (13 tables), samples/, sweeps/ and maps/ for CAM_FRONT and LIDAR_TOP."""
+    from nightbench.errors import NightbenchError
     from nightbench.synth.nuscenes import write_nuscenes_logs
 
+    if scenes and night:
+        raise NightbenchError("give --night or --scene, not both")
     if night:
         day_scenes, rain_scenes = 0, 0
     root = write_nuscenes_logs(out, version=version, day_scenes=day_scenes, night_scenes=night_scenes,
                                rain_scenes=rain_scenes, seconds_per_scene=(frames - 1) / 2.0, seed=seed,
-                               moving_car=moving_car, render_scale=render_scale, resume=resume, force=force)
+                               scenes=list(scenes) or None, moving_car=moving_car, render_scale=render_scale,
+                               resume=resume, force=force)
     click.echo(str(root))

@@ -201,3 +201,56 @@ def test_deterministic_dataroot(tmp_path):
     assert ma["manifest"] == mb["manifest"] and len(ma["manifest"]) > 30  # byte-identical tables, images, sweeps
     with pytest.raises(NightbenchError, match="no synthetic-world metadata"):
         load_truth(tmp_path)
+
+
+def test_chosen_scene_names_and_descriptions():
+    """``scenes=`` writes the given names and descriptions in table order (here the devkit's mini_val names of the
+    md4all test dataroot), each scene with the log and light of its condition and its truth under its name."""
+    from support.nuscenes import MD4ALL_MINI, MD4ALL_MINI_SCENES, md4all_mini_dataroot
+
+    root = md4all_mini_dataroot()
+    nusc = NuScenes("v1.0-mini", str(root), verbose=False)
+    assert [(s["name"], s["description"]) for s in nusc.scene] == [(n, d) for n, _, d in MD4ALL_MINI_SCENES]
+    truth = load_truth(root)
+    assert sorted(truth.keys()) == sorted(n for n, _, _ in MD4ALL_MINI_SCENES)
+    lum = {}
+    for scene, (name, cond, _) in zip(nusc.scene, MD4ALL_MINI_SCENES):
+        logfile = nusc.get("log", scene["log_token"])["logfile"]
+        assert (int(logfile[16:18]) >= 18) == (cond == "night")  # evening local time for night scenes
+        assert scene["nbr_samples"] == int(MD4ALL_MINI["seconds_per_scene"] / 0.5) + 1
+        cam = nusc.get("sample_data", nusc.get("sample", scene["first_sample_token"])["data"]["CAM_FRONT"])
+        lum[name] = cv2.imread(str(root / cam["filename"]), cv2.IMREAD_GRAYSCALE).mean()
+        assert truth.camera_depth(name, cam["timestamp"]).shape == (900, 1600)
+    assert lum["scene-0916"] < 0.5 * lum["scene-0103"] and lum["scene-1077"] < 0.5 * lum["scene-0103"]
+    prov = json.loads((root / "synth_world" / "provenance.json").read_text())
+    assert prov["provenance"]["parameters"]["scenes"] == [list(s) for s in MD4ALL_MINI_SCENES]
+    assert prov["scenes"] == {n: c for n, c, _ in MD4ALL_MINI_SCENES}
+
+
+@pytest.mark.parametrize("scenes,message", [
+    ([], "need at least one scene"),
+    ([("scene-0001", "day", "a"), ("scene-0001", "night", "b")], "given twice: scene-0001"),
+    ([("scene-0001", "dusk", "a")], "condition 'dusk' is not one of day, night, rain"),
+    ([("../x", "day", "a")], "is not usable as a file name"),
+    ([("scene-0001", "day")], "a scene is \\(name, condition, description\\) strings"),
+])
+def test_chosen_scenes_are_checked_before_anything_is_written(tmp_path, scenes, message):
+    with pytest.raises(NightbenchError, match=message):
+        write_nuscenes_logs(tmp_path / "d", scenes=scenes, seconds_per_scene=0.5, progress=False)
+    assert not (tmp_path / "d").exists()
+
+
+def test_cli_scene_option(tmp_path):
+    from click.testing import CliRunner
+
+    from cli.main import cli
+
+    out = tmp_path / "d"
+    res = CliRunner().invoke(cli, ["synth", "nuscenes", "--out", str(out), "--frames", "2", "--render-scale", "0.25",
+                                   "--scene", "scene-0916", "night", "Night, parking lot"])
+    assert res.exit_code == 0, res.output
+    (scene,) = json.loads((out / "v1.0-mini" / "scene.json").read_text())
+    assert (scene["name"], scene["description"], scene["nbr_samples"]) == ("scene-0916", "Night, parking lot", 2)
+    res = CliRunner().invoke(cli, ["synth", "nuscenes", "--out", str(tmp_path / "e"), "--night", "--scene", "a",
+                                   "day", "b"])
+    assert res.exit_code == 2 and "give --night or --scene, not both" in res.output
