@@ -1,9 +1,11 @@
-"""``nightbench build robotcar``: raw Oxford RobotCar logs -> RC-Night / RC-Day with projected LiDAR GT.
+"""``nightbench build robotcar``: raw Oxford RobotCar logs -> RC-Night / RC-Day / md4all's test set, with projected
+LiDAR GT.
 
-Pipeline (docs/builder_robotcar.md): load the sequence once (timestamps, pose log, calibration, undistortion
-maps) -> interpolate poses for every image -> drop static frames, cut training segments -> choose test frames
-(nightbench's own selection or RNW's split files) -> per frame, on the shared runner (local processes or Dask):
-demosaic + undistort the image, accumulate scans into GT, check GT quality -> write nightbench's layout
+Pipeline (docs/builder_robotcar.md): per sequence of the preset (one for rc-night and rc-day, day then night for
+rc-md4all), load it once (timestamps, pose log, calibration, undistortion maps) -> interpolate poses for every
+image -> drop static frames, cut training segments -> choose test frames (nightbench's own selection, RNW's or
+md4all's split files) -> one job list over all sequences, per frame, on the shared runner (local processes or
+Dask): demosaic + undistort the image, accumulate scans into GT, check GT quality -> one finish: nightbench's layout
 (``dataset.json`` last) or RNW's (``<sequence>/nightbench_provenance.json`` last). Interrupted builds resume from
 per-frame records, keyed by the content of the inputs.
 """
@@ -19,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from nightbench.builders.gt_report import depth_stats, summarize_report
+from nightbench.builders.robotcar import md4all
 from nightbench.builders.robotcar.frames import (
     SelectionParams,
     cut_segments,
@@ -28,7 +31,7 @@ from nightbench.builders.robotcar.frames import (
     speeds,
     test_region_start,
 )
-from nightbench.builders.robotcar.gt import GtParams, clear_scan_cache, frame_gt, scans_in_window
+from nightbench.builders.robotcar.gt import MD4ALL_GT, GtParams, clear_scan_cache, frame_gt, scans_in_window
 from nightbench.builders.robotcar.sequence import RobotCarSequence, load_sequence
 from nightbench.builders.runner import Execution, FrameResults, run_frames
 from nightbench.builders.session import BuildDir, input_fingerprint, resolved
@@ -38,50 +41,97 @@ from nightbench.datasets.splits import format_rnw_test_split, format_rnw_train_s
 from nightbench.datasets.writer import DatasetWriter
 from nightbench.errors import NightbenchError
 from nightbench.geometry.poses import INTERP_MODES
+from nightbench.io.hashing import sha256_file
 from nightbench.readers.robotcar import read_image
 
 TOOL = "nightbench build robotcar"
-PRESETS: dict[str, dict[str, str]] = {
-    "rc-night": {"sequence": "2014-12-16-18-44-24", "condition": "night"},
-    "rc-day": {"sequence": "2014-12-09-13-21-02", "condition": "day"},
-}
 TRAIN_CROP = {"x": 64, "y": 160, "width": 1152, "height": 640}
+# A preset names its sequence (or, with ``sequences``, several sequences with the condition label of each frame)
+# and may change the defaults of _PRESET_DEFAULTS.
+PRESETS: dict[str, dict[str, Any]] = {
+    "rc-night": {"sequence": md4all.NIGHT, "condition": "night"},
+    "rc-day": {"sequence": md4all.DAY, "condition": "day"},
+    "rc-md4all": {"sequences": md4all.SEQUENCES, "condition": None, "pose": "vo", "pose_interp": "sdk-legacy",
+                  "gt": MD4ALL_GT, "crop": md4all.CROP},
+}
+_PRESET_DEFAULTS: dict[str, Any] = {"pose": "ins", "pose_interp": "exact", "gt": GtParams(), "crop": TRAIN_CROP}
 LAYOUTS = {"nightbench": layouts.NIGHTBENCH, "rnw": layouts.RNW_ROBOTCAR}
 REPORT_COLUMNS = ["id", "timestamp", "status", "checks", "scans", "returns", "points_projected", "points_occluded",
                   "share_occluded", "valid_pixels", "coverage", "valid_pixels_crop", "coverage_crop",
                   "depth_min", "depth_median", "depth_max", "window_coverage"]
 
 
+def preset_default(preset: str, key: str) -> Any:
+    """A preset's default for ``pose``, ``pose_interp``, ``gt`` (a :class:`GtParams`) or ``crop``."""
+    if preset not in PRESETS:
+        raise NightbenchError(f"unknown preset {preset!r} (use one of {', '.join(PRESETS)})")
+    return PRESETS[preset].get(key, _PRESET_DEFAULTS[key])
+
+
+def preset_sequences(preset: str, sequence: str | None = None) -> dict[str, str | None]:
+    """The sequences a preset builds, in order, each with the condition label its frames carry (None: the frames
+    carry none, the dataset's ``condition`` applies). ``sequence`` replaces a one-sequence preset's."""
+    spec = PRESETS[preset]
+    if "sequences" in spec:
+        if sequence is not None:
+            raise NightbenchError(f"--sequence does not apply to {preset}, which builds the sequences "
+                                  f"{', '.join(spec['sequences'])}")
+        return dict(spec["sequences"])
+    return {sequence or spec["sequence"]: None}
+
+
 @dataclass
 class BuildOptions:
-    """Everything ``nightbench build robotcar`` accepts (see the CLI help)."""
+    """Everything ``nightbench build robotcar`` accepts (see the CLI help). ``pose``, ``pose_interp`` and ``gt``
+    left None take the preset's default (:func:`preset_default`)."""
 
     raw: Path
     calib: Path
     out: Path
     preset: str = "rc-night"
     sequence: str | None = None
-    pose: str = "ins"
+    pose: str | None = None
     window: float = 4.0
-    pose_interp: str = "exact"
+    pose_interp: str | None = None
     test_split: Path | None = None
     train_split: Path | None = None
+    md4all_splits: Path | None = None
     layout: str = "nightbench"
     execution: Execution = field(default_factory=Execution)
     resume: bool = False
     force: bool = False
     selection: SelectionParams = field(default_factory=SelectionParams)
-    gt: GtParams = field(default_factory=GtParams)
+    gt: GtParams | None = None
+
+
+def resolve_options(opts: BuildOptions) -> BuildOptions:
+    """``opts`` with the preset's defaults filled in, checked (a clear error for any option that does not apply)."""
+    opts = replace(opts, **{k: preset_default(opts.preset, k) for k in ("pose", "pose_interp", "gt")
+                            if getattr(opts, k) is None})
+    if opts.layout not in LAYOUTS:
+        raise NightbenchError(f"unknown layout {opts.layout!r} (use one of {', '.join(LAYOUTS)})")
+    if opts.pose_interp not in INTERP_MODES:
+        raise NightbenchError(f"unknown pose interpolation {opts.pose_interp!r} (use one of {INTERP_MODES})")
+    if opts.window <= 0:
+        raise NightbenchError(f"--window must be positive, got {opts.window}")
+    if opts.md4all_splits is not None and opts.test_split is not None:
+        raise NightbenchError("--md4all-splits and --test-split both give the test frames: use one")
+    if len(preset_sequences(opts.preset, opts.sequence)) > 1:
+        given = [o for o, v in (("--test-split", opts.test_split), ("--train-split", opts.train_split)) if v]
+        if given or opts.layout != "nightbench":
+            raise NightbenchError(f"{opts.preset} builds several sequences into one dataset in nightbench's layout: "
+                                  f"{' and '.join(given) or '--layout ' + opts.layout} name(s) one sequence's files"
+                                  + (" (use --md4all-splits DIR)" if given else ""))
+    return opts
 
 
 @dataclass(frozen=True)
 class _FrameContext:
-    """What a frame job needs besides its (kind, timestamp): small and picklable, so it can go to any worker,
-    which loads the sequence itself once per build (``token``)."""
+    """What a frame job needs besides its (kind, sequence, timestamp): small and picklable, so it can go to any
+    worker, which loads each sequence itself once per build (``token``)."""
 
     raw: str
     calib: str
-    sequence: str
     pose: str
     gt: GtParams
     selection: SelectionParams
@@ -89,17 +139,19 @@ class _FrameContext:
     layout: str
     explicit_test: bool
     token: str
+    crop: tuple[int, int, int, int]
 
 
-_LOADED: dict[str, RobotCarSequence] = {}  # build token -> the sequence, loaded once per worker process
+_LOADED: dict[tuple[str, str], RobotCarSequence] = {}  # (build token, sequence) -> loaded once per worker process
 
 
-def _sequence_for(ctx: _FrameContext) -> RobotCarSequence:
-    seq = _LOADED.get(ctx.token)
+def _sequence_for(ctx: _FrameContext, name: str) -> RobotCarSequence:
+    seq = _LOADED.get((ctx.token, name))
     if seq is None:
-        _LOADED.clear()
-        clear_scan_cache()  # another build's scans (another token) are not this build's inputs
-        seq = _LOADED[ctx.token] = load_sequence(ctx.raw, ctx.calib, ctx.sequence, ctx.pose)
+        if any(token != ctx.token for token, _ in _LOADED):
+            _LOADED.clear()
+            clear_scan_cache()  # another build's scans (another token) are not this build's inputs
+        seq = _LOADED[ctx.token, name] = load_sequence(ctx.raw, ctx.calib, name, ctx.pose)
     return seq
 
 
@@ -110,16 +162,17 @@ def _paths(layout: str, sequence: str, t: int) -> tuple[str, str]:
     return layouts.nightbench_image(sequence, str(t), "png"), layouts.nightbench_gt(str(t))
 
 
-def _frame_work(ctx: _FrameContext, task: tuple[str, int]) -> tuple[dict[str, Any], dict[str, str]]:
+def _frame_work(ctx: _FrameContext, task: tuple[str, str, int]) -> tuple[dict[str, Any], dict[str, str]]:
     """Worker: write one frame's image (and GT for test frames); return its record and the files' hashes."""
-    kind, t = task
-    seq = _sequence_for(ctx)
+    kind, name, t = task
+    seq = _sequence_for(ctx, name)
     writer = DatasetWriter(ctx.out, durable=False)  # the frame runner fsyncs the chunk
     image_rel, gt_rel = _paths(ctx.layout, seq.name, t)
     record: dict[str, Any] = {"id": str(t), "timestamp": t, "kind": kind, "status": "ok"}
     if kind == "test":
         gt, cloud_stats = frame_gt(seq, t, ctx.gt)
-        stats = {**cloud_stats, **depth_stats(gt, TRAIN_CROP)}
+        x, y, w, h = ctx.crop
+        stats = {**cloud_stats, **depth_stats(gt, {"x": x, "y": y, "width": w, "height": h})}
         checks = quality_status(stats, ctx.selection)
         record.update(stats, checks=checks)
         if checks != "ok" and not ctx.explicit_test:
@@ -128,8 +181,8 @@ def _frame_work(ctx: _FrameContext, task: tuple[str, int]) -> tuple[dict[str, An
             image = read_image(seq.image_path(t), seq.camera)
             writer.write_image(image_rel, image)
             writer.write_npy(gt_rel, gt)
-            crop = tuple(TRAIN_CROP[k] for k in ("x", "y", "width", "height"))
-            record["luminance"] = luminance_of_png_image(image, gt.shape, [(0, 0, gt.shape[1], gt.shape[0]), crop])
+            record["luminance"] = luminance_of_png_image(image, gt.shape, [(0, 0, gt.shape[1], gt.shape[0]),
+                                                                           ctx.crop])
     else:
         writer.write_image(image_rel, read_image(seq.image_path(t), seq.camera))
     return record, writer.hashes
@@ -154,7 +207,29 @@ def effective_gap_s(t_us: np.ndarray, gap_s: float) -> float:
     return float(min(gap_s, 0.1 * (int(t_us[-1]) - int(t_us[0])) * 1e-6))
 
 
-def _plan(seq: RobotCarSequence, opts: BuildOptions, T_world: np.ndarray, usable: np.ndarray) -> dict[str, Any]:
+@dataclass(frozen=True)
+class _Splits:
+    """The split files of one sequence: ``test`` (its timestamps parsed, in file order, from ``option``) and
+    ``train`` (RNW's train_split.txt, read when planning)."""
+
+    test: Path | None = None
+    test_timestamps: tuple[int, ...] = ()
+    train: Path | None = None
+    option: str = "--test-split"
+
+
+def _split_files(opts: BuildOptions, sequence: str) -> _Splits:
+    """Read the test split of one sequence: md4all's ``DIR/<sequence>_test.txt`` or ``--test-split``."""
+    if opts.md4all_splits is not None:
+        path = md4all.test_split_path(opts.md4all_splits, sequence)
+        return _Splits(path, tuple(md4all.read_test_split(path)), opts.train_split, "--md4all-splits")
+    if opts.test_split is not None:
+        return _Splits(opts.test_split, tuple(read_robotcar_split(opts.test_split).timestamps), opts.train_split)
+    return _Splits(train=opts.train_split)
+
+
+def _plan(seq: RobotCarSequence, opts: BuildOptions, T_world: np.ndarray, usable: np.ndarray,
+          splits: _Splits) -> dict[str, Any]:
     """Choose training frames (with segments) and test candidates; returns indices into stereo_t."""
     sel = opts.selection
     t = seq.stereo_t
@@ -162,10 +237,11 @@ def _plan(seq: RobotCarSequence, opts: BuildOptions, T_world: np.ndarray, usable
     gap_us = effective_gap_s(t, sel.gap_s) * 1e6
     train_runs = None
     selection = {"frames": len(t), "without_pose": int((~usable).sum()), "static": int((usable & ~moving).sum())}
-    if opts.test_split is not None:  # the file's order is kept: RNW pairs line i with prediction row i
-        split = read_robotcar_split(opts.test_split)
-        test_idx = _lookup(seq, opts.test_split, split.timestamps)
+    if splits.test is not None:  # the file's order is kept: RNW pairs line i with prediction row i
+        test_idx = _lookup(seq, splits.test, list(splits.test_timestamps))
         selection["test_split"] = len(test_idx)
+        if splits.option != "--test-split":
+            selection["test_split_from"] = splits.option
     else:
         start = test_region_start(t, sel.test_fraction)
         # Own candidates need a pose log covering their LiDAR window (an explicit split gets an error instead).
@@ -177,16 +253,16 @@ def _plan(seq: RobotCarSequence, opts: BuildOptions, T_world: np.ndarray, usable
         test_idx = spaced_indices(cand, T_world, sel.spacing)
         selection.update(test_region=int((t >= start).sum()), test_region_moving_covered=len(cand),
                          test_spaced=len(test_idx))
-    if opts.train_split is not None:
-        split = read_robotcar_split(opts.train_split)
-        train_idx = _lookup(seq, opts.train_split, split.timestamps)
+    if splits.train is not None:
+        split = read_robotcar_split(splits.train)
+        train_idx = _lookup(seq, splits.train, split.timestamps)
         order = np.argsort(train_idx, kind="stable")
         train_idx = train_idx[order]
         train_runs = segments_from_runs(split.runs)[order]
-        if opts.test_split is None:
+        if splits.test is None:
             test_idx = np.setdiff1d(test_idx, train_idx)
     else:
-        if opts.test_split is not None:
+        if splits.test is not None:
             near_test = np.zeros(len(t), dtype=bool)
             if len(test_idx):
                 tt = np.sort(t[test_idx])
@@ -207,10 +283,45 @@ def selection_text(selection: dict, sel: SelectionParams) -> str:
     if selection["without_pose"]:
         head += f", {selection['without_pose']} outside the pose log"
     if "test_split" in selection:
-        return f"{head}; {selection['test_split']} test frames from --test-split"
+        return f"{head}; {selection['test_split']} test frames from {selection.get('test_split_from', '--test-split')}"
     return (f"{head}; test region (last {sel.test_fraction:.0%} by time): {selection['test_region']} images, "
             f"{selection['test_region_moving_covered']} moving with a full LiDAR window, {selection['test_spaced']} "
             f"at >= {sel.spacing:g} m spacing (--test-fraction, --min-speed, --test-spacing)")
+
+
+@dataclass
+class _Part:
+    """One sequence of a build: the loaded sequence, the condition label of its frames (None: none), its split
+    files, its plan (:func:`_plan`) and the images the pose log does not cover (id -> error)."""
+
+    seq: RobotCarSequence
+    condition: str | None
+    splits: _Splits
+    plan: dict[str, Any]
+    errors: dict[str, str]
+
+    def where(self, several: bool) -> str:
+        """Prefix of this sequence's messages when the build has several."""
+        return f"sequence {self.seq.name}: " if several else ""
+
+
+def _prepare_part(opts: BuildOptions, name: str, condition: str | None, splits: _Splits, several: bool) -> _Part:
+    """Load one sequence, interpolate the poses of its images and plan its frames."""
+    seq = load_sequence(opts.raw, opts.calib, name, opts.pose)
+    usable = seq.poses.covers(seq.stereo_t)
+    if not usable.all() and not opts.execution.skip_bad:
+        seq.poses.interpolate(seq.stereo_t[~usable][:1], what="image")  # raises, naming the pose log
+    T_world = np.tile(np.eye(4), (len(seq.stereo_t), 1, 1))
+    T_world[usable] = seq.poses.interpolate(seq.stereo_t[usable], "exact", what="image")
+    plan = _plan(seq, opts, T_world, usable, splits)
+    part = _Part(seq, condition, splits, plan, {})
+    for what, key in (("test frame candidate", "test_idx"), ("training frame", "train_idx")):
+        if not len(plan[key]):
+            why = selection_text(plan["selection"], opts.selection)
+            raise NightbenchError(f"{part.where(several)}no {what}: {why}", seq.root)
+    part.errors = {str(int(x)): f"{seq.poses.path}: pose log does not cover this image"
+                   for x in seq.stereo_t[~usable]}
+    return part
 
 
 def _labeller(raw: Path, calib: Path):
@@ -227,10 +338,11 @@ def _labeller(raw: Path, calib: Path):
     return rel
 
 
-def _source_files(seq: RobotCarSequence, opts: BuildOptions, inputs: dict, t_images: np.ndarray,
-                  t_scans: np.ndarray) -> dict:
+def _source_files(parts: list[_Part], opts: BuildOptions, inputs: dict, t_images: list[np.ndarray],
+                  t_scans: list[np.ndarray]) -> dict:
     """Source file list with sizes (labelled by :func:`_labeller`); the small files also get their SHA-256. Sizes
-    come from the inputs' fingerprint taken when the build started (a resume refuses any change since)."""
+    come from the inputs' fingerprint taken when the build started (a resume refuses any change since).
+    ``t_images``/``t_scans``: the images and scans used, one array per part."""
     rel = _labeller(Path(opts.raw), Path(opts.calib))
     small = {label: {"bytes": Path(v["path"]).stat().st_size, "sha256": v["sha256"]}
              for label, v in inputs["sha256"].items() if not label.startswith("split:")}
@@ -239,80 +351,87 @@ def _source_files(seq: RobotCarSequence, opts: BuildOptions, inputs: dict, t_ima
     def sizes(paths: list[Path]) -> dict[str, int]:
         return {rel(k): bulk[k][0] for k in resolved(paths) if bulk.get(k)}
 
-    return {"logs_and_calibration": small, "images": sizes([seq.image_path(t) for t in t_images]),
-            "lidar_scans": sizes([seq.scan_path(t) for t in t_scans])}
+    images, scans = {}, {}
+    for p, ti, ts in zip(parts, t_images, t_scans):
+        images.update(sizes([p.seq.image_path(t) for t in ti]))
+        scans.update(sizes([p.seq.scan_path(t) for t in ts]))
+    return {"logs_and_calibration": small, "images": images, "lidar_scans": scans}
 
 
-def _inputs(seq: RobotCarSequence, opts: BuildOptions, tasks: list[tuple[str, int]], window_s: float) -> dict:
+def _inputs(parts: list[_Part], opts: BuildOptions, tasks: list[tuple[str, str, int]], window_s: float) -> dict:
     """The resume key's inputs: SHA-256 of the logs, calibration and split files; size+mtime of every planned
     image and of the scans in the test frames' windows."""
     rel = _labeller(Path(opts.raw), Path(opts.calib))
-    hashed = {rel(k): p for p, k in zip(seq.source_files, resolved(seq.source_files))}
-    hashed.update({f"split:{p.name}": Path(p) for p in (opts.test_split, opts.train_split) if p is not None})
-    scans = [scans_in_window(seq, t, window_s) for kind, t in tasks if kind == "test"]
-    scan_t = np.unique(np.concatenate(scans)) if scans else np.zeros(0, np.int64)
-    return input_fingerprint(hashed, [seq.image_path(t) for _, t in tasks] + [seq.scan_path(t) for t in scan_t])
+    hashed: dict[str, Path] = {}
+    stat_only: list[Path] = []
+    for p in parts:
+        seq = p.seq
+        hashed.update({rel(k): f for f, k in zip(seq.source_files, resolved(seq.source_files))})
+        hashed.update({f"split:{f.name}": Path(f) for f in (p.splits.test, p.splits.train) if f is not None})
+        mine = [(kind, t) for kind, name, t in tasks if name == seq.name]
+        scans = [scans_in_window(seq, t, window_s) for kind, t in mine if kind == "test"]
+        scan_t = np.unique(np.concatenate(scans)) if scans else np.zeros(0, np.int64)
+        stat_only += [seq.image_path(t) for _, t in mine] + [seq.scan_path(t) for t in scan_t]
+    return input_fingerprint(hashed, stat_only)
+
+
+def _tasks(parts: list[_Part]) -> list[tuple[str, str, int]]:
+    """One job list over all sequences, in order: each sequence's test frames, then its training frames, as
+    ``(kind, sequence, timestamp)``; timestamps (the frame ids) must be unique across sequences."""
+    tasks: list[tuple[str, str, int]] = []
+    for p in parts:
+        t = p.seq.stereo_t
+        test = [int(t[i]) for i in p.plan["test_idx"]]
+        test_set = set(test)
+        tasks += [("test", p.seq.name, x) for x in test]
+        tasks += [("train", p.seq.name, int(t[i])) for i in p.plan["train_idx"] if int(t[i]) not in test_set]
+    ids = Counter(t for _, _, t in tasks)
+    if len(ids) != len(tasks):
+        dup = next(t for t, n in ids.items() if n > 1)
+        raise NightbenchError(f"image timestamp {dup} is in two sequences ({', '.join(p.seq.name for p in parts)}): "
+                              "frame ids would not be unique")
+    return tasks
 
 
 def build_robotcar(opts: BuildOptions) -> dict[str, Any]:
-    """Build one RobotCar dataset; returns a summary (counts, GT report rows, the terminal summary text)."""
-    if opts.preset not in PRESETS:
-        raise NightbenchError(f"unknown preset {opts.preset!r} (use one of {', '.join(PRESETS)})")
-    if opts.layout not in LAYOUTS:
-        raise NightbenchError(f"unknown layout {opts.layout!r} (use one of {', '.join(LAYOUTS)})")
-    if opts.pose_interp not in INTERP_MODES:
-        raise NightbenchError(f"unknown pose interpolation {opts.pose_interp!r} (use one of {INTERP_MODES})")
-    if opts.window <= 0:
-        raise NightbenchError(f"--window must be positive, got {opts.window}")
-    sequence = opts.sequence or PRESETS[opts.preset]["sequence"]
+    """Build one RobotCar dataset (one sequence, or every sequence of the preset); returns a summary (counts, GT
+    report rows, the terminal summary text)."""
+    opts = resolve_options(opts)
+    sequences = preset_sequences(opts.preset, opts.sequence)
+    splits = {name: _split_files(opts, name) for name in sequences}  # every split file is read before any log
     gt_params = replace(opts.gt, window_s=float(opts.window), pose_interp=opts.pose_interp)
-    seq = load_sequence(opts.raw, opts.calib, sequence, opts.pose)
+    several = len(sequences) > 1
+    parts = [_prepare_part(opts, name, label, splits[name], several) for name, label in sequences.items()]
     clear_scan_cache()
-
-    usable = seq.poses.covers(seq.stereo_t)
-    if not usable.all() and not opts.execution.skip_bad:
-        seq.poses.interpolate(seq.stereo_t[~usable][:1], what="image")  # raises, naming the pose log
-    T_world = np.tile(np.eye(4), (len(seq.stereo_t), 1, 1))
-    T_world[usable] = seq.poses.interpolate(seq.stereo_t[usable], "exact", what="image")
-    plan = _plan(seq, opts, T_world, usable)
-    t = seq.stereo_t
-    for what, key in (("test frame candidate", "test_idx"), ("training frame", "train_idx")):
-        if not len(plan[key]):
-            raise NightbenchError(f"no {what}: {selection_text(plan['selection'], opts.selection)}", seq.root)
-    errors = {str(int(x)): f"{seq.poses.path}: pose log does not cover this image" for x in t[~usable]}
-
-    tasks = [("test", int(t[i])) for i in plan["test_idx"]]
-    test_set = {x for _, x in tasks}
-    tasks += [("train", int(t[i])) for i in plan["train_idx"] if int(t[i]) not in test_set]
-    parameters = _parameters(opts, sequence, gt_params)
-    inputs = _inputs(seq, opts, tasks, gt_params.window_s)
+    tasks = _tasks(parts)
+    parameters = _parameters(opts, list(sequences), gt_params)
+    inputs = _inputs(parts, opts, tasks, gt_params.window_s)
     # RNW's layout keeps one folder per sequence under OUT, so rc-night and rc-day can share one data root.
-    out = Path(opts.out) / sequence if opts.layout == "rnw" else Path(opts.out)
+    out = Path(opts.out) / parts[0].seq.name if opts.layout == "rnw" else Path(opts.out)
     opts.execution.check_reachable()
+    crop = preset_default(opts.preset, "crop")
     with BuildDir(out, LAYOUTS[opts.layout], resume=opts.resume, force=opts.force, parameters=parameters,
                   inputs=inputs) as build:
-        ctx = _FrameContext(str(opts.raw), str(opts.calib), sequence, opts.pose, gt_params, opts.selection, str(out),
-                            opts.layout, opts.test_split is not None, build.token)
+        ctx = _FrameContext(str(opts.raw), str(opts.calib), opts.pose, gt_params, opts.selection, str(out),
+                            opts.layout, parts[0].splits.test is not None, build.token,
+                            (crop["x"], crop["y"], crop["width"], crop["height"]))
         _LOADED.clear()
-        _LOADED[ctx.token] = seq  # this process (and forked workers) reuse the loaded sequence
-        frames = run_frames(_frame_work, ctx, [(str(x), (kind, x)) for kind, x in tasks], build, opts.execution,
-                            desc=f"{sequence} frames")
-        errors.update(frames.errors)
-        summary = _finish(seq, opts, out, sequence, gt_params, parameters, plan, frames, errors, inputs)
+        _LOADED.update({(ctx.token, p.seq.name): p.seq for p in parts})  # reused here and by forked workers
+        frames = run_frames(_frame_work, ctx, [(str(x), (kind, name, x)) for kind, name, x in tasks], build,
+                            opts.execution, desc=f"{' + '.join(sequences)} frames")
+        summary = _finish(parts, opts, out, gt_params, parameters, frames, inputs)
         build.complete()
     return summary
 
 
-def _finish(seq: RobotCarSequence, opts: BuildOptions, out: Path, sequence: str, gt_params: GtParams,
-            parameters: dict, plan: dict, frames: FrameResults, errors: dict[str, str], inputs: dict
-            ) -> dict[str, Any]:
-    """Assemble splits and segments from the frame records, write the finishing files and the layout's record."""
-    results = frames.records
-    t = seq.stereo_t
-    # Assemble splits in time order; failed frames leave the train stream, which re-cuts segments around them.
-    # Own test frames in time order; a --test-split's frames in the file's order.
+def _assemble(part: _Part, results: dict[str, dict], opts: BuildOptions) -> dict[str, Any]:
+    """One sequence's splits and segments from the frame records: test rows (own frames in time order, a split
+    file's in its order), test ids, training indices into stereo_t with their segment numbers, training ids.
+    Failed frames leave the train stream, which re-cuts segments around them."""
+    plan, t = part.plan, part.seq.stereo_t
     order = {str(int(t[i])): k for k, i in enumerate(plan["test_idx"])}
-    test_rows = sorted((r for r in results.values() if r["kind"] == "test"), key=lambda r: order[r["id"]])
+    test_rows = sorted(({**r, "sequence": part.seq.name} for r in results.values()
+                        if r["kind"] == "test" and r["id"] in order), key=lambda r: order[r["id"]])
     test_ids = [r["id"] for r in test_rows if r["status"] == "ok"]
     train_pos = [i for i in plan["train_idx"] if str(int(t[i])) in results and results[str(int(t[i]))]["kind"]
                  == "train"]
@@ -328,89 +447,152 @@ def _finish(seq: RobotCarSequence, opts: BuildOptions, out: Path, sequence: str,
     else:
         seg = cut_segments(t, train_ok, opts.selection.max_gap_factor, opts.selection.min_length)
     train_idx = np.flatnonzero(seg >= 0)
-    train_ids = [str(int(t[i])) for i in train_idx]
-    _check_not_empty(plan, opts.selection, test_rows, test_ids, train_ids, errors, out)
+    return {"test_rows": test_rows, "test_ids": test_ids, "seg": seg, "train_idx": train_idx,
+            "train_ids": [str(int(t[i])) for i in train_idx]}
 
-    luminance, report = split_luminance(test_rows)  # a rejected frame wrote no image, so it has no luminance
+
+def _finish(parts: list[_Part], opts: BuildOptions, out: Path, gt_params: GtParams, parameters: dict,
+            frames: FrameResults, inputs: dict) -> dict[str, Any]:
+    """Assemble splits and segments from the frame records, write the finishing files and the layout's record."""
+    errors = {k: v for p in parts for k, v in p.errors.items()}
+    errors.update(frames.errors)
+    several = len(parts) > 1
+    done = [_assemble(p, frames.records, opts) for p in parts]
+    for p, a in zip(parts, done):
+        ids = {str(int(x)) for x in p.seq.stereo_t}
+        _check_not_empty(p.plan, opts.selection, a["test_rows"], a["test_ids"], a["train_ids"],
+                         {k: v for k, v in errors.items() if k in ids}, out, p.where(several))
+    test_ids = [i for a in done for i in a["test_ids"]]
+    train_ids = [i for a in done for i in a["train_ids"]]
+    luminance, report = split_luminance([r for a in done for r in a["test_rows"]])  # rejected: no image, no value
     summary_text = summarize_report([r for r in report if r["status"] == "ok"])
     if any(r["status"] != "ok" for r in report):
         summary_text += f"\n  rejected by GT checks: {sum(r['status'] != 'ok' for r in report)}"
-    scans_used = np.unique(np.concatenate([scans_in_window(seq, int(x), gt_params.window_s) for x in test_ids])) \
-        if test_ids else np.zeros(0, np.int64)
-    sources = _source_files(seq, opts, inputs, t[np.concatenate([train_idx, _idx_of(t, test_ids)]).astype(
-        np.int64)], scans_used)
+    scans_used = [np.unique(np.concatenate([scans_in_window(p.seq, int(x), gt_params.window_s)
+                                            for x in a["test_ids"]])) if a["test_ids"] else np.zeros(0, np.int64)
+                  for p, a in zip(parts, done)]
+    used = [p.seq.stereo_t[np.concatenate([a["train_idx"], _idx_of(p.seq.stereo_t, a["test_ids"])]).astype(np.int64)]
+            for p, a in zip(parts, done)]
     writer = DatasetWriter(out)
     writer.hashes.update(frames.hashes)
-    _remove_orphans(out, opts.layout, sequence, set(train_ids) | set(test_ids), set(test_ids))
-    writer.write_csv(layouts.GT_STATS_CSV, report, REPORT_COLUMNS)
+    _remove_orphans(out, opts.layout, {p.seq.name: set(a["train_ids"]) | set(a["test_ids"]) for p, a in
+                                       zip(parts, done)}, set(test_ids))
+    writer.write_csv(layouts.GT_STATS_CSV, report, REPORT_COLUMNS[:1] + ["sequence"] * several + REPORT_COLUMNS[1:])
     if errors:
         writer.write_csv(layouts.SKIPPED_CSV, [{"id": k, "error": v} for k, v in sorted(errors.items())],
                          ["id", "error"])
     extra = {
-        "sequence": sequence, "condition": PRESETS[opts.preset]["condition"], "train_crop": TRAIN_CROP,
-        "sources": sources, "gt_method": {"lidar": "lms_front", "pose_source": opts.pose, **gt_params.as_dict()},
-        "gt_stats": report, "gt_summary": summary_text, "luminance": luminance, "static_frames_removed": plan["static"],
-        "test_gap_effective_s": effective_gap_s(t, opts.selection.gap_s),
-        "selection": plan["selection"], "test_order": "test split file" if opts.test_split else "time",
-        "skipped_frames": dict(sorted(errors.items())),
-        "intrinsics": {"fx": seq.camera.fx, "fy": seq.camera.fy, "cx": seq.camera.cx, "cy": seq.camera.cy,
-                       "width": seq.camera.width, "height": seq.camera.height},
+        **_sequence_record(parts, opts), "train_crop": preset_default(opts.preset, "crop"),
+        "sources": _source_files(parts, opts, inputs, used, scans_used),
+        "gt_method": {"lidar": "lms_front", "pose_source": opts.pose, **gt_params.as_dict()},
+        "gt_stats": report, "gt_summary": summary_text, "luminance": luminance, **_frame_list(parts, opts),
+        "skipped_frames": dict(sorted(errors.items())), "intrinsics": _intrinsics(parts),
     }
-    name = opts.preset if opts.sequence is None or opts.sequence == PRESETS[opts.preset]["sequence"] \
-        else f"{opts.preset}-{sequence}"
+    name = opts.preset if opts.sequence is None or opts.sequence == PRESETS[opts.preset].get("sequence") \
+        else f"{opts.preset}-{opts.sequence}"
     if opts.layout == "rnw":
-        _write_rnw_tables(writer, seq, seg, train_idx, test_ids)
+        _write_rnw_tables(writer, parts[0].seq, done[0]["seg"], done[0]["train_idx"], test_ids)
         meta = writer.finish(layouts.RNW_ROBOTCAR, name=name, kind="robotcar", tool=TOOL, parameters=parameters,
                              splits={"train": len(train_ids), "test": len(test_ids)}, extra=extra)
     else:
-        meta = writer.finalize(name=name, kind="robotcar", tool=TOOL, parameters=parameters,
-                               frames=_frame_rows(seq, train_idx, seg, test_ids),
+        rows = [r for p, a in zip(parts, done) for r in _frame_rows(p, a["train_idx"], a["seg"], a["test_ids"])]
+        meta = writer.finalize(name=name, kind="robotcar", tool=TOOL, parameters=parameters, frames=rows,
                                splits={"train": train_ids, "test": test_ids}, extra=extra)
-    return {"out": out, "name": name, "sequence": sequence, "train": len(train_ids), "test": len(test_ids),
-            "segments": int(seg.max() + 1) if len(train_idx) else 0, "static": plan["static"],
+    return _summary(parts, done, opts, out, name, report, summary_text, errors, meta)
+
+
+def _sequence_record(parts: list[_Part], opts: BuildOptions) -> dict[str, Any]:
+    """The record's sequence keys: for one sequence its name, the preset's condition and the selection counts; for
+    several, the same per sequence under ``sequences`` (with each one's frame label) and the total of static
+    frames removed."""
+    def one(p: _Part) -> dict[str, Any]:
+        return {"static_frames_removed": p.plan["static"],
+                "test_gap_effective_s": effective_gap_s(p.seq.stereo_t, opts.selection.gap_s),
+                "selection": p.plan["selection"]}
+
+    if len(parts) == 1:
+        return {"sequence": parts[0].seq.name, "condition": PRESETS[opts.preset]["condition"], **one(parts[0])}
+    return {"sequences": {p.seq.name: {"condition": p.condition, **one(p)} for p in parts},
+            "condition": PRESETS[opts.preset]["condition"],
+            "static_frames_removed": sum(p.plan["static"] for p in parts)}
+
+
+def _frame_list(parts: list[_Part], opts: BuildOptions) -> dict[str, Any]:
+    """Where the test frames come from and in which order (``test_order``, ``frame_list``; with md4all's split
+    files the SHA-256 of each)."""
+    several = len(parts) > 1
+    then = f", sequences in the order {', '.join(p.seq.name for p in parts)}" if several else ""
+    if opts.md4all_splits is not None:
+        return {"test_order": f"test split file{then}", "frame_list": "md4all split files",
+                "md4all_split_files": {p.splits.test.name: sha256_file(p.splits.test) for p in parts}}
+    if opts.test_split is not None:
+        return {"test_order": "test split file", "frame_list": "test split file"}
+    return {"test_order": f"time{then}", "frame_list": "nightbench selection"
+            + (" (not md4all's split files)" if opts.preset == "rc-md4all" else "")}
+
+
+def _intrinsics(parts: list[_Part]) -> dict[str, Any]:
+    """The undistorted camera of the dataset (one calibration folder: the same for every sequence)."""
+    cam = parts[0].seq.camera
+    return {"fx": cam.fx, "fy": cam.fy, "cx": cam.cx, "cy": cam.cy, "width": cam.width, "height": cam.height}
+
+
+def _summary(parts: list[_Part], done: list[dict], opts: BuildOptions, out: Path, name: str, report: list[dict],
+             summary_text: str, errors: dict[str, str], meta: dict) -> dict[str, Any]:
+    """What :func:`build_robotcar` returns (and the CLI prints)."""
+    several = len(parts) > 1
+    return {"out": out, "name": name, "sequence": " + ".join(p.seq.name for p in parts),
+            "train": sum(len(a["train_ids"]) for a in done), "test": sum(len(a["test_ids"]) for a in done),
+            "segments": sum(int(a["seg"].max() + 1) if len(a["train_idx"]) else 0 for a in done),
+            "static": sum(p.plan["static"] for p in parts),
             "rejected": sum(r["status"] != "ok" for r in report), "errors": errors, "report": report,
             "summary": summary_text, "manifest_hash": meta["manifest_hash"],
-            "selection": selection_text(plan["selection"], opts.selection)}
+            "selection": "; ".join(p.where(several) + selection_text(p.plan["selection"], opts.selection)
+                                   for p in parts)}
 
 
 def _check_not_empty(plan: dict, sel: SelectionParams, test_rows: list[dict], test_ids: list[str],
-                     train_ids: list[str], errors: dict[str, str], out: Path) -> None:
-    """A build that ends with no test frame, or no training frame, is an error saying which step removed them."""
+                     train_ids: list[str], errors: dict[str, str], out: Path, where: str = "") -> None:
+    """A build that ends with no test frame, or no training frame, is an error saying which step removed them
+    (``where`` names the sequence in a build of several)."""
     if not test_ids:
         reasons = Counter(r["checks"].split(" (")[0] for r in test_rows if r["status"] != "ok")  # by check
         failed = sum(k in errors for k in plan["test_t"])
         raise NightbenchError(
-            f"the build yields no test frame: {selection_text(plan['selection'], sel)}; of those "
+            f"{where}the build yields no test frame: {selection_text(plan['selection'], sel)}; of those "
             f"{len(plan['test_t'])} candidate(s), {sum(reasons.values())} rejected by the GT checks"
             + (f" ({'; '.join(f'{n}x {why}' for why, n in reasons.most_common())})" if reasons else "")
             + f", {failed} failed (--skip-bad)", out)
     if not train_ids:
         raise NightbenchError(
-            f"the build yields no training frame: {len(plan['train_idx'])} planned (moving, outside the test region "
-            f"and its {sel.gap_s:g} s gap), none left in runs of at least {sel.min_length} frames after "
+            f"{where}the build yields no training frame: {len(plan['train_idx'])} planned (moving, outside the test "
+            f"region and its {sel.gap_s:g} s gap), none left in runs of at least {sel.min_length} frames after "
             f"{len(set(errors) - set(plan['test_t']))} failed frame(s)", out)
 
 
-def _parameters(opts: BuildOptions, sequence: str, gt_params: GtParams) -> dict[str, Any]:
+def _parameters(opts: BuildOptions, sequences: list[str], gt_params: GtParams) -> dict[str, Any]:
     """Every parameter that shapes the output (recorded in the provenance; workers/resume/force do not)."""
     return {
         "raw": str(Path(opts.raw).resolve()), "calib": str(Path(opts.calib).resolve()), "preset": opts.preset,
-        "sequence": sequence,
+        **({"sequence": sequences[0]} if len(sequences) == 1 else {"sequences": sequences}),
         "pose": opts.pose, "window": float(opts.window), "pose_interp": opts.pose_interp,
         "test_split": str(opts.test_split) if opts.test_split else None,
         "train_split": str(opts.train_split) if opts.train_split else None,
+        "md4all_splits": str(opts.md4all_splits) if opts.md4all_splits else None,
         "layout": opts.layout, "skip_bad": opts.execution.skip_bad, "gt": gt_params.as_dict(),
         "selection": opts.selection.as_dict(),
     }
 
 
-def _remove_orphans(out: Path, layout: str, sequence: str, image_ids: set[str], gt_ids: set[str]) -> None:
-    """Delete images/GT of frames that left the dataset (e.g. segments re-cut around a failed frame)."""
-    img_dir, gt_dir = (out / layouts.RC_IMAGE_DIR, out / layouts.RC_GT_DIR) if layout == "rnw" else \
-        (out / "images" / sequence, out / "gt")
-    for p in sorted(img_dir.glob("*.png")) if img_dir.is_dir() else []:
-        if p.stem not in image_ids:
-            p.unlink()
+def _remove_orphans(out: Path, layout: str, image_ids: dict[str, set[str]], gt_ids: set[str]) -> None:
+    """Delete images/GT of frames that left the dataset (e.g. segments re-cut around a failed frame);
+    ``image_ids``: the frames kept, per sequence."""
+    for sequence, ids in image_ids.items():
+        img_dir = out / layouts.RC_IMAGE_DIR if layout == "rnw" else out / "images" / sequence
+        for p in sorted(img_dir.glob("*.png")) if img_dir.is_dir() else []:
+            if p.stem not in ids:
+                p.unlink()
+    gt_dir = out / layouts.RC_GT_DIR if layout == "rnw" else out / "gt"
     suffix = layouts.RC_GT_SUFFIX if layout == "rnw" else ".npy"
     for p in sorted(gt_dir.glob(f"*{suffix}")) if gt_dir.is_dir() else []:
         if p.name[: -len(suffix)] not in gt_ids:
@@ -435,11 +617,12 @@ def _idx_of(t: np.ndarray, ids: list[str]) -> np.ndarray:
     return np.searchsorted(t, np.asarray([int(i) for i in ids], dtype=np.int64)) if ids else np.zeros(0, np.int64)
 
 
-def _frame_rows(seq: RobotCarSequence, train_idx: np.ndarray, seg: np.ndarray, test_ids: list[str]) -> list[dict]:
-    cam = seq.camera
+def _frame_rows(part: _Part, train_idx: np.ndarray, seg: np.ndarray, test_ids: list[str]) -> list[dict]:
+    """frames.csv rows of one sequence in time order; each carries the sequence's condition label, if any."""
+    seq, cam = part.seq, part.seq.camera
     rows = []
     base = {"sequence": seq.name, "width": cam.width, "height": cam.height, "fx": cam.fx, "fy": cam.fy,
-            "cx": cam.cx, "cy": cam.cy}
+            "cx": cam.cx, "cy": cam.cy, **({"condition": part.condition} if part.condition else {})}
     for i in train_idx:
         tt = int(seq.stereo_t[i])
         rows.append({**base, "id": str(tt), "timestamp": tt, "image": _paths("nightbench", seq.name, tt)[0],
