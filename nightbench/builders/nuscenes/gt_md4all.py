@@ -4,17 +4,17 @@ pixel rule. The full 1600x900 map, float32 metres, 0 = no point.
 
 The devkit (nuscenes/nuscenes.py of devkit 1.2.0, nuscenes/utils/data_classes.py, nuscenes/utils/geometry_utils.py):
 
-- ``LidarPointCloud.from_file`` (data_classes.py:247-258): the file's float32 (N, 5) array, its first 4 columns
-  transposed, a float32 (4, N) view.
+- ``LidarPointCloud.from_file`` (data_classes.py:247-258, called at nuscenes.py:879): the file's float32 (N, 5)
+  array, its first 4 columns transposed, a float32 (4, N) view.
 - four transforms (nuscenes.py:886-903), each a ``rotate`` and a ``translate`` of ``pc.points[:3]``:
   ``rotate`` (data_classes.py:168-173) is ``np.dot`` of the float64 matrix with the float32 points (numpy casts
   them to float64, BLAS multiplies), assigned back into the float32 array, i.e. rounded to float32 after each
   rotation; ``translate`` (data_classes.py:160-166) adds one float64 scalar per row: with numpy 1.x value-based
   casting the scalar is cast to float32 and added in float32 (NumPy 2 would add in float64 and round the sum).
   Both are reproduced with the same numpy expressions, so they follow the installed numpy as the devkit does.
-- depth = the float32 camera z (nuscenes.py:907); ``view_points(points, K, normalize=True)``
-  (geometry_utils.py:41-52): ones appended (float64 (4, N)), ``np.dot`` with K padded to 4x4, divided by row 2;
-- the mask (nuscenes.py:963-969): depth > min_dist, 1 < u < width - 1, 1 < v < height - 1 (strict), in the
+- depth = the float32 camera z (nuscenes.py:907); ``view_points(points, K, normalize=True)`` (nuscenes.py:961,
+  geometry_utils.py:41-52): ones appended (float64 (4, N)), ``np.dot`` with K padded to 4x4, divided by row 2;
+- the mask (nuscenes.py:966-972): depth > min_dist, 1 < u < width - 1, 1 < v < height - 1 (strict), in the
   cloud's order.
 
 md4all (data/nuscenes_dataset.py): ``get_depth`` (178-185) calls it with the default ``min_dist=1.0`` for the
