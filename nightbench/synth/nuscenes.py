@@ -333,6 +333,32 @@ def _write_data_files(root: Path, jobs: list[tuple], seed: int, render_scale: fl
             write_data_file(path, encode_image(".jpg", rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 92]))
 
 
+def _write_truth_and_tables(root: Path, version: str, T: dict[str, list[dict]], records: list[WorldRecord],
+                            params: dict, seed: int) -> None:
+    """Each scene's analytic truth (synth_world/<scene>.json), the 13 tables and the map mask."""
+    for rec in records:
+        meta = dict(rec.meta)
+        meta["provenance"] = provenance("nightbench synth nuscenes", params)
+        meta["scene_token"] = _token(seed, "scene", rec.key)
+        atomic.write_json(root / NUSCENES_METADATA_DIR / f"{rec.key}.json", meta)
+    for name, rows in T.items():
+        atomic.write_text(root / version / f"{name}.json", json.dumps(rows, indent=0, sort_keys=True) + "\n")
+    _map_png(root / T["map"][0]["filename"])
+
+
+def _write_provenance(root: Path, version: str, T: dict[str, list[dict]], records: list[WorldRecord],
+                      params: dict) -> None:
+    """synth_world/provenance.json, last: the parameters, the scenes and the SHA-256 manifest of every file."""
+    meta_dir = root / NUSCENES_METADATA_DIR
+    files = [root / r["filename"] for r in T["sample_data"]] + [root / version / f"{n}.json" for n in T]
+    files += [root / T["map"][0]["filename"]] + [meta_dir / f"{r.key}.json" for r in records]
+    manifest = build_manifest(root, [f.relative_to(root) for f in files])
+    atomic.write_json(meta_dir / "provenance.json", {
+        "format": "nightbench-synth-provenance", "provenance": provenance("nightbench synth nuscenes", params),
+        "version": version, "scenes": {r.key: r.meta["condition"] for r in records}, "manifest": manifest,
+        "manifest_hash": manifest_hash(manifest)})
+
+
 def write_nuscenes_logs(out_dir: str | Path, version: str = "v1.0-mini", day_scenes: int = 2, night_scenes: int = 2,
                         rain_scenes: int = 1, seconds_per_scene: float = 4.0, seed: int = 0, *,
                         scenes: Sequence[Sequence[str]] | None = None, moving_car: bool = False,
@@ -383,23 +409,9 @@ def write_nuscenes_logs(out_dir: str | Path, version: str = "v1.0-mini", day_sce
         jobs += _scene_rows(T, rec, spec, number, seed, n_samples, start_us)
 
     # truth first (usable while images are still being written), tables, then the data files
-    meta_dir = root / NUSCENES_METADATA_DIR
-    for rec in records:
-        meta = dict(rec.meta)
-        meta["provenance"] = provenance("nightbench synth nuscenes", params)
-        meta["scene_token"] = _token(seed, "scene", rec.key)
-        atomic.write_json(meta_dir / f"{rec.key}.json", meta)
-    for name, rows in T.items():
-        atomic.write_text(root / version / f"{name}.json", json.dumps(rows, indent=0, sort_keys=True) + "\n")
-    _map_png(root / T["map"][0]["filename"])
+    _write_truth_and_tables(root, version, T, records, params, seed)
     _write_data_files(root, jobs, seed, render_scale, resume, progress)
-    files = [root / r["filename"] for r in T["sample_data"]] + [root / version / f"{n}.json" for n in T]
-    files += [root / T["map"][0]["filename"]] + [meta_dir / f"{r.key}.json" for r in records]
-    manifest = build_manifest(root, [f.relative_to(root) for f in files])
-    atomic.write_json(meta_dir / "provenance.json", {
-        "format": "nightbench-synth-provenance", "provenance": provenance("nightbench synth nuscenes", params),
-        "version": version, "scenes": {r.key: r.meta["condition"] for r in records}, "manifest": manifest,
-        "manifest_hash": manifest_hash(manifest)})
+    _write_provenance(root, version, T, records, params)
     if progress:
         print(f"synth nuscenes: {len(records)} scenes ({day_scenes} day, {night_scenes} night, {rain_scenes} rain), "
               f"{len(jobs)} files in {time.perf_counter() - started:.1f} s -> {root}", file=sys.stderr)
