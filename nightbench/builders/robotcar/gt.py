@@ -197,24 +197,34 @@ def project_in_bounds(x: np.ndarray, y: np.ndarray, z: np.ndarray, K: np.ndarray
     return Projected(u, v, np.round(u).astype(np.int64), np.round(v).astype(np.int64), z[inside], inside)
 
 
+def window_points(seq: RobotCarSequence, t_img: int, params: GtParams, T_to_vehicle: np.ndarray
+                  ) -> tuple[tuple[np.ndarray, ...], int, np.ndarray]:
+    """The returns of the scans in the image's window, moved to the image time: coordinates x, y, z (M,) each in
+    the frame that ``T_to_vehicle`` (4, 4) maps the vehicle frame into (``seq.T_img_vehicle``: image axes;
+    ``seq.T_camera_vehicle``: the SDK's camera frame, where md4all stores its cloud), float64 metres; the number
+    of scans used; the window's scan timestamps (S,)."""
+    t_scans, kept, T_world_img, T_world_scans = _window_poses(seq, int(t_img), params)
+    root, scan_dir = str(seq.root), str(seq.scan_dir)
+    scans = [_scan_returns(root, scan_dir, t, params.min_range) for t in t_scans[kept].tolist()]
+    if not scans:
+        e = np.zeros(0)
+        return (e, e, e), 0, t_scans
+    xy = np.concatenate(scans)  # (M, 2) in scan order, then return order
+    T_to_scans = T_to_vehicle @ inv_se3(T_world_img) @ T_world_scans @ seq.T_vehicle_laser  # (K, 4, 4)
+    return _transformed(T_to_scans, xy, [len(sc) for sc in scans]), len(scans), t_scans
+
+
 def frame_cloud(seq: RobotCarSequence, t_img: int, params: GtParams) -> FrameCloud:
     """Accumulate, transform and project the scans of one image (see module docstring and :class:`GtParams`)."""
     t_img = int(t_img)
-    t_scans, kept, T_world_img, T_world_scans = _window_poses(seq, t_img, params)
-    root, scan_dir = str(seq.root), str(seq.scan_dir)
-    scans = [_scan_returns(root, scan_dir, t, params.min_range) for t in t_scans[kept].tolist()]
+    md4all_cloud = params.cloud_dtype == "float32"  # float32 in the camera frame, then to image axes
+    xyz, n_scans, t_scans = window_points(seq, t_img, params,
+                                          seq.T_camera_vehicle if md4all_cloud else seq.T_img_vehicle)
     W, H = seq.camera.width, seq.camera.height
-    if not scans:
+    if not n_scans:
         e, f = np.zeros(0, dtype=np.int64), np.zeros(0)
         return FrameCloud(e, e, f, np.zeros(0, bool), f, f, 0, 0, 0.0)
-    xy = np.concatenate(scans)  # (M, 2) in scan order, then return order
-    counts = [len(sc) for sc in scans]
-    if params.cloud_dtype == "float32":  # md4all: float32 in the camera frame, then to image axes
-        T_camera_scans = seq.T_camera_vehicle @ inv_se3(T_world_img) @ T_world_scans @ seq.T_vehicle_laser
-        x, y, z = image_axes_float32(_transformed(T_camera_scans, xy, counts), seq.camera.G_camera_image)
-    else:
-        x, y, z = _transformed(seq.T_img_vehicle @ inv_se3(T_world_img) @ T_world_scans @ seq.T_vehicle_laser,
-                               xy, counts)  # (K, 4, 4) transforms of the scans into the camera at the image time
+    x, y, z = image_axes_float32(xyz, seq.camera.G_camera_image) if md4all_cloud else xyz
     front = np.flatnonzero(z > params.min_depth)  # depth first: points behind the camera are dropped
     px = project_in_bounds(x[front], y[front], z[front], seq.K, W, H, params.bounds)
     if params.occlusion:
@@ -222,7 +232,7 @@ def frame_cloud(seq: RobotCarSequence, t_img: int, params: GtParams) -> FrameClo
                                rel_tol=params.occ_rel_tol, surface_slope=params.occ_surface_slope)
     else:
         visible = np.ones(len(px.depth), dtype=bool)
-    return FrameCloud(px.col, px.row, px.depth, visible, px.u, px.v, len(scans), len(xy),
+    return FrameCloud(px.col, px.row, px.depth, visible, px.u, px.v, n_scans, len(x),
                       window_coverage(seq, t_scans, t_img, params.window_s))
 
 
