@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from cli.predict import resize_to_option
+from cli.predict import flip_average_option, resize_to_option
 
 
 @click.command("eval")
@@ -27,17 +27,22 @@ from cli.predict import resize_to_option
 @click.option("--allow-modified", is_flag=True,
               help="Score GT / split files that differ from the build manifest; results.json lists them and names "
                    "the data actually read.")
+@click.option("--pred-order", type=click.Choice(["split", "sorted"]), default=None,
+              help="Row order of a stacked predictions.npy: the split file's order, or the ids sorted (STEPS). "
+                   "Default: the protocol's; an ids file beside the array (predictions.ids.txt) wins over both.")
 @click.option("--device", default="cpu", show_default=True, help="Device for --model checkpoints.")
 @resize_to_option
+@flip_average_option
 @click.option("--force", is_flag=True, help="Overwrite results already in OUT.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def eval_cmd(dataset_dir, pred, model, protocol, split, out_dir, workers, pred_type, pred_scale, allow_modified,
-             device, resize_to, force, quiet):
+             pred_order, device, resize_to, flip_average, force, quiet):
     """Score predictions: writes OUT/results.json and OUT/per_image.csv and prints the table."""
     from nightbench.metrics.run import format_results, run_eval
 
     results = run_eval(dataset_dir, protocol, pred=pred, model=model, split=split, out_dir=out_dir,
                        workers=workers, pred_type=pred_type, force=force, device=device, progress=not quiet,
-                       pred_scale=pred_scale, allow_modified=allow_modified, resize_to=resize_to)
+                       pred_scale=pred_scale, allow_modified=allow_modified, resize_to=resize_to,
+                       pred_order=pred_order, flip_average=flip_average)
     click.echo(format_results(results))
-    click.echo(f"\nwrote {results['_out_dir']}/results.json and per_image.csv")
+    click.echo(f"\nwrote {results.path} and {results.per_image().path.name}")

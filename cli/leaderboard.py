@@ -8,7 +8,7 @@ import click
 
 from nightbench.leaderboard.board import BOARD_ENV, DEFAULT_BOARD, PUBLISHED_CHOICES, add_result, all_rows, select
 from nightbench.leaderboard.render import FORMATS, render, render_text
-from nightbench.leaderboard.results import METRICS
+from nightbench.metrics.core import METRIC_NAMES
 
 _BOARD_HELP = f"Board file (CSV). Default: ${BOARD_ENV} if set, else ./{DEFAULT_BOARD}."
 
@@ -23,7 +23,7 @@ def _filters(f):
     f = click.option("--ci", is_flag=True, help="Show 95% bootstrap intervals of user rows.")(f)
     f = click.option("--published", default="all", show_default=True, type=click.Choice(PUBLISHED_CHOICES),
                      help="Reference rows from the RNW paper: every table, only Table 1 ('main'), or none.")(f)
-    f = click.option("--by", default="abs_rel", show_default=True, type=click.Choice(METRICS),
+    f = click.option("--by", default="abs_rel", show_default=True, type=click.Choice(METRIC_NAMES),
                      help="Metric to rank by (lower is better except a1/a2/a3).")(f)
     f = click.option("--protocol", "protocols", multiple=True,
                      help="Protocol name, e.g. rnw-robotcar@1 (an unversioned name matches every version). "

@@ -21,6 +21,12 @@ resize_to_option = click.option(
          "GT crop 1152x640 for a network trained on the crop squeezed to another aspect.")
 
 
+flip_average_option = click.option(
+    "--flip-average", is_flag=True,
+    help="Also run the model on the mirrored image and blend the two disparities at the model's resolution with "
+         "monodepth2's edge ramp (md4all's and monodepth2's '_pp' numbers).")
+
+
 @click.command("predict")
 @click.option("--model", required=True, help="Checkpoint (RUN_DIR/best.pt) or entry point 'package.module:function'.")
 @click.option("--dataset", required=True, type=click.Path(file_okay=False), help="Dataset directory.")
@@ -29,11 +35,13 @@ resize_to_option = click.option(
 @click.option("--device", default="cpu", show_default=True)
 @click.option("--force", is_flag=True, help="Replace predictions of another model in --out.")
 @resize_to_option
-def predict(model, dataset, split, out, device, force, resize_to) -> None:
+@flip_average_option
+def predict(model, dataset, split, out, device, force, resize_to, flip_average) -> None:
     """Predict depth (float32 metres, the model's resolution or --resize-to) for every frame of a split."""
     from nightbench.datasets.reader import open_dataset
     from nightbench.predictors.run import predict_split
 
     ds = open_dataset(dataset)
-    out_dir = predict_split(model, ds, split, out, device=device, force=force, resize_to=resize_to)
+    out_dir = predict_split(model, ds, split, out, device=device, force=force, resize_to=resize_to,
+                            flip_average=flip_average)
     click.echo(f"wrote {len(ds.split_ids(split))} predictions to {out_dir}")

@@ -10,14 +10,15 @@ rows -> one HTML report per result.
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from nightbench.datasets.layouts import NIGHTBENCH
 from nightbench.io.atomic import write_json, write_text
+from nightbench.metrics.results import Results, read_results, results_path
 from nightbench.provenance import provenance
 
 
@@ -110,10 +111,10 @@ def run_demo(out: str | Path = "nightbench-demo", quick: bool = False, seed: int
             res_dir = out / "results" / dataset / f"{bench}-{key}"
             results = _evaluate(summary["datasets"][dataset], protocol, res_dir, progress,
                                 model=model, pred=None if model else constant, resize_to=resize_to)
-            if not _on_board(board, res_dir / "results.json"):
-                add_result(res_dir / "results.json", f"{method} (nightbench demo)", board, replace=True)
-            summary["results"][f"{dataset}/{bench}-{key}"] = str(res_dir / "results.json")
-            abs_rel[key] = results["metrics"]["abs_rel"]
+            if not _on_board(board, results.path):
+                add_result(results.path, f"{method} (nightbench demo)", board, replace=True)
+            summary["results"][f"{dataset}/{bench}-{key}"] = str(results.path)
+            abs_rel[key] = results.metrics["abs_rel"]
             echo(format_results(results))
         comparison.append(_comparison_line(dataset, abs_rel, _significance(summary["results"], dataset, bench,
                                                                            abs_rel)))
@@ -207,7 +208,7 @@ def _build_robotcar(raw: Path, out: Path, preset: str, progress: bool) -> Path:
     from nightbench.builders.robotcar import BuildOptions, build_robotcar
     from nightbench.builders.runner import Execution
 
-    if not (out / "dataset.json").is_file():
+    if not (out / NIGHTBENCH.marker).is_file():
         build_robotcar(BuildOptions(raw=raw, calib=raw, out=out, preset=preset, resume=out.exists(),
                                     execution=Execution(progress=progress)))
     return out
@@ -219,7 +220,7 @@ def _build_nuscenes(dataroot: Path, out: Path, preset: str, progress: bool) -> P
     from nightbench.builders.nuscenes import build_nuscenes
     from nightbench.builders.runner import Execution
 
-    if (out / "dataset.json").is_file():
+    if (out / NIGHTBENCH.marker).is_file():
         return out
     first = 1 if preset == "ns-day" else 1 + DEMO_NUSCENES_SCENES["day_scenes"]
     train_file = out.parent / f"{preset}_train_scenes.txt"
@@ -243,11 +244,11 @@ def _train(mode: str, recipe: str, dataset: str, run_dir: Path, overrides: list[
 
 
 def _evaluate(dataset: str, protocol: str, res_dir: Path, progress: bool, model: str | None = None,
-              pred: Path | None = None, resize_to: tuple[int, int] | None = None) -> dict[str, Any]:
+              pred: Path | None = None, resize_to: tuple[int, int] | None = None) -> Results:
     from nightbench.metrics.run import run_eval
 
-    if (res_dir / "results.json").is_file():
-        return json.loads((res_dir / "results.json").read_text())
+    if results_path(res_dir).is_file():
+        return read_results(res_dir)
     return run_eval(dataset, protocol, pred=pred, model=model, out_dir=res_dir, force=res_dir.exists(),
                     progress=progress, resize_to=resize_to if model else None)
 
@@ -263,10 +264,10 @@ def _on_board(board: Path, results: Path) -> bool:
 def _report(res_dir: Path, board: Path, progress: bool) -> Path:
     """RES_DIR/report.html, rendered again only when it is older than its results or the board (which embeds the
     board's rows), so a re-run that changed nothing renders none."""
-    from nightbench.report.html import build_report
+    from nightbench.report.html import REPORT_NAME, build_report
 
-    html = res_dir / "report.html"
-    inputs = (res_dir / "results.json", board)
+    html = res_dir / REPORT_NAME
+    inputs = (results_path(res_dir), board)
     if html.is_file() and html.stat().st_mtime_ns >= max(p.stat().st_mtime_ns for p in inputs):
         return html
     return build_report(res_dir, board=board, progress=progress)
@@ -314,7 +315,7 @@ def _significance(results: dict[str, str], dataset: str, bench: str, abs_rel: di
 
     best = min(TRAINED, key=lambda k: abs_rel[k])
     trained = results[f"{dataset}/{bench}-{best}"]
-    if json.loads(Path(trained).read_text())["counts"]["images"] < 2:  # one image proves nothing (--quick)
+    if read_results(trained).counts["images"] < 2:  # one image proves nothing (--quick)
         return dict.fromkeys(REFERENCES, False)
     return {ref: compare_results(results[f"{dataset}/{bench}-{ref}"], trained)["metrics"]["abs_rel"]
             ["b_significantly_better"] for ref in REFERENCES}

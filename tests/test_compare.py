@@ -58,7 +58,7 @@ def test_refuses_different_protocols(two):
     src = yaml.safe_load((protocol_dir() / "rnw-nuscenes.yaml").read_text())
     (two / "edited.yaml").write_text(yaml.safe_dump({**src, "max_depth": 50.0}))
     run_eval(two / "ds", str(two / "edited.yaml"), pred=two / "good", out_dir=two / "r_edit", progress=False)
-    with pytest.raises(NightbenchError, match=r"rnw-nuscenes@1 definitions differ in depth_bins, max_depth"):
+    with pytest.raises(NightbenchError, match=r"rnw-nuscenes@1 definitions differ in clip, depth_bins, max_depth"):
         compare_results(two / "r_bad", two / "r_edit")
 
 

@@ -119,7 +119,7 @@ def test_demo_scoring_of_a_prepared_output_says_whether_it_learned(tmp_path):
         write_preds(tmp_path / key, ids, preds)
         res = run_eval(tmp_path / "ds", "rnw-nuscenes", pred=tmp_path / key, out_dir=tmp_path / f"r_{key}",
                        force=True, progress=False)
-        return str(tmp_path / f"r_{key}" / "results.json"), res["metrics"]["abs_rel"]
+        return str(tmp_path / f"r_{key}" / "results.json"), res.metrics["abs_rel"]
 
     def verdict(rows):
         results, abs_rel = {}, {}

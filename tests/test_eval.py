@@ -62,8 +62,8 @@ def test_values_match_independent_computation_per_image_then_mean(tiny):
             assert float(r[k]) == pytest.approx(ref[k], rel=1e-5, abs=1e-7), k
         assert int(r["valid_pixels"]) == int(((g > 1e-5) & (g < 60)).sum())
     for k in METRIC_NAMES:  # mean over images, not pooled over pixels
-        assert res["metrics"][k] == pytest.approx(np.mean([ref[k] for ref in refs]), rel=1e-5, abs=1e-7)
-        assert res["metrics"][k] == pytest.approx(np.mean([float(r[k]) for r in rows]), rel=1e-12, abs=1e-15)
+        assert res.metrics[k] == pytest.approx(np.mean([ref[k] for ref in refs]), rel=1e-5, abs=1e-7)
+        assert res.metrics[k] == pytest.approx(np.mean([float(r[k]) for r in rows]), rel=1e-12, abs=1e-15)
 
 
 def test_results_json_schema(tiny):
@@ -85,15 +85,15 @@ def test_results_json_schema(tiny):
         assert lo <= res["metrics"][k] + 1e-12 and res["metrics"][k] <= hi + 1e-12
     assert res["provenance"]["tool"] == "nightbench eval" and res["nightbench_version"]
     cols = list(read_csv(tmp / "out" / "per_image.csv")[0])
-    assert cols == ["id", *METRIC_NAMES, "valid_pixels", "scale", "mean_luminance"]
+    assert cols == ["id", *METRIC_NAMES, "valid_pixels", "scale", "mean_luminance", "condition"]
 
 
 def test_breakdowns(tiny):
     tmp, ids, gts, preds = tiny
     res = run_eval(tmp / "ds", "rnw-nuscenes", pred=tmp / "pred", out_dir=tmp / "out", progress=False)
-    assert [b["range_m"] for b in res["by_depth_range"]] == [[0, 10], [10, 20], [20, 40], [40, 60]]
+    assert [b["range_m"] for b in res.data["by_depth_range"]] == [[0, 10], [10, 20], [20, 40], [40, 60]]
     # pixels per bin add up to the valid pixels
-    assert sum(b["valid_pixels"] for b in res["by_depth_range"]) == res["counts"]["valid_pixels"]
+    assert sum(b["valid_pixels"] for b in res.data["by_depth_range"]) == res.counts["valid_pixels"]
     # the 10-20 m bin: per image, metrics over its pixels in [10, 20) with the image's own scale, then mean
     vals = []
     for g, p in zip(gts, preds):
@@ -103,13 +103,13 @@ def test_breakdowns(tiny):
         sel = mask & (g >= 10) & (g < 20)
         q = np.clip(up[sel] * s, 1e-5, 60)
         vals.append(np.mean(np.abs(g[sel] - q) / g[sel]))
-    assert res["by_depth_range"][1]["metrics"]["abs_rel"] == pytest.approx(np.mean(vals), rel=1e-5)
+    assert res.data["by_depth_range"][1]["metrics"]["abs_rel"] == pytest.approx(np.mean(vals), rel=1e-5)
     # darkness: images are uniform grey 5, 15, 25, 50, 100 -> bins 0-10, 10-20, 20-30, 40-60, 80-120
-    by = {b["label"]: b["images"] for b in res["by_darkness"]}
+    by = {b["label"]: b["images"] for b in res.data["by_darkness"]}
     assert by == {"0-10": 1, "10-20": 1, "20-30": 1, "30-40": 0, "40-60": 1, "60-80": 0, "80-120": 1, "120-256": 0}
     rows = read_csv(tmp / "out" / "per_image.csv")
     assert [float(r["mean_luminance"]) for r in rows] == pytest.approx([5, 15, 25, 50, 100])
-    assert res["by_darkness"][0]["metrics"]["abs_rel"] == pytest.approx(float(rows[0]["abs_rel"]))
+    assert res.data["by_darkness"][0]["metrics"]["abs_rel"] == pytest.approx(float(rows[0]["abs_rel"]))
 
 
 def test_workers_give_byte_identical_output(tiny):
@@ -122,37 +122,37 @@ def test_workers_give_byte_identical_output(tiny):
     np.save(tmp / "stk.npy", np.stack([np.load(tmp / "pred" / f"f{k:03d}.npy") for k in range(5)]))
     r1 = run_eval(tmp / "ds", "rnw-nuscenes", pred=tmp / "stk.npy", out_dir=tmp / "s1", progress=False, workers=1)
     r2 = run_eval(tmp / "ds", "rnw-nuscenes", pred=tmp / "stk.npy", out_dir=tmp / "s2", progress=False, workers=2)
-    assert r1["metrics"] == r2["metrics"] == json.loads((tmp / "o1" / "results.json").read_text())["metrics"]
+    assert r1.metrics == r2.metrics == json.loads((tmp / "o1" / "results.json").read_text())["metrics"]
 
 
 def test_prediction_formats_agree(tiny):
     tmp, ids, gts, preds = tiny
-    base = run_eval(tmp / "ds", "rnw-nuscenes", pred=tmp / "pred", out_dir=tmp / "o", progress=False)["metrics"]
+    base = run_eval(tmp / "ds", "rnw-nuscenes", pred=tmp / "pred", out_dir=tmp / "o", progress=False).metrics
     # stacked predictions.npy in split order, as a file and as a directory holding only it
     (tmp / "stk").mkdir()
     np.save(tmp / "stk" / "predictions.npy", np.stack(preds))
     for i, path in enumerate((tmp / "stk" / "predictions.npy", tmp / "stk")):
         r = run_eval(tmp / "ds", "rnw-nuscenes", pred=path, out_dir=tmp / f"s{i}", progress=False)
-        assert r["metrics"] == base and r["predictions"]["form"] == "stacked"
+        assert r.metrics == base and r.predictions["form"] == "stacked"
     np.save(tmp / "stk4.npy", np.stack(preds)[:, None])  # (N, 1, H, W)
     assert run_eval(tmp / "ds", "rnw-nuscenes", pred=tmp / "stk4.npy", out_dir=tmp / "s4",
-                    progress=False)["metrics"] == base
+                    progress=False).metrics == base
     # npz
     (tmp / "npz").mkdir()
     for fid, p in zip(ids, preds):
         np.savez(tmp / "npz" / f"{fid}.npz", depth=p)
-    assert run_eval(tmp / "ds", "rnw-nuscenes", pred=tmp / "npz", out_dir=tmp / "z", progress=False)["metrics"] == base
+    assert run_eval(tmp / "ds", "rnw-nuscenes", pred=tmp / "npz", out_dir=tmp / "z", progress=False).metrics == base
     # 16-bit PNG = depth * 256 (quantised: agree to the quantisation)
     (tmp / "png").mkdir()
     for fid, p in zip(ids, preds):
         cv2.imwrite(str(tmp / "png" / f"{fid}.png"), np.round(p * 256).astype(np.uint16))
-    r = run_eval(tmp / "ds", "rnw-nuscenes", pred=tmp / "png", out_dir=tmp / "p", progress=False)["metrics"]
+    r = run_eval(tmp / "ds", "rnw-nuscenes", pred=tmp / "png", out_dir=tmp / "p", progress=False).metrics
     for k in METRIC_NAMES:
         assert r[k] == pytest.approx(base[k], rel=2e-3, abs=2e-3)
     # disparity files
     write_preds(tmp / "disp", ids, [1.0 / p for p in preds])
     r = run_eval(tmp / "ds", "rnw-nuscenes", pred=tmp / "disp", pred_type="disparity", out_dir=tmp / "d",
-                 progress=False)["metrics"]
+                 progress=False).metrics
     for k in METRIC_NAMES:
         assert r[k] == pytest.approx(base[k], rel=1e-5, abs=1e-7)
 
@@ -162,15 +162,15 @@ def test_prediction_hash_changes_with_content(tiny):
     h1 = run_eval(tmp / "ds", "rnw-nuscenes", pred=tmp / "pred", out_dir=tmp / "a", progress=False)
     np.save(tmp / "pred" / f"{ids[0]}.npy", preds[0] * 2)
     h2 = run_eval(tmp / "ds", "rnw-nuscenes", pred=tmp / "pred", out_dir=tmp / "b", progress=False)
-    assert h1["predictions"]["sha256"] != h2["predictions"]["sha256"]
-    assert h1["metrics"]["abs_rel"] == pytest.approx(h2["metrics"]["abs_rel"])  # median scaling: k x is free
+    assert h1.predictions["sha256"] != h2.predictions["sha256"]
+    assert h1.metrics["abs_rel"] == pytest.approx(h2.metrics["abs_rel"])  # median scaling: k x is free
 
 
 def test_k_times_gt_scores_zero_end_to_end(tmp_path):
     ids, gts = make_nightbench(tmp_path / "ds", n=3)
     write_preds(tmp_path / "p", ids, [dense_from(g, 4.5) for g in gts])
     m = run_eval(tmp_path / "ds", "rnw-nuscenes", pred=tmp_path / "p", out_dir=tmp_path / "o",
-                 progress=False)["metrics"]
+                 progress=False).metrics
     assert m["abs_rel"] < 1e-6 and m["rmse"] < 1e-4 and m["a1"] == 1.0
 
 

@@ -41,13 +41,13 @@ def test_rnw_robotcar_layout_crop_and_k_times_gt(tmp_path):
     # RNW's convention: one stacked predictions.npy in test_split order, at 576x320, any scale.
     np.save(tmp_path / "predictions.npy", np.stack(bases) * np.float32(0.02))
     res = run_eval(root, "rnw-robotcar", pred=tmp_path / "predictions.npy", out_dir=tmp_path / "o", progress=False)
-    assert res["dataset"]["layout"] == "rnw-robotcar" and res["dataset"]["kind"] == "robotcar"
-    assert res["counts"]["images"] == 3 and res["counts"]["images_without_valid_gt"] == 0
-    assert res["metrics"]["abs_rel"] < 1e-6 and res["metrics"]["a1"] == 1.0
+    assert res.dataset["layout"] == "rnw-robotcar" and res.dataset["kind"] == "robotcar"
+    assert res.counts["images"] == 3 and res.counts["images_without_valid_gt"] == 0
+    assert res.metrics["abs_rel"] < 1e-6 and res.metrics["a1"] == 1.0
     # the pixels outside the crop were not scored
     gt0 = np.load(root / "depth" / f"{ids[0]}_depth.npy")
     inside = gt0[160:800, 64:1216]
-    assert res["counts"]["valid_pixels"] == sum(
+    assert res.counts["valid_pixels"] == sum(
         int((np.load(root / "depth" / f"{i}_depth.npy")[160:800, 64:1216] > 1e-5).sum()) for i in ids)
     assert (gt0 > 0).sum() > (inside > 0).sum()
 
@@ -71,7 +71,7 @@ def test_rnw_robotcar_layout_matches_rnw_recipe(tmp_path):
         refs.append({"abs_rel": np.mean(np.abs(gv - pv) / gv), "rmse": np.sqrt(np.mean((gv - pv) ** 2)),
                      "a1": np.mean(np.maximum(gv / pv, pv / gv) < 1.25)})
     for k in ("abs_rel", "rmse", "a1"):
-        assert res["metrics"][k] == pytest.approx(np.mean([r[k] for r in refs]), rel=1e-5)
+        assert res.metrics[k] == pytest.approx(np.mean([r[k] for r in refs]), rel=1e-5)
 
 
 def test_rnw_nuscenes_layout(tmp_path):
@@ -98,7 +98,7 @@ def test_rnw_nuscenes_layout(tmp_path):
     # md4all's metric variant scores the same maps in metres, unscaled: 3 x GT is then a real error
     res = run_eval(root, "md4all-nuscenes-metric", pred=tmp_path / "p", split="night_test",
                    out_dir=tmp_path / "o2", progress=False)
-    assert res["metrics"]["abs_rel"] > 0.5 and res["metrics"]["a1"] < 0.5
+    assert res.metrics["abs_rel"] > 0.5 and res.metrics["a1"] < 0.5
     rows = (tmp_path / "o2" / "per_image.csv").read_text().splitlines()[1:]
     assert [float(r.split(",")[11]) for r in rows] == [1.0, 1.0, 1.0]  # scale column
 
@@ -113,8 +113,9 @@ def test_darkness_uses_the_image_inside_the_protocol_crop(tmp_path):
     cv2.imwrite(str(root / "rgb" / f"{ids[0]}.png"), img)
     np.save(tmp_path / "predictions.npy", np.ones((1, 320, 576), np.float32))
     run_eval(root, "rnw-robotcar", pred=tmp_path / "predictions.npy", out_dir=tmp_path / "o", progress=False)
-    row = (tmp_path / "o" / "per_image.csv").read_text().splitlines()[1].split(",")
-    assert float(row[-1]) == pytest.approx(12.0)
+    lines = (tmp_path / "o" / "per_image.csv").read_text().splitlines()
+    row = dict(zip(lines[0].split(","), lines[1].split(",")))
+    assert float(row["mean_luminance"]) == pytest.approx(12.0)
 
 
 def test_steps_protocol_scores_more_pixels_and_says_it_is_not_comparable(tmp_path):

@@ -79,7 +79,7 @@ def test_ranking_within_board_lower_better_and_delta_higher_better(tmp_path, boa
 def test_published_rows_are_references_beside_user_rows_and_unranked(tmp_path, board):
     add_result(make_results(tmp_path / "r", 0.25), "Mine", board)
     [(key, b)] = boards(select(all_rows(board, published="main"), dataset="rc-night"))
-    assert key == ("rc-night", "rnw-robotcar@1")
+    assert key == ("rc-night", "rnw-robotcar@1", "all")
     assert (b["source"] == "published").sum() == 10  # Table 1's RobotCar-Night rows
     assert b.loc[b["source"] == "published", "rank"].isna().all()
     assert list(b.loc[b["source"] == "user", "rank"]) == [1]
@@ -105,7 +105,7 @@ def test_boards_are_separate_per_protocol_and_one_ranking_across_them_is_refused
     add_result(make_results(tmp_path / "p2", 0.1, protocol=STEPS_PROTOCOL), "M60", board)
     df = all_rows(board, published="none")
     listed = boards(df)  # listing every board apart is fine
-    assert [k for k, _ in listed] == [("rc-night", "rnw-robotcar@1"), ("rc-night", "steps-robotcar@1")]
+    assert [k for k, _ in listed] == [("rc-night", "rnw-robotcar@1", "all"), ("rc-night", "steps-robotcar@1", "all")]
     assert all(list(g["rank"]) == [1] for _, g in listed)
     with pytest.raises(NightbenchError) as exc:
         boards(df, single=True)
@@ -284,7 +284,7 @@ def test_real_eval_output_goes_on_the_board_beside_the_papers_rows(tmp_path, boa
     assert load_board(board).iloc[0]["abs_rel"] == res["metrics"]["abs_rel"]  # stored at full precision
     assert json.loads(row["ci95"])["rmse"] == pytest.approx(res["ci95"]["rmse"])
     [(key, b)] = boards(select(all_rows(board, published="main"), dataset="ns-night"))
-    assert key == ("ns-night", "rnw-nuscenes@1")
+    assert key == ("ns-night", "rnw-nuscenes@1", "all")
     assert list(b.loc[b["source"] == "user", "method"]) == ["analytic"] and (b["source"] == "published").sum() == 6
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from nightbench.leaderboard.published import PUBLISHED_DIR, load_published_file
-from nightbench.leaderboard.results import PAPER_METRICS
+from nightbench.metrics.core import PAPER_METRICS
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 TEX = SHARED / "reference" / "rnw_paper.tex"

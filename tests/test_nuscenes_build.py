@@ -138,15 +138,15 @@ def test_eval_scores_a_prediction_in_both_layouts(built, layout, tmp_path):
         true = np.where(np.isfinite(true), true, 100.0)
         np.save(pred / f"{i}.npy", (0.5 * true).astype(np.float32))  # right up to scale: median scaling fixes it
     res = run_eval(built[layout], "rnw-nuscenes", pred=pred, out_dir=tmp_path / "res", progress=False)
-    assert res["counts"]["images"] == len(ds.split_ids("test"))
-    assert res["dataset"]["layout"] == ("nightbench" if layout == "nb" else "rnw-nuscenes")
+    assert res.counts["images"] == len(ds.split_ids("test"))
+    assert res.dataset["layout"] == ("nightbench" if layout == "nb" else "rnw-nuscenes")
     # not 0: single-sweep GT holds points the roof LiDAR sees behind foreground objects (hidden from the camera)
-    assert res["metrics"]["abs_rel"] < 0.08 and res["metrics"]["a1"] > 0.95
+    assert res.metrics["abs_rel"] < 0.08 and res.metrics["a1"] > 0.95
     # a wrong prediction scores badly: the GT really is being compared
     for p in pred.glob("*.npy"):
         np.save(p, np.full((384, 768), 10.0, np.float32))
     bad = run_eval(built[layout], "rnw-nuscenes", pred=pred, out_dir=tmp_path / "bad", progress=False)
-    assert bad["metrics"]["abs_rel"] > 5 * res["metrics"]["abs_rel"]
+    assert bad.metrics["abs_rel"] > 5 * res.metrics["abs_rel"]
 
 
 @pytest.mark.slow

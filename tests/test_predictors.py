@@ -92,7 +92,7 @@ def test_eval_with_model_predicts_into_out_pred_then_scores(tmp_path):
     direct = run_eval(tmp_path / "ds", "rnw-nuscenes", pred=tmp_path / "o" / "pred", out_dir=tmp_path / "o2",
                       progress=False)
     via_model = json.loads((tmp_path / "o" / "results.json").read_text())
-    assert via_model["metrics"] == direct["metrics"]
+    assert via_model["metrics"] == direct.metrics
     assert via_model["provenance"]["parameters"]["model"] == SPEC
 
 
@@ -122,11 +122,11 @@ def test_resize_to_scores_a_squeezed_network_as_the_protocol_would_score_its_own
     monkeypatch.setattr(align, "check_aspect", lambda *a, **k: None)
     direct = run_eval(tmp_path / "ds", "rnw-nuscenes", pred=tmp_path / "raw_pred", out_dir=tmp_path / "o2",
                       progress=False)
-    assert resized["metrics"] == direct["metrics"]
+    assert resized["metrics"] == direct.metrics
     # the size is part of the prediction directory's identity; --resize-to needs --model; a bad size is one line
     with pytest.raises(NightbenchError, match="written for another model"):
         predict_split(SQUEEZED, ds, "test", tmp_path / "o" / "pred", progress=False, resize_to=(64, 48))
-    with pytest.raises(NightbenchError, match="--resize-to resizes the predictions of --model"):
+    with pytest.raises(NightbenchError, match="--resize-to and --flip-average apply to the predictions of --model"):
         run_eval(tmp_path / "ds", "rnw-nuscenes", pred=tmp_path / "raw_pred", resize_to=(32, 24), progress=False)
     bad = CliRunner().invoke(cli, ["predict", "--model", SQUEEZED, "--dataset", str(tmp_path / "ds"), "--out",
                                    str(tmp_path / "p"), "--resize-to", "32"])

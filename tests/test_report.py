@@ -17,7 +17,7 @@ from support.street_scene import scored_scene, write_predictions
 from cli.main import cli
 from nightbench.errors import NightbenchError
 from nightbench.leaderboard.board import add_result
-from nightbench.report.frames import crop_box, select_samples
+from nightbench.report.frames import select_samples
 from nightbench.report.html import build_report
 
 REPO = Path(__file__).resolve().parents[1]
@@ -111,17 +111,17 @@ def test_report_is_self_contained_and_shows_metrics_samples_plots_and_board(scor
 
 
 def test_sample_selection_best_median_worst():
-    per = pd.DataFrame({"id": list("abcdef"), "abs_rel": [0.3, 0.1, np.nan, 0.2, 0.5, 0.4]})
+    from nightbench.metrics.results import PerImage, PerImageRow
+
+    def per(values):
+        return PerImage(Path("per_image.csv"), [PerImageRow(i, None if np.isnan(v) else {"abs_rel": v}, 1, 1.0, 0.0)
+                                                for i, v in values])
+
+    rows = list(zip("abcdef", [0.3, 0.1, np.nan, 0.2, 0.5, 0.4]))
     # five scored values sorted: 0.1 b, 0.2 d, 0.3 a, 0.4 f, 0.5 e -> median is the third, 'a'; NaN is skipped
-    assert select_samples(per) == [("best", "b"), ("median", "a"), ("worst", "e")]
-    assert select_samples(per.iloc[:2]) == [("best", "b"), ("worst", "a")]
-    assert select_samples(per.iloc[2:3]) == []
-
-
-def test_crop_box_is_the_protocol_centre_crop():
-    proto = {"name": "rnw-robotcar@1", "gt_crop": {"mode": "centre", "width": 1152, "height": 640}}
-    assert crop_box(proto, 1280, 960) == (64, 160, 1152, 640)
-    assert crop_box({"gt_crop": None}, 1536, 768) == (0, 0, 1536, 768)
+    assert select_samples(per(rows)) == [("best", "b"), ("median", "a"), ("worst", "e")]
+    assert select_samples(per(rows[:2])) == [("best", "b"), ("worst", "a")]
+    assert select_samples(per(rows[2:3])) == []
 
 
 def test_report_refuses_other_predictions_and_other_data(scored, tmp_path):

@@ -1,6 +1,6 @@
-"""Leaderboards: user results beside the RNW paper's published rows, ranked per (dataset, protocol).
+"""Leaderboards: user results beside the published rows, ranked per (dataset, protocol, condition group).
 
-- :mod:`.results`: read and validate ``results.json`` / ``per_image.csv``.
+Results are read through their owner, :mod:`nightbench.metrics.results`.
 - :mod:`.published`: the paper's numbers shipped as package data.
 - :mod:`.board`: the board file, adding rows, selection and the ranking rule.
 - :mod:`.render`: text, CSV, Markdown and HTML output.

@@ -1,7 +1,9 @@
 """A leaderboard: user results (one CSV file) beside the paper's published rows, ranked per benchmark.
 
-Ranking rule. A *board* is one (dataset name, protocol name@version) pair; rows are ranked only within one
-board, never across protocols (their numbers are not comparable) or datasets. Within a board, user rows are
+Ranking rule. A *board* is one (dataset name, protocol name@version, condition group) triple; rows are ranked only
+within one board, never across protocols (their numbers are not comparable), datasets or condition groups (a result
+scored under a protocol with condition groups, e.g. md4all's day / night / rain, adds one row per group, and ``all``
+is the one for every image; other results have only ``all``). Within a board, user rows are
 ranked among the user rows scored on the same dataset content (``manifest_hash``); published rows of the same
 dataset name and protocol are listed beside them as unranked references, marked ``source=published`` and with the
 real benchmark they were measured on (a synthetic ``rc-night`` shares the name, not the data).
@@ -23,12 +25,15 @@ from nightbench.errors import NightbenchError
 from nightbench.io.atomic import write_text
 from nightbench.io.hashing import sha256_bytes, sha256_file
 from nightbench.leaderboard.published import REAL_BENCHMARKS, published_rows
-from nightbench.leaderboard.results import HIGHER_IS_BETTER, METRICS, PAPER_METRICS, read_results, results_file
+from nightbench.metrics.core import HIGHER_IS_BETTER, METRIC_NAMES, PAPER_METRICS
+from nightbench.metrics.results import Results, read_results
+from nightbench.protocols import protocol_from_definition
 
 BOARD_ENV = "NIGHTBENCH_BOARD"
 DEFAULT_BOARD = "leaderboard.csv"
-COLUMNS = ["dataset", "dataset_kind", "manifest_hash", "protocol", "protocol_sha256", "method", "source",
-           *METRICS, "ci95", "images", "split", "nightbench_version", "results_path", "results_sha256",
+ALL_GROUP = "all"
+COLUMNS = ["dataset", "dataset_kind", "manifest_hash", "protocol", "group", "protocol_sha256", "method", "source",
+           *METRIC_NAMES, "ci95", "images", "split", "nightbench_version", "results_path", "results_sha256",
            "predictions_sha256", "protocol_definition", "citation", "table", "note"]
 PUBLISHED_CHOICES = ("all", "main", "none")  # main = the paper's Table 1 only
 
@@ -39,8 +44,14 @@ def default_board_path() -> Path:
 
 
 def protocol_sha256(definition: dict) -> str:
-    """Hash of a protocol definition (canonical JSON): two results share a protocol only if these match."""
-    return sha256_bytes(json.dumps(definition, sort_keys=True, separators=(",", ":")).encode())
+    """Hash of a protocol definition as a protocol (canonical JSON of :func:`protocol_from_definition`'s definition,
+    so fields an older nightbench did not write take their defaults): two results share a protocol only if these
+    match."""
+    try:
+        normal = protocol_from_definition(definition).definition()
+    except NightbenchError:  # a definition that is no complete protocol (a hand-made file) is hashed as it is
+        normal = definition
+    return sha256_bytes(json.dumps(normal, sort_keys=True, separators=(",", ":")).encode())
 
 
 # --- the board file ------------------------------------------------------------------------------
@@ -59,7 +70,8 @@ def load_board(path: str | Path) -> pd.DataFrame:
     for c in COLUMNS:
         if c not in df.columns:
             df[c] = ""
-    for m in METRICS:
+    df.loc[df["group"] == "", "group"] = ALL_GROUP  # boards written before condition groups
+    for m in METRIC_NAMES:
         df[m] = df[m].map(lambda t, m=m: _float(t, m, path)).astype(float)  # Python's float(): exact round trip
     return df[COLUMNS]
 
@@ -78,28 +90,38 @@ def save_board(df: pd.DataFrame, path: str | Path) -> None:
     write_text(path, df[COLUMNS].to_csv(index=False, lineterminator="\n"))  # full float precision
 
 
-def row_from_results(results_path: str | Path, method: str) -> dict:
-    """One board row from a ``results.json``: dataset identity, protocol, metrics, CIs, hashes, source=user."""
+def rows_from_results(results_path: str | Path, method: str) -> list[dict]:
+    """Board rows from a ``results.json``: dataset identity, protocol, metrics, CIs, hashes, source=user; one row for
+    all images (group ``all``), then one per condition group of the protocol that holds images."""
     if not method or not method.strip():
         raise NightbenchError("--method must name the method (non-empty)")
-    p = results_file(results_path)
-    res = read_results(p)
-    ds, proto = res["dataset"], res["protocol"]
+    res = read_results(results_path)
+    ds, proto = res.dataset, res.protocol_definition
     row = {c: "" for c in COLUMNS}
     row.update({
         "dataset": ds["name"], "dataset_kind": ds.get("kind", ""), "manifest_hash": ds["manifest_hash"],
-        "protocol": proto["name"], "protocol_sha256": protocol_sha256(proto), "method": method.strip(),
-        "source": "user", "ci95": json.dumps(res.get("ci95") or {}, sort_keys=True, separators=(",", ":")),
-        "images": str((res.get("counts") or {}).get("images", "")), "split": str(res.get("split", "")),
-        "nightbench_version": str(res.get("nightbench_version") or __version__),
-        "results_path": str(p.resolve()), "results_sha256": sha256_file(p),
-        "predictions_sha256": str((res.get("predictions") or {}).get("sha256", "")),
+        "protocol": res.protocol_id, "group": ALL_GROUP, "protocol_sha256": protocol_sha256(proto),
+        "method": method.strip(), "source": "user",
+        "ci95": json.dumps(res.ci95, sort_keys=True, separators=(",", ":")),
+        "images": str(res.counts.get("images", "")), "split": res.split,
+        "nightbench_version": str(res.data.get("nightbench_version") or __version__),
+        "results_path": str(res.path.resolve()), "results_sha256": sha256_file(res.path),
+        "predictions_sha256": str(res.predictions.get("sha256", "")),
         "protocol_definition": json.dumps(proto, sort_keys=True, separators=(",", ":")),
     })
-    for m in METRICS:
-        v = res["metrics"].get(m)
-        row[m] = float("nan") if v is None else float(v)
-    return row
+    rows = [{**row, **_metric_cells(res.metrics)}]
+    for name, g in _groups(res).items():
+        rows.append({**row, **_metric_cells(g), "group": name, "images": str(g["images"]), "ci95": "{}"})
+    return rows
+
+
+def _groups(res: Results) -> dict[str, dict]:
+    """The condition groups of a result that hold images, without ``all`` (the result's own row)."""
+    return {k: g for k, g in res.groups.items() if k != ALL_GROUP and g.get("images")}
+
+
+def _metric_cells(values: dict) -> dict[str, float]:
+    return {m: float("nan") if values.get(m) is None else float(values[m]) for m in METRIC_NAMES}
 
 
 def add_result(results_path: str | Path, method: str, board_path: str | Path | None = None,
@@ -107,10 +129,13 @@ def add_result(results_path: str | Path, method: str, board_path: str | Path | N
     """Append a result to the board file. Refuses a duplicate (same results file, or same method on the same
     board and data) unless ``replace``, and a protocol name whose definition differs from rows already there."""
     board_path = Path(board_path) if board_path is not None else default_board_path()
-    row = row_from_results(results_path, method)
+    rows = rows_from_results(results_path, method)
+    row = rows[0]
     df = load_board(board_path)
     same_proto = df[df["protocol"] == row["protocol"]]
     known = same_proto["protocol_sha256"]
+    known = pd.Series([protocol_sha256(json.loads(t)) if t else k for t, k in
+                       zip(same_proto["protocol_definition"], known)], index=same_proto.index, dtype=str)
     clash = same_proto[(known != "") & (known != row["protocol_sha256"])]
     if len(clash):
         raise NightbenchError(
@@ -129,8 +154,8 @@ def add_result(results_path: str | Path, method: str, board_path: str | Path | N
                               "(use --replace to overwrite, or another --method name)", board_path)
     if replace:
         df = df[~(same_slot | (df["results_sha256"] == row["results_sha256"]))]
-    df = pd.concat([df, pd.DataFrame([row], columns=COLUMNS)], ignore_index=True) if len(df) else \
-        pd.DataFrame([row], columns=COLUMNS)
+    df = pd.concat([df, pd.DataFrame(rows, columns=COLUMNS)], ignore_index=True) if len(df) else \
+        pd.DataFrame(rows, columns=COLUMNS)
     save_board(df, board_path)
     return row
 
@@ -145,7 +170,7 @@ def all_rows(board_path: str | Path | None = None, published: str = "all") -> pd
     frames = [user]
     if published != "none":
         pub = _merge_repeats(published_rows(["Table 1"] if published == "main" else None))
-        pub = pub.assign(manifest_hash="", dataset_kind=pub["dataset"].map(
+        pub = pub.assign(manifest_hash="", group=ALL_GROUP, dataset_kind=pub["dataset"].map(
             {"rc-night": "robotcar", "ns-night": "nuscenes"}).fillna(""))
         frames.append(pub.reindex(columns=COLUMNS + ["label", "table_label", "digits"]))
     frames = [f for f in frames if len(f)]
@@ -184,8 +209,9 @@ def select(df: pd.DataFrame, dataset: list[str] | str | None = None,
 
 
 # Definition fields that change the numbers (descriptions, citations and bin edges for breakdowns do not).
-SEMANTIC_FIELDS = ("dataset_kind", "gt_crop", "resize", "min_depth", "max_depth", "scaling", "clip_after_scaling",
-                   "aggregation", "version")
+SEMANTIC_FIELDS = ("dataset_kind", "gt_crop", "resize", "min_depth", "max_depth", "max_inclusive", "aspect_tolerance",
+                   "scaling", "median", "median_pixels", "clip_after_scaling", "clip", "arithmetic", "pred_order",
+                   "aggregation", "condition_groups", "version")
 
 
 def cross_protocol_reason(df: pd.DataFrame) -> str:
@@ -216,33 +242,36 @@ def _short(v) -> str:
 
 
 def rank(df: pd.DataFrame, by: str = "abs_rel") -> pd.DataFrame:
-    """Add ``rank`` (1 = best by ``by``) to user rows within each (dataset, protocol, manifest_hash) group;
+    """Add ``rank`` (1 = best by ``by``) to user rows within each (dataset, protocol, group, manifest_hash);
     published rows get no rank. Rows come back sorted by board, then by the metric."""
-    if by not in METRICS:
-        raise NightbenchError(f"cannot rank by '{by}': choose one of {', '.join(METRICS)}")
+    if by not in METRIC_NAMES:
+        raise NightbenchError(f"cannot rank by '{by}': choose one of {', '.join(METRIC_NAMES)}")
     out = df.copy()
     asc = by not in HIGHER_IS_BETTER
     out["rank"] = pd.array([pd.NA] * len(out), dtype="Int64")
     user = out["source"] == "user"
     if user.any():
-        ranks = out[user].groupby(["dataset", "protocol", "manifest_hash"])[by].rank(
+        ranks = out[user].groupby(["dataset", "protocol", "group", "manifest_hash"])[by].rank(
             method="min", ascending=asc, na_option="bottom")
         out.loc[user, "rank"] = ranks.astype("Int64")
     out["_key"] = out[by] if asc else -out[by]
-    out = out.sort_values(["dataset", "protocol", "_key", "source"], kind="stable", na_position="last")
+    out = out.sort_values(["dataset", "protocol", "group", "_key", "source"], kind="stable", na_position="last")
     return out.drop(columns="_key").reset_index(drop=True)
 
 
-def boards(df: pd.DataFrame, by: str = "abs_rel", single: bool = False) -> list[tuple[tuple[str, str], pd.DataFrame]]:
-    """Split rows into boards ((dataset, protocol) -> ranked rows). With ``single`` (the caller asked for one
-    ranking) a selection spanning several protocols or datasets is refused with the reason."""
+def boards(df: pd.DataFrame, by: str = "abs_rel", single: bool = False
+           ) -> list[tuple[tuple[str, str, str], pd.DataFrame]]:
+    """Split rows into boards ((dataset, protocol, group) -> ranked rows; ``all`` first, then the protocol's other
+    condition groups). With ``single`` (the caller asked for one ranking) a selection spanning several protocols or
+    datasets is refused with the reason."""
     if single and df["dataset"].nunique() > 1:
         raise NightbenchError(f"rows are ranked only within one dataset, and the selection holds "
                               f"{', '.join(sorted(df['dataset'].unique()))}; select one --dataset")
     if single and df["protocol"].nunique() > 1:
         raise NightbenchError(cross_protocol_reason(df))
     ranked = rank(df, by)
-    return [(key, g.reset_index(drop=True)) for key, g in ranked.groupby(["dataset", "protocol"], sort=True)]
+    out = [(key, g.reset_index(drop=True)) for key, g in ranked.groupby(["dataset", "protocol", "group"], sort=True)]
+    return sorted(out, key=lambda kg: (kg[0][0], kg[0][1], kg[0][2] != ALL_GROUP))  # stable: groups keep name order
 
 
 def data_label(row: pd.Series) -> str:

@@ -15,7 +15,7 @@ import pandas as pd
 
 from nightbench.errors import NightbenchError
 from nightbench.io.structured import read_yaml
-from nightbench.leaderboard.results import PAPER_METRICS
+from nightbench.metrics.core import PAPER_METRICS
 
 PUBLISHED_DIR = Path(__file__).resolve().parents[1] / "data" / "published"
 ROW_FIELDS = ["dataset", "protocol", "method", "label", "source", "citation", "table", "metrics"]

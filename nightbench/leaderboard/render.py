@@ -7,9 +7,9 @@ import json
 
 import pandas as pd
 
-from nightbench.leaderboard.board import boards, data_label
+from nightbench.leaderboard.board import ALL_GROUP, boards, data_label
 from nightbench.leaderboard.published import REAL_BENCHMARKS
-from nightbench.leaderboard.results import METRIC_LABELS, METRICS, PAPER_METRICS
+from nightbench.metrics.core import METRIC_LABELS, METRIC_NAMES, PAPER_METRICS
 
 FORMATS = ("csv", "md", "html")
 PUBLISHED_NOTE = ("Rows marked 'published' are the numbers reported in Wang et al., ICCV 2021 (RNW), measured on "
@@ -20,7 +20,7 @@ PUBLISHED_NOTE = ("Rows marked 'published' are the numbers reported in Wang et a
 def display_frame(board: pd.DataFrame, ci: bool = False, digits: int = 4) -> pd.DataFrame:
     """The human-facing columns of one ranked board: rank, method, source, metrics (+ CI), data, table/note."""
     metrics = list(PAPER_METRICS)
-    metrics += [m for m in METRICS if m not in PAPER_METRICS and board[m].notna().any()]
+    metrics += [m for m in METRIC_NAMES if m not in PAPER_METRICS and board[m].notna().any()]
     out = pd.DataFrame({
         "rank": [("ref" if s == "published" else "" if pd.isna(r) else str(int(r)))
                  for r, s in zip(board["rank"], board["source"])],
@@ -62,9 +62,9 @@ def _reference(row: pd.Series) -> str:
     return f"{row.get('images', '')} images, nightbench {row.get('nightbench_version', '')}"
 
 
-def _title(key: tuple[str, str]) -> str:
-    dataset, protocol = key
-    return f"{dataset} / {protocol}"
+def _title(key: tuple[str, str, str]) -> str:
+    dataset, protocol, group = key
+    return f"{dataset} / {protocol}" + ("" if group == ALL_GROUP else f" / {group} images")
 
 
 def render_text(df: pd.DataFrame, by: str = "abs_rel", single: bool = False, ci: bool = False) -> str:
@@ -93,8 +93,8 @@ def render_csv(df: pd.DataFrame, by: str = "abs_rel", single: bool = False) -> s
     if not frames:
         return ""
     out = pd.concat(frames, ignore_index=True)
-    cols = ["dataset", "protocol", "rank", "method", "source", *METRICS, "data", "manifest_hash", "ci95", "images",
-            "split", "nightbench_version", "results_path", "results_sha256", "predictions_sha256", "citation",
+    cols = ["dataset", "protocol", "group", "rank", "method", "source", *METRIC_NAMES, "data", "manifest_hash", "ci95",
+            "images", "split", "nightbench_version", "results_path", "results_sha256", "predictions_sha256", "citation",
             "table", "note"]
     return out.reindex(columns=cols).to_csv(index=False, lineterminator="\n")
 

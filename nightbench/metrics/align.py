@@ -127,15 +127,23 @@ def align_corners_taps(src_len: int, dst_len: int) -> tuple[np.ndarray, np.ndarr
     return i0, i1, w0, w1
 
 
+def _fma32(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """float32 ``a * b + c`` with one rounding (a fused multiply-add): the float32 product is exact in float64."""
+    return (a.astype(np.float64) * b + c).astype(np.float32)
+
+
 def _align_corners_at(src: np.ndarray, rows: np.ndarray, cols: np.ndarray, width: int, height: int) -> np.ndarray:
     """torch ``interpolate(mode='bilinear', align_corners=True)`` of ``src`` (h, w) float32 to (height, width),
-    evaluated at the pixels (rows, cols) only, with torch's float32 operations in its order: each row pair is
-    interpolated along x, then the two results along y."""
+    evaluated at the pixels (rows, cols) only. Arithmetic as torch's CPU kernel compiles ``t0 * w0 + t1 * w1``
+    (aten/src/ATen/native/cpu/UpSampleKernel.cpp, ``Interpolate<n, scalar_t, index_t, 2>``): a fused
+    ``fma(t0, w0, t1 * w1)`` along x for the two source rows, then the same along y. Bit-identical to torch 2.x on
+    CPU for md4all's resizes (320x544 -> 1280x768, 320x576 -> 1600x900; tests/test_protocol_fields.py); other
+    kernels (torch's paths for small outputs, CUDA) can differ in the last bit (docs/protocols.md)."""
     y0, y1, wy0, wy1 = (a[rows] for a in align_corners_taps(src.shape[0], height))
     x0, x1, wx0, wx1 = (a[cols] for a in align_corners_taps(src.shape[1], width))
-    top = src[y0, x0] * wx0 + src[y0, x1] * wx1
-    bottom = src[y1, x0] * wx0 + src[y1, x1] * wx1
-    return (top * wy0 + bottom * wy1).astype(np.float32)
+    top = _fma32(src[y0, x0], wx0, src[y0, x1] * wx1)
+    bottom = _fma32(src[y1, x0], wx0, src[y1, x1] * wx1)
+    return _fma32(top, wy0, bottom * wy1)
 
 
 def sample_prediction(pred: np.ndarray, rows: np.ndarray, cols: np.ndarray, width: int, height: int,

@@ -7,6 +7,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from nightbench.metrics.core import METRIC_NAMES
+from nightbench.protocols import Protocol
 
 
 def _label(lo: float, hi: float, unit: str) -> str:
@@ -45,4 +46,18 @@ def by_darkness(images: Sequence, edges: Sequence[float]) -> list[dict]:
             metrics = {k: float(np.mean([r.metrics[k] for r in rows])) for k in METRIC_NAMES}
         out.append({"luminance": [float(edges[b]), float(edges[b + 1])], "label": _label(edges[b], edges[b + 1], ""),
                     "images": len(rows), "metrics": metrics})
+    return out
+
+
+def by_condition(images: Sequence, protocol: Protocol) -> dict[str, dict]:
+    """Per condition group of the protocol (:meth:`nightbench.protocols.Protocol.in_groups`): the mean of each
+    metric over the scored images the group pools, and their number (``{group: {metric: value, ..., images: n}}``;
+    a group without images has ``null`` metrics). A group pools images, so ``night`` is the mean over every night
+    image, not the mean of the night-clear and night-rain means."""
+    scored = [(r, protocol.in_groups(r.condition)) for r in images if r.metrics is not None]
+    out = {}
+    for g, name in enumerate(protocol.condition_groups):
+        rows = [r for r, member in scored if member[g]]
+        out[name] = {k: (float(np.mean([r.metrics[k] for r in rows])) if rows else None) for k in METRIC_NAMES}
+        out[name]["images"] = len(rows)
     return out

@@ -15,32 +15,32 @@ import numpy as np
 from nightbench.errors import NightbenchError
 from nightbench.metrics.bootstrap import DEFAULT_SEED, PAIRED_RESAMPLES, paired_bootstrap
 from nightbench.metrics.core import HIGHER_IS_BETTER, METRIC_NAMES
-from nightbench.metrics.results import read_per_image, read_results
+from nightbench.metrics.results import PerImageRow, Results, read_results
 from nightbench.provenance import provenance
 
 
-def check_comparable(a: dict[str, Any], b: dict[str, Any]) -> None:
-    """Refuse results under different protocols, datasets or splits, naming the difference."""
-    pa, pb = a["protocol"], b["protocol"]
+def check_comparable(a: Results, b: Results) -> None:
+    """Refuse results under different protocols, datasets or splits, naming the difference. Definitions are
+    compared as protocols (fields a result of an older nightbench lacks take their defaults)."""
+    pa, pb = a.protocol.definition(), b.protocol.definition()
     if pa != pb:
         if pa.get("name") != pb.get("name"):
             why = f"protocol {pa.get('name')} vs {pb.get('name')}"
         else:
             keys = sorted(k for k in set(pa) | set(pb) if pa.get(k) != pb.get(k))
             why = f"protocol {pa.get('name')} definitions differ in {', '.join(keys)}"
-        raise NightbenchError(f"cannot compare results under different protocols ({why})", b["_path"])
-    da, db = a["dataset"], b["dataset"]
+        raise NightbenchError(f"cannot compare results under different protocols ({why})", b.path)
+    da, db = a.dataset, b.dataset
     if da.get("manifest_hash") != db.get("manifest_hash"):
         raise NightbenchError(f"cannot compare results on different datasets ({da.get('name')} "
                               f"{str(da.get('manifest_hash'))[:12]} vs {db.get('name')} "
-                              f"{str(db.get('manifest_hash'))[:12]}: manifest hashes differ)", b["_path"])
-    if a["split"] != b["split"]:
-        raise NightbenchError(f"cannot compare results on different splits ({a['split']} vs {b['split']})",
-                              b["_path"])
+                              f"{str(db.get('manifest_hash'))[:12]}: manifest hashes differ)", b.path)
+    if a.split != b.split:
+        raise NightbenchError(f"cannot compare results on different splits ({a.split} vs {b.split})", b.path)
 
 
-def _matrix(rows: dict[str, dict], ids: list[str]) -> np.ndarray:
-    return np.array([[rows[i][k] for k in METRIC_NAMES] for i in ids], dtype=np.float64)
+def _matrix(rows: dict[str, PerImageRow], ids: list[str]) -> np.ndarray:
+    return np.array([[rows[i].metrics[k] for k in METRIC_NAMES] for i in ids], dtype=np.float64)
 
 
 def compare_results(path_a: str | Path, path_b: str | Path, n_boot: int = PAIRED_RESAMPLES,
@@ -48,16 +48,16 @@ def compare_results(path_a: str | Path, path_b: str | Path, n_boot: int = PAIRED
     """Paired bootstrap of B against A over their common scored images; the comparison as a dict."""
     a, b = read_results(path_a), read_results(path_b)
     check_comparable(a, b)
-    rows_a, rows_b = read_per_image(a["_path"]), read_per_image(b["_path"])
-    scored_a = {i for i, r in rows_a.items() if r["abs_rel"] is not None}
-    scored_b = {i for i, r in rows_b.items() if r["abs_rel"] is not None}
+    rows_a, rows_b = a.per_image().by_id, b.per_image().by_id
+    scored_a = {i for i, r in rows_a.items() if r.metrics is not None}
+    scored_b = {i for i, r in rows_b.items() if r.metrics is not None}
     if set(rows_a) != set(rows_b) or scored_a != scored_b:
         only_a, only_b = sorted(scored_a - scored_b), sorted(scored_b - scored_a)
         raise NightbenchError(f"per-image results cover different images ({len(only_a)} scored only in A, "
-                              f"{len(only_b)} only in B, e.g. {(only_a or only_b or ['?'])[0]})", b["_path"])
+                              f"{len(only_b)} only in B, e.g. {(only_a or only_b or ['?'])[0]})", b.path)
     ids = [i for i in rows_a if i in scored_a]  # A's order (split order)
     if len(ids) < 2:
-        raise NightbenchError("a paired bootstrap needs at least 2 scored images in common", b["_path"])
+        raise NightbenchError("a paired bootstrap needs at least 2 scored images in common", b.path)
     ma, mb = _matrix(rows_a, ids), _matrix(rows_b, ids)
     hib = np.array([k in HIGHER_IS_BETTER for k in METRIC_NAMES])
     st = paired_bootstrap(ma, mb, hib, n_boot=n_boot, seed=seed)
@@ -74,11 +74,11 @@ def compare_results(path_a: str | Path, path_b: str | Path, n_boot: int = PAIRED
         }
     return {
         "format": "nightbench-compare", "format_version": 1,
-        "provenance": provenance("nightbench compare", {"a": str(a["_path"]), "b": str(b["_path"]),
+        "provenance": provenance("nightbench compare", {"a": str(a.path), "b": str(b.path),
                                                         "resamples": n_boot, "seed": seed}),
-        "a": {"path": a["_path"], "predictions_sha256": a.get("predictions", {}).get("sha256")},
-        "b": {"path": b["_path"], "predictions_sha256": b.get("predictions", {}).get("sha256")},
-        "protocol": a["protocol"]["name"], "dataset": a["dataset"], "split": a["split"],
+        "a": {"path": str(a.path), "predictions_sha256": a.predictions.get("sha256")},
+        "b": {"path": str(b.path), "predictions_sha256": b.predictions.get("sha256")},
+        "protocol": a.protocol_id, "dataset": a.dataset, "split": a.split,
         "images": len(ids), "method": {"kind": "paired percentile bootstrap over images", "resamples": n_boot,
                                        "seed": seed, "level": 0.95,
                                        "improvement": "mean(A - B) for errors, mean(B - A) for a1-a3; > 0 = B better",

@@ -16,8 +16,13 @@ from __future__ import annotations
 
 import numpy as np
 
-METRIC_NAMES: tuple[str, ...] = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3", "silog", "log10")
+# The seven metrics of the RNW paper (its tables' columns, and md4all's), then the two nightbench adds.
+PAPER_METRICS: tuple[str, ...] = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
+METRIC_NAMES: tuple[str, ...] = (*PAPER_METRICS, "silog", "log10")
 HIGHER_IS_BETTER: frozenset[str] = frozenset({"a1", "a2", "a3"})
+METRIC_LABELS: dict[str, str] = {"abs_rel": "AbsRel", "sq_rel": "SqRel", "rmse": "RMSE", "rmse_log": "RMSElog",
+                                 "a1": "δ<1.25", "a2": "δ<1.25²", "a3": "δ<1.25³", "silog": "SILog",
+                                 "log10": "log10"}
 
 
 def binned_metrics(gt: np.ndarray, pred: np.ndarray, labels: np.ndarray | None = None,

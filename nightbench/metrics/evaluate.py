@@ -43,6 +43,7 @@ class ImageResult:
     bin_counts: list[int] = field(default_factory=list)
     pred_sha256: str | None = None
     gt_sha256: str = ""
+    condition: str = ""
 
 
 @dataclass
@@ -65,10 +66,10 @@ class Evaluation:
         return [r.id for r in self.images if r.metrics is None]
 
 
-def score_frame(task: tuple[str, str, str, Entry, dict | None], protocol: Protocol, pred_type: str,
+def score_frame(task: tuple[str, str, str, Entry, dict | None, str], protocol: Protocol, pred_type: str,
                 pred_scale: float | None = None) -> ImageResult:
     """Load and score one frame (runs in a worker process when ``workers > 1``)."""
-    frame_id, gt_path, image_path, entry, stored_luminance = task
+    frame_id, gt_path, image_path, entry, stored_luminance, condition = task
     gt, gt_sha = read_depth_hashed(Path(gt_path))
     pred, sha = load_entry(entry)
     aligned = align(gt, pred, protocol, frame_id, pred_type, gt_path=gt_path, pred_path=entry.path,
@@ -78,7 +79,7 @@ def score_frame(task: tuple[str, str, str, Entry, dict | None], protocol: Protoc
     if lum is None:  # a dataset without the builder's stored value: decode the image (at reduced size)
         lum = luminance_of_file(image_path, crop, gt.shape)
     if aligned is None:
-        return ImageResult(frame_id, None, 0, None, lum, pred_sha256=sha, gt_sha256=gt_sha)
+        return ImageResult(frame_id, None, 0, None, lum, pred_sha256=sha, gt_sha256=gt_sha, condition=condition)
     edges = np.asarray(protocol.depth_bins)
     labels = np.digitize(aligned.gt, edges) - 1
     per_bin, counts = binned_metrics(aligned.gt, aligned.pred, labels, len(edges) - 1, protocol.arithmetic)
@@ -86,7 +87,7 @@ def score_frame(task: tuple[str, str, str, Entry, dict | None], protocol: Protoc
     metrics = {k: float(overall[k][0]) for k in METRIC_NAMES}
     bins = {k: [float(v) for v in per_bin[k]] for k in METRIC_NAMES}
     return ImageResult(frame_id, metrics, int(aligned.gt.size), aligned.scale, lum, bins,
-                       [int(c) for c in counts], sha, gt_sha)
+                       [int(c) for c in counts], sha, gt_sha, condition)
 
 
 def check_protocol_fits(dataset: Dataset, protocol: Protocol) -> None:
@@ -98,12 +99,13 @@ def check_protocol_fits(dataset: Dataset, protocol: Protocol) -> None:
 
 def evaluate(dataset: Dataset, split: str, pred_path: str | Path, protocol: Protocol, pred_type: str = "depth",
              workers: int = 1, progress: bool = True, pred_scale: float | None = None,
-             allow_modified: bool = False) -> Evaluation:
+             allow_modified: bool = False, pred_order: str | None = None) -> Evaluation:
     """Score every frame of ``split``; errors (missing/extra ids, bad values, bad files) stop before any write.
 
     ``pred_scale`` divides .npy/.npz predictions (required for integer arrays); 16-bit PNGs keep depth x 256.
     The GT maps scored and the split / frame tables are compared with the build manifest: a difference is an
-    error unless ``allow_modified`` (then recorded, with the identity of what was actually read)."""
+    error unless ``allow_modified`` (then recorded, with the identity of what was actually read). ``pred_order``
+    (``split`` | ``sorted``) pairs the rows of a stacked array with the ids; default: the protocol's."""
     from tqdm import tqdm
 
     if pred_type not in ("depth", "disparity"):
@@ -119,9 +121,10 @@ def evaluate(dataset: Dataset, split: str, pred_path: str | Path, protocol: Prot
                               dataset.root)
     if pred_scale is not None and not (np.isfinite(pred_scale) and pred_scale > 0):
         raise NightbenchError(f"--pred-scale must be a finite number > 0, got {pred_scale}")
-    pset = open_predictions(pred_path, ids)
+    pset = open_predictions(pred_path, ids, pred_order or protocol.pred_order)
     stored = dataset.meta.get("luminance") or {}
-    tasks = [(f.id, str(f.gt_path), str(f.image_path), e, stored.get(f.id)) for f, e in zip(frames, pset.entries)]
+    tasks = [(f.id, str(f.gt_path), str(f.image_path), e, stored.get(f.id), dataset.condition_of(f.id))
+             for f, e in zip(frames, pset.entries)]
     fn = functools.partial(score_frame, protocol=protocol, pred_type=pred_type, pred_scale=pred_scale)
     bar = functools.partial(tqdm, total=len(tasks), desc=f"eval {protocol.id}", unit="img", disable=not progress)
     if workers <= 1:

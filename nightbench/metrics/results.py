@@ -1,8 +1,10 @@
-"""results.json and per_image.csv: building, writing (atomically) and reading them back (docs/evaluation.md).
+"""The one owner of eval's output files, ``results.json`` and ``per_image.csv`` (docs/evaluation.md): their names,
+building, writing (atomically), reading and validation, as the typed :class:`Results` and :class:`PerImage`.
 
 results.json is written last, so its presence marks a finished evaluation; per_image.csv holds one row per test image
 (metrics blank for images without a valid GT pixel), with floats written at full precision so that the means in
-results.json can be recomputed from it exactly.
+results.json can be recomputed from it exactly. Every other module (compare, leaderboard, report, demo) reads them
+through :func:`read_results` / :meth:`Results.per_image`.
 """
 
 from __future__ import annotations
@@ -10,6 +12,8 @@ from __future__ import annotations
 import csv
 import io
 import math
+from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -21,19 +25,115 @@ from nightbench.errors import NightbenchError
 from nightbench.io import atomic
 from nightbench.io.structured import read_json
 from nightbench.metrics.bootstrap import CI_RESAMPLES, DEFAULT_SEED, bootstrap_ci
-from nightbench.metrics.breakdown import by_darkness, by_depth_range
-from nightbench.metrics.core import METRIC_NAMES
+from nightbench.metrics.breakdown import by_condition, by_darkness, by_depth_range
+from nightbench.metrics.core import METRIC_NAMES, PAPER_METRICS
 from nightbench.metrics.evaluate import Evaluation
-from nightbench.protocols import Protocol
+from nightbench.protocols import Protocol, protocol_from_definition
 from nightbench.provenance import provenance
 
 RESULTS_NAME = "results.json"
 PER_IMAGE_NAME = "per_image.csv"
 FORMAT = "nightbench-results"
 FORMAT_VERSION = 1
-PER_IMAGE_COLUMNS = ["id", *METRIC_NAMES, "valid_pixels", "scale", "mean_luminance"]
+PER_IMAGE_COLUMNS = ["id", *METRIC_NAMES, "valid_pixels", "scale", "mean_luminance", "condition"]
+TEXT_COLUMNS = ("id", "condition")
+# Columns a per_image.csv must have (those of nightbench 0.1 files, which had no condition column).
+REQUIRED_PER_IMAGE = [c for c in PER_IMAGE_COLUMNS if c != "condition"]
 
 
+def results_path(path: str | Path) -> Path:
+    """``results.json`` itself, or the one inside a results directory."""
+    p = Path(path)
+    return p / RESULTS_NAME if p.is_dir() or p.suffix != ".json" else p
+
+
+@dataclass(frozen=True)
+class PerImageRow:
+    """One image of per_image.csv: ``metrics`` is None for an image without a valid GT pixel."""
+
+    id: str
+    metrics: dict[str, float] | None
+    valid_pixels: int
+    scale: float | None
+    mean_luminance: float | None
+    condition: str = ""
+
+
+@dataclass(frozen=True)
+class PerImage:
+    """per_image.csv: its rows in split order."""
+
+    path: Path
+    rows: list[PerImageRow]
+
+    @cached_property
+    def by_id(self) -> dict[str, PerImageRow]:
+        return {r.id: r for r in self.rows}
+
+    @property
+    def scored(self) -> list[PerImageRow]:
+        return [r for r in self.rows if r.metrics is not None]
+
+
+@dataclass(frozen=True)
+class Results:
+    """A results.json as eval wrote it (``data``, schema in docs/evaluation.md), with typed access to its parts."""
+
+    path: Path
+    data: dict[str, Any]
+
+    @property
+    def out_dir(self) -> Path:
+        return self.path.parent
+
+    @property
+    def protocol(self) -> Protocol:
+        """The protocol that scored this result, rebuilt from its embedded definition (the report and the
+        leaderboard apply it through the same code as eval)."""
+        return protocol_from_definition(self.data["protocol"], self.path)
+
+    @property
+    def protocol_definition(self) -> dict[str, Any]:
+        return self.data["protocol"]
+
+    @property
+    def protocol_id(self) -> str:
+        return str(self.data["protocol"]["name"])
+
+    @property
+    def metrics(self) -> dict[str, float]:
+        return self.data["metrics"]
+
+    @property
+    def ci95(self) -> dict[str, list[float]]:
+        return self.data.get("ci95") or {}
+
+    @property
+    def counts(self) -> dict[str, int]:
+        return self.data["counts"]
+
+    @property
+    def dataset(self) -> dict[str, Any]:
+        return self.data["dataset"]
+
+    @property
+    def split(self) -> str:
+        return str(self.data["split"])
+
+    @property
+    def predictions(self) -> dict[str, Any]:
+        return self.data.get("predictions") or {}
+
+    @property
+    def groups(self) -> dict[str, dict[str, Any]]:
+        """Means per condition group (``{group: {metric: value, ..., images: n}}``); {} without groups."""
+        return self.data.get("groups") or {}
+
+    def per_image(self) -> PerImage:
+        return read_per_image(self.path.with_name(PER_IMAGE_NAME))
+
+
+# --- building and writing -------------------------------------------------------------------------------------
 def build_results(ev: Evaluation, protocol: Protocol, dataset: Dataset, split: str, pred_path: str | Path,
                   pred_type: str, parameters: dict[str, Any]) -> dict[str, Any]:
     """The results.json object (schema in docs/evaluation.md)."""
@@ -44,7 +144,7 @@ def build_results(ev: Evaluation, protocol: Protocol, dataset: Dataset, split: s
     values = np.array([[r.metrics[k] for k in METRIC_NAMES] for r in scored])
     lo, hi = bootstrap_ci(values, CI_RESAMPLES, DEFAULT_SEED)
     excluded = ev.without_valid_gt
-    return {
+    results = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
         "nightbench_version": __version__,
@@ -54,7 +154,8 @@ def build_results(ev: Evaluation, protocol: Protocol, dataset: Dataset, split: s
         "integrity": ev.integrity,
         "split": split,
         "predictions": {"path": str(Path(pred_path).resolve()), "sha256": ev.predictions_sha256,
-                        "type": pred_type, "form": ev.predictions.kind},
+                        "type": pred_type, "form": ev.predictions.kind, "order": ev.predictions.order,
+                        **({"provenance": ev.predictions.provenance} if ev.predictions.provenance else {})},
         "counts": {"images": len(ev.images), "images_scored": len(scored),
                    "images_without_valid_gt": len(excluded), "valid_pixels": int(sum(r.valid_pixels for r in scored))},
         "images_without_valid_gt": {
@@ -68,6 +169,9 @@ def build_results(ev: Evaluation, protocol: Protocol, dataset: Dataset, split: s
         "by_depth_range": by_depth_range(ev.images, protocol.depth_bins),
         "by_darkness": by_darkness(ev.images, protocol.luminance_bins),
     }
+    if protocol.condition_groups:
+        results["groups"] = by_condition(ev.images, protocol)
+    return results
 
 
 def _fmt(v: Any) -> str:
@@ -79,21 +183,15 @@ def _fmt(v: Any) -> str:
 
 
 def per_image_csv(ev: Evaluation) -> str:
-    """per_image.csv text: id, the nine metrics, valid_pixels, scale, mean_luminance; one row per image."""
+    """per_image.csv text (:data:`PER_IMAGE_COLUMNS`), one row per image in split order."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(PER_IMAGE_COLUMNS)
     for r in ev.images:
         m = r.metrics or {}
         w.writerow([r.id, *(_fmt(m.get(k)) for k in METRIC_NAMES), r.valid_pixels, _fmt(r.scale),
-                    _fmt(r.mean_luminance)])
+                    _fmt(r.mean_luminance), r.condition])
     return buf.getvalue()
-
-
-def existing_results(out_dir: str | Path) -> list[Path]:
-    """Result files already present in ``out_dir``."""
-    out = Path(out_dir)
-    return [p for p in (out / RESULTS_NAME, out / PER_IMAGE_NAME) if p.exists()]
 
 
 def check_out_dir(out_dir: str | Path, force: bool) -> Path:
@@ -101,27 +199,28 @@ def check_out_dir(out_dir: str | Path, force: bool) -> Path:
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise NightbenchError("output path exists and is not a directory", out)
-    found = existing_results(out)
+    found = [p for p in (out / RESULTS_NAME, out / PER_IMAGE_NAME) if p.exists()]
     if found and not force:
         raise NightbenchError(f"already holds results ({', '.join(p.name for p in found)}); use --force to "
                               "overwrite them", out)
     return out
 
 
-def write_results(out_dir: str | Path, results: dict[str, Any], ev: Evaluation) -> Path:
-    """Write per_image.csv then results.json (each atomically); returns the results.json path."""
+def write_results(out_dir: str | Path, results: dict[str, Any], ev: Evaluation) -> Results:
+    """Write per_image.csv then results.json (each atomically)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     atomic.write_text(out / PER_IMAGE_NAME, per_image_csv(ev))
     atomic.write_json(out / RESULTS_NAME, results)
-    return out / RESULTS_NAME
+    return Results(out / RESULTS_NAME, results)
 
 
-def read_results(path: str | Path) -> dict[str, Any]:
-    """Load a results.json (or the directory holding one) and check its format; one-line errors."""
-    p = Path(path)
-    if p.is_dir():
-        p = p / RESULTS_NAME
+# --- reading --------------------------------------------------------------------------------------------------
+def read_results(path: str | Path) -> Results:
+    """Load a results.json (or the directory holding it) and check what every reader relies on: the format and its
+    version, the sections, the protocol's name, the dataset's identity, the seven paper metrics as finite numbers.
+    One-line errors naming the file."""
+    p = results_path(path)
     data = read_json(p, "results file")
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise NightbenchError(f"not a nightbench results file (format is not '{FORMAT}')", p)
@@ -130,31 +229,58 @@ def read_results(path: str | Path) -> dict[str, Any]:
     missing = [k for k in ("protocol", "dataset", "metrics", "counts", "split") if k not in data]
     if missing:
         raise NightbenchError(f"results file lacks {', '.join(missing)}", p)
-    data["_path"] = str(p)
-    return data
+    for key in ("protocol", "dataset", "metrics", "counts"):
+        if not isinstance(data[key], dict):
+            raise NightbenchError(f"results file has no '{key}' object", p)
+    if not data["protocol"].get("name"):
+        raise NightbenchError("results file names no protocol (protocol.name)", p)
+    for key in ("name", "manifest_hash"):
+        if not data["dataset"].get(key):
+            raise NightbenchError(f"results file has no dataset.{key}", p)
+    lacking = [m for m in PAPER_METRICS if m not in data["metrics"]]
+    if lacking:
+        raise NightbenchError(f"results file lacks metrics: {', '.join(lacking)}", p)
+    for m, v in data["metrics"].items():
+        if v is not None and not (isinstance(v, int | float) and math.isfinite(v)):
+            raise NightbenchError(f"metric '{m}' is not a finite number ({v!r})", p)
+    return Results(p, data)
 
 
-def read_per_image(path: str | Path) -> dict[str, dict[str, float | None]]:
-    """Read per_image.csv (or the one beside a results.json) into {id: {column: value}} (None = blank)."""
+def _row(row: dict[str, str], line: int, p: Path) -> PerImageRow:
+    def num(c: str) -> float | None:
+        text = row.get(c)
+        if text in ("", None):
+            return None
+        try:
+            v = float(text)
+        except ValueError:
+            raise NightbenchError(f"line {line}: non-numeric value in column {c}", p) from None
+        if math.isnan(v):
+            raise NightbenchError(f"line {line}: NaN value in column {c}", p)
+        return v
+
+    values = {k: num(k) for k in METRIC_NAMES}
+    metrics = None if all(v is None for v in values.values()) else values
+    return PerImageRow(row["id"], metrics, int(num("valid_pixels") or 0), num("scale"), num("mean_luminance"),
+                       row.get("condition") or "")
+
+
+def read_per_image(path: str | Path) -> PerImage:
+    """Read a per_image.csv (or the one beside a results.json / in a results directory); one-line errors."""
     p = Path(path)
     if p.is_dir():
         p = p / PER_IMAGE_NAME
     elif p.name == RESULTS_NAME:
         p = p.with_name(PER_IMAGE_NAME)
     if not p.is_file():
-        raise NightbenchError("per-image results file does not exist", p)
-    rows: dict[str, dict[str, float | None]] = {}
-    with open(p, newline="") as fh:
-        reader = csv.DictReader(fh)
-        missing = [c for c in PER_IMAGE_COLUMNS if c not in (reader.fieldnames or [])]
-        if missing:
-            raise NightbenchError(f"per-image file lacks column(s) {', '.join(missing)}", p)
-        for n, row in enumerate(reader, start=2):
-            try:
-                rows[row["id"]] = {c: (float(row[c]) if row[c] not in ("", None) else None)
-                                   for c in PER_IMAGE_COLUMNS if c != "id"}
-            except ValueError:
-                raise NightbenchError(f"line {n}: non-numeric value", p) from None
-            if any(v is not None and math.isnan(v) for v in rows[row["id"]].values()):
-                raise NightbenchError(f"line {n}: NaN value", p)
-    return rows
+        raise NightbenchError(f"per-image results file does not exist (written by `nightbench eval` beside "
+                              f"{RESULTS_NAME})", p)
+    try:
+        text = p.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise NightbenchError(f"cannot read per-image results ({exc})", p) from None
+    reader = csv.DictReader(io.StringIO(text))
+    lacking = [c for c in REQUIRED_PER_IMAGE if c not in (reader.fieldnames or [])]
+    if lacking:
+        raise NightbenchError(f"per-image file lacks column(s) {', '.join(lacking)}", p)
+    return PerImage(p, [_row(row, n, p) for n, row in enumerate(reader, start=2)])

@@ -10,9 +10,9 @@ from typing import Any
 
 from nightbench.datasets.reader import open_dataset
 from nightbench.errors import NightbenchError
-from nightbench.metrics.core import HIGHER_IS_BETTER, METRIC_NAMES
+from nightbench.metrics.core import HIGHER_IS_BETTER, METRIC_NAMES, PAPER_METRICS
 from nightbench.metrics.evaluate import check_protocol_fits, evaluate
-from nightbench.metrics.results import build_results, check_out_dir, write_results
+from nightbench.metrics.results import Results, build_results, check_out_dir, write_results
 from nightbench.protocols import load_protocol
 
 
@@ -25,14 +25,16 @@ def run_eval(dataset_dir: str | Path, protocol: str, pred: str | Path | None = N
              split: str = "test", out_dir: str | Path | None = None, workers: int = 1, pred_type: str = "depth",
              force: bool = False, device: str = "cpu", progress: bool = True,
              pred_scale: float | None = None, allow_modified: bool = False,
-             resize_to: tuple[int, int] | None = None) -> dict[str, Any]:
+             resize_to: tuple[int, int] | None = None, pred_order: str | None = None,
+             flip_average: bool = False) -> Results:
     """Score ``pred`` (or the predictions of ``model``, written to OUT/pred, resized to ``resize_to`` = (width,
-    height) when given) and write OUT/results.json + OUT/per_image.csv. Returns the results dict (with
-    ``_out_dir``)."""
+    height) when given, flip-averaged with ``flip_average``) and write OUT/results.json + OUT/per_image.csv.
+    ``pred_order`` pairs the rows of a stacked array with the ids (default: the protocol's)."""
     if (pred is None) == (model is None):
         raise NightbenchError("give exactly one of --pred (prediction files) or --model (a predictor to run)")
-    if resize_to is not None and model is None:
-        raise NightbenchError("--resize-to resizes the predictions of --model; resize prediction files yourself")
+    if (resize_to is not None or flip_average) and model is None:
+        raise NightbenchError("--resize-to and --flip-average apply to the predictions of --model; prediction files "
+                              "are scored as they are")
     if workers < 1:
         raise NightbenchError(f"--workers must be >= 1, got {workers}")
     proto = load_protocol(protocol)
@@ -44,21 +46,32 @@ def run_eval(dataset_dir: str | Path, protocol: str, pred: str | Path | None = N
         from nightbench.predictors.run import predict_split
 
         pred = predict_split(model, dataset, split, out / "pred", device=device, force=force, progress=progress,
-                             resize_to=resize_to)
+                             resize_to=resize_to, flip_average=flip_average)
         pred_type = "depth"
     ev = evaluate(dataset, split, pred, proto, pred_type=pred_type, workers=workers, progress=progress,
-                  pred_scale=pred_scale, allow_modified=allow_modified)
+                  pred_scale=pred_scale, allow_modified=allow_modified, pred_order=pred_order)
     parameters = {"dataset": str(Path(dataset_dir)), "protocol": proto.id, "split": split,
                   "predictions": str(pred), "pred_type": pred_type, "model": model, "pred_scale": pred_scale,
                   "allow_modified": allow_modified, "resize_to": None if resize_to is None else list(resize_to)}
-    results = build_results(ev, proto, dataset, split, pred, pred_type, parameters)
-    write_results(out, results, ev)
-    results["_out_dir"] = str(out)
-    return results
+    if pred_order is not None:
+        parameters["pred_order"] = pred_order
+    if flip_average:
+        parameters["flip_average"] = True
+    return write_results(out, build_results(ev, proto, dataset, split, pred, pred_type, parameters), ev)
 
 
-def format_results(results: dict[str, Any]) -> str:
-    """A readable text table of a results dict: metrics with 95 % CIs, counts, breakdowns, protocol notes."""
+def _groups_table(groups: dict[str, dict[str, Any]]) -> list[str]:
+    """The per-condition-group means as text lines (md4all's table: one row per group)."""
+    lines = ["", "by condition group:", f"  {'group':<12}{'images':>7}" + "".join(f"{k:>10}" for k in PAPER_METRICS)]
+    for name, g in groups.items():
+        vals = "".join(f"{g[k]:>10.4f}" if g.get(k) is not None else f"{'-':>10}" for k in PAPER_METRICS)
+        lines.append(f"  {name:<12}{g['images']:>7}{vals}")
+    return lines
+
+
+def format_results(res: Results) -> str:
+    """A readable text table of a result: metrics with 95 % CIs, counts, groups, breakdowns, protocol notes."""
+    results = res.data
     proto = results["protocol"]
     ds = results["dataset"]
     c = results["counts"]
@@ -72,7 +85,9 @@ def format_results(results: dict[str, Any]) -> str:
         lo, hi = results["ci95"][k]
         arrow = "higher is better" if k in HIGHER_IS_BETTER else ""
         lines.append(f"{k:<10}{results['metrics'][k]:>10.4f}   [{lo:.4f}, {hi:.4f}]  {arrow}".rstrip())
-    short = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1")
+    if res.groups:
+        lines += _groups_table(res.groups)
+    short = PAPER_METRICS[:5]
     for title, key in (("by GT depth range", "by_depth_range"), ("by darkness (mean luminance 0-255)",
                                                                   "by_darkness")):
         lines += ["", f"{title}:", f"  {'bin':<12}{'images':>7}" + "".join(f"{k:>10}" for k in short)]

@@ -3,28 +3,36 @@
 Accepted PRED forms:
 - a directory with one file per test id: ``<id>.npy`` (2-D array), ``<id>.npz`` (one array, or a key among
   ``depth``/``disp``/``disparity``/``pred``), or a 16-bit ``<id>.png`` holding ``value * 256`` (KITTI's convention);
-- one stacked ``predictions.npy`` (N, H, W) or (N, 1, H, W) in split order (RNW's convention), given as the file or
-  as a directory holding only it. It is memory-mapped, so memory stays bounded by one map.
+- one stacked ``predictions.npy`` (N, H, W) or (N, 1, H, W), given as the file or as a directory holding only it. It
+  is memory-mapped, so memory stays bounded by one map. Its rows follow the split order (RNW's convention), the ids
+  sorted (``order='sorted'``: STEPS sorts its test list), or the ids file beside it (``predictions.ids.txt``, one id
+  per row), which wins over both.
 
 :func:`open_predictions` validates the id set (missing ids, extra ids, a wrong count) before any scoring;
 :func:`load_entry` decodes one prediction and returns its bytes' SHA-256 so that hashing costs no second read.
+This module also owns the marker ``nightbench predict`` leaves in a prediction directory (:data:`MARKER`).
 """
 
 from __future__ import annotations
 
 import hashlib
 import io
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from nightbench.datasets.splits import read_id_lines
 from nightbench.errors import NightbenchError
 from nightbench.io.hashing import manifest_hash, sha256_file
 
 SUFFIXES = (".npy", ".npz", ".png")
 STACKED_NAME = "predictions.npy"
+IDS_SUFFIX = ".ids.txt"  # predictions.npy -> predictions.ids.txt: the id of each row
 NPZ_KEYS = ("depth", "disp", "disparity", "pred")
+MARKER = ".predict.json"  # written by `nightbench predict`: the model, dataset, split and options of the files
+ORDERS = ("split", "sorted")
 
 
 @dataclass(frozen=True)
@@ -44,6 +52,8 @@ class PredictionSet:
     kind: str  # "files" | "stacked"
     entries: list[Entry]
     stacked_shape: tuple[int, ...] | None = None
+    order: str = "by file name"  # how rows were paired with ids: "split", "sorted", "ids file" (stacked)
+    provenance: dict | None = None  # what `nightbench predict` recorded in the directory's marker, if any
 
     def describe(self) -> str:
         return "one stacked array file" if self.kind == "stacked" else "one file per id"
@@ -54,19 +64,32 @@ def _preview(ids: list[str], n: int = 5) -> str:
     return head + (f" and {len(ids) - n} more" if len(ids) > n else "")
 
 
-def open_predictions(path: str | Path, ids: list[str]) -> PredictionSet:
-    """Match a prediction directory/file to the split ``ids``; one-line errors for every mismatch."""
+def read_marker(directory: str | Path) -> dict | None:
+    """The marker ``nightbench predict`` wrote in a prediction directory (None when absent or unreadable)."""
+    p = Path(directory) / MARKER
+    try:
+        data = json.loads(p.read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def open_predictions(path: str | Path, ids: list[str], order: str = "split") -> PredictionSet:
+    """Match a prediction directory/file to the split ``ids``; one-line errors for every mismatch. ``order``
+    (``split`` | ``sorted``) pairs the rows of a stacked array with the ids unless an ids file is beside it."""
+    if order not in ORDERS:
+        raise NightbenchError(f"prediction order must be one of {', '.join(ORDERS)}, not '{order}'")
     root = Path(path)
     if not root.exists():
         raise NightbenchError("predictions path does not exist", root)
     if root.is_file():
         if root.suffix != ".npy":
-            raise NightbenchError("a predictions file must be a stacked .npy array (N, H, W) in split order", root)
-        return _open_stacked(root, ids)
+            raise NightbenchError("a predictions file must be a stacked .npy array (N, H, W)", root)
+        return _open_stacked(root, ids, order)
     files = sorted(p for p in root.iterdir() if p.is_file() and p.suffix.lower() in SUFFIXES
                    and not p.name.startswith("."))
     if len(files) == 1 and files[0].name == STACKED_NAME and STACKED_NAME[:-4] not in ids:
-        return _open_stacked(files[0], ids)
+        return _open_stacked(files[0], ids, order)
     by_id: dict[str, Path] = {}
     for p in files:
         if p.stem in by_id:
@@ -80,10 +103,29 @@ def open_predictions(path: str | Path, ids: list[str]) -> PredictionSet:
                               f"(<id>.npy/.npz/.png): {_preview(missing)}", root)
     if extra:
         raise NightbenchError(f"{len(extra)} prediction file(s) match no id of the split: {_preview(extra)}", root)
-    return PredictionSet(root, "files", [Entry(i, by_id[i]) for i in ids])
+    return PredictionSet(root, "files", [Entry(i, by_id[i]) for i in ids], provenance=read_marker(root))
 
 
-def _open_stacked(path: Path, ids: list[str]) -> PredictionSet:
+def ids_file(stacked: Path) -> Path:
+    """The ids file of a stacked array: ``predictions.npy`` -> ``predictions.ids.txt``."""
+    return stacked.with_name(stacked.name[: -len(stacked.suffix)] + IDS_SUFFIX)
+
+
+def _row_order(path: Path, ids: list[str], order: str) -> tuple[list[str], str]:
+    """The id of each row of a stacked array, and how it was decided (the ids file, else ``order``)."""
+    listing = ids_file(path)
+    if not listing.is_file():
+        return (sorted(ids) if order == "sorted" else list(ids)), order
+    rows = read_id_lines(listing, "ids file of the stacked predictions")
+    listed = set(rows)
+    missing, extra = [i for i in ids if i not in listed], sorted(listed - set(ids))
+    if missing or extra:
+        raise NightbenchError(f"the ids file does not list the split's ids: {len(missing)} missing "
+                              f"({_preview(missing)}), {len(extra)} not in the split ({_preview(extra)})", listing)
+    return rows, "ids file"
+
+
+def _open_stacked(path: Path, ids: list[str], order: str) -> PredictionSet:
     try:
         arr = np.load(path, mmap_mode="r", allow_pickle=False)
     except Exception as exc:
@@ -95,8 +137,10 @@ def _open_stacked(path: Path, ids: list[str]) -> PredictionSet:
         raise NightbenchError(f"stacked predictions must have shape (N, H, W) or (N, 1, H, W), got {shape}", path)
     if shape[0] != len(ids):
         raise NightbenchError(f"stacked predictions hold {shape[0]} maps but the split has {len(ids)} ids "
-                              "(predictions.npy must follow the split order)", path)
-    return PredictionSet(path.parent, "stacked", [Entry(i, path, k) for k, i in enumerate(ids)], shape)
+                              "(one map per test id)", path)
+    rows, how = _row_order(path, ids, order)
+    row_of = {i: k for k, i in enumerate(rows)}
+    return PredictionSet(path.parent, "stacked", [Entry(i, path, row_of[i]) for i in ids], shape, how)
 
 
 def as_2d_prediction(pred: np.ndarray, frame_id: str, path: str | Path | None) -> np.ndarray:

@@ -10,7 +10,6 @@ Writing is resumable: files already written are kept (atomic writes never leave 
 from __future__ import annotations
 
 import importlib
-import json
 from collections.abc import Callable
 from pathlib import Path
 
@@ -20,10 +19,9 @@ from nightbench.datasets.reader import Dataset
 from nightbench.errors import NightbenchError
 from nightbench.io import atomic
 from nightbench.io.hashing import sha256_file
-from nightbench.predictors.files import as_2d_prediction
+from nightbench.predictors.files import MARKER, as_2d_prediction, read_marker
 from nightbench.provenance import provenance
 
-MARKER = ".predict.json"
 Predictor = Callable[[np.ndarray], np.ndarray]
 
 
@@ -72,27 +70,58 @@ def resize_depth(depth: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return cv2.resize(np.ascontiguousarray(depth, dtype=np.float32), tuple(size), interpolation=cv2.INTER_NEAREST)
 
 
+def flip_ramp(width: int) -> np.ndarray:
+    """monodepth2's post-processing weight (width,) float32: m(x) = 1 - clamp(20 (x - 0.05), 0, 1) with
+    x = column / (width - 1) (torch.linspace(0, 1, W) as md4all's utils/depth.py post_process_inv_depth)."""
+    x = np.linspace(0.0, 1.0, width, dtype=np.float32) if width > 1 else np.zeros(1, np.float32)
+    return (np.float32(1.0) - np.clip(np.float32(20.0) * (x - np.float32(0.05)), 0.0, 1.0)).astype(np.float32)
+
+
+def flip_average(disp: np.ndarray, disp_flipped: np.ndarray) -> np.ndarray:
+    """Blend a disparity (h, w) with the disparity of the mirrored image, mirrored back (``disp_flipped``), as
+    md4all and monodepth2 do: m̂·d + m·d̂ + (1 - m - m̂)·(d + d̂)/2 with the ramp m of :func:`flip_ramp` and m̂ its
+    mirror. The left edge takes the flipped pass (whose view of it is not cut off), the right edge the plain one."""
+    m = flip_ramp(disp.shape[1])[None, :]
+    m_hat = m[:, ::-1]
+    mean = np.float32(0.5) * (disp + disp_flipped)
+    return (m_hat * disp + m * disp_flipped + (np.float32(1.0) - m - m_hat) * mean).astype(np.float32)
+
+
+def flip_averaged(predictor: Predictor) -> Predictor:
+    """A predictor whose depth is 1 / :func:`flip_average` of the disparities 1 / depth of ``predictor`` on the image
+    and on its mirror. Exact for disparity outputs mapped to depth by an affine disparity (RNW's and monodepth2's
+    disp_to_depth): the blend weights sum to 1, so blending depth's inverse equals blending the raw disparity."""
+    def run(rgb: np.ndarray) -> np.ndarray:
+        d = np.float32(1.0) / np.asarray(predictor(rgb), dtype=np.float32)
+        d_flip = np.float32(1.0) / np.asarray(predictor(np.ascontiguousarray(rgb[:, ::-1])), dtype=np.float32)
+        if d_flip.shape != d.shape:
+            raise NightbenchError(f"the model's output on the mirrored image is {d_flip.shape}, not {d.shape}")
+        return (np.float32(1.0) / flip_average(d, np.ascontiguousarray(d_flip[:, ::-1]))).astype(np.float32)
+
+    return run
+
+
 def predict_split(spec: str, dataset: Dataset, split: str, out_dir: str | Path, device: str = "cpu",
-                  force: bool = False, progress: bool = True, resize_to: tuple[int, int] | None = None) -> Path:
+                  force: bool = False, progress: bool = True, resize_to: tuple[int, int] | None = None,
+                  flip_average: bool = False) -> Path:
     """Predict depth for every frame of ``split`` into ``out_dir/<id>.npy`` (float32 (h, w) metres), at the model's
     resolution or resized to ``resize_to`` = (width, height) (:func:`resize_depth`; e.g. to the GT crop for a network
     trained on the crop squeezed to another aspect, which the protocols' aspect check would refuse as it is).
 
-    Resumes an interrupted run of the same model (existing files kept); refuses a directory filled by another
-    model unless ``force`` (then its prediction files are replaced). Returns ``out_dir``.
+    ``flip_average``: :func:`flip_averaged` (at the model's resolution, before any resize). Resumes an interrupted
+    run of the same model (existing files kept); refuses a directory filled by another model unless ``force`` (then
+    its prediction files are replaced). Returns ``out_dir``.
     """
     from tqdm import tqdm
 
     out = Path(out_dir)
     ids = dataset.split_ids(split)
     resize_to = None if resize_to is None else [int(v) for v in resize_to]
-    ident = {**_spec_identity(spec), "dataset": dataset.identity(), "split": split, "resize_to": resize_to}
+    ident = {**_spec_identity(spec), "dataset": dataset.identity(), "split": split, "resize_to": resize_to,
+             **({"flip_average": True} if flip_average else {})}  # absent when off: earlier markers stay valid
     marker = out / MARKER
     if marker.is_file():
-        try:
-            previous = json.loads(marker.read_text())
-        except json.JSONDecodeError:
-            previous = None
+        previous = read_marker(out)
         same = previous is not None and {k: previous.get(k) for k in ident} == ident
         if not same and not force:
             raise NightbenchError("prediction directory was written for another model, dataset or split; use "
@@ -104,9 +133,11 @@ def predict_split(spec: str, dataset: Dataset, split: str, out_dir: str | Path, 
         raise NightbenchError("prediction directory already holds .npy files of unknown origin; use --force to "
                               "replace them", out)
     predictor = load_predictor(spec, device)
+    if flip_average:
+        predictor = flip_averaged(predictor)
     out.mkdir(parents=True, exist_ok=True)
-    atomic.write_json(marker, {**ident, "provenance": provenance("nightbench predict", {"spec": spec, "split": split,
-                                                                                         "resize_to": resize_to})})
+    atomic.write_json(marker, {**ident, "provenance": provenance("nightbench predict", {
+        "spec": spec, "split": split, "resize_to": resize_to, "flip_average": bool(flip_average)})})
     todo = [i for i in ids if not (out / f"{i}.npy").is_file() or force]
     for fid in tqdm(todo, desc="predict", unit="img", disable=not progress, file=None):
         rgb = dataset.load_image(fid)

@@ -1,9 +1,10 @@
 """The per-frame panels of a report: input, MCIE-enhanced input, colourised prediction, GT over the image, error map.
 
-The prediction is put through the result's own protocol the way ``nightbench eval`` scores it (GT crop, resize to
-the cropped GT with the protocol's interpolation, the per-image scale factor eval recorded in per_image.csv, clip),
-then shown densely; errors are per-pixel AbsRel at the protocol's valid GT pixels. Their mean must equal the
-AbsRel eval wrote for that image, which checks that the report shows the predictions that were scored.
+The prediction is put through the result's own protocol by the code ``nightbench eval`` scores with
+(:func:`nightbench.metrics.align.align` and :func:`~nightbench.metrics.align.dense_prediction`: GT crop, resize by
+the protocol's rule, scale, clip), then shown densely; errors are per-pixel AbsRel at the protocol's valid GT
+pixels. Their mean must equal the AbsRel eval wrote for that image, which checks that the report shows the
+predictions that were scored.
 """
 
 from __future__ import annotations
@@ -11,10 +12,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pandas as pd
 
 from nightbench.datasets.reader import Dataset
 from nightbench.errors import NightbenchError
+from nightbench.metrics.align import align, crop_gt, dense_prediction
+from nightbench.metrics.results import PerImage
+from nightbench.protocols import Protocol
 from nightbench.report.colorize import colorize_depth
 from nightbench.report.overlay import error_overlay, gt_overlay
 
@@ -22,7 +25,7 @@ from nightbench.report.overlay import error_overlay, gt_overlay
 MCIE_SIGMA = {"robotcar": 0.008, "nuscenes": 0.004}
 DEFAULT_SIGMA = 0.008
 DISPLAY_WIDTH = 480
-ABS_REL_TOLERANCE = 1e-4  # relative; float32 pixel maths vs eval's own pass
+ABS_REL_TOLERANCE = 1e-4  # relative; the report's float64 mean of the same pixels vs eval's
 
 
 @dataclass
@@ -41,15 +44,14 @@ class FramePanels:
     error: np.ndarray
 
 
-def select_samples(per_image: pd.DataFrame) -> list[tuple[str, str]]:
+def select_samples(per_image: PerImage) -> list[tuple[str, str]]:
     """(role, id) for the best, median and worst scored images by AbsRel (fewer when fewer images are scored).
 
     Median = the middle image of the sorted list (the lower middle for an even count); ties keep file order.
     """
-    scored = per_image[np.isfinite(pd.to_numeric(per_image["abs_rel"], errors="coerce"))]
-    if scored.empty:
+    order = [r.id for r in sorted(per_image.scored, key=lambda r: r.metrics["abs_rel"])]  # sorted() is stable
+    if not order:
         return []
-    order = scored.sort_values("abs_rel", kind="stable")["id"].astype(str).tolist()
     picks = [("best", order[0]), ("median", order[(len(order) - 1) // 2]), ("worst", order[-1])]
     seen, out = set(), []
     for role, fid in picks:
@@ -57,38 +59,6 @@ def select_samples(per_image: pd.DataFrame) -> list[tuple[str, str]]:
             seen.add(fid)
             out.append((role, fid))
     return out
-
-
-def crop_box(protocol: dict, width: int, height: int) -> tuple[int, int, int, int]:
-    """(x, y, w, h) of the protocol's centre GT crop for a ``width`` x ``height`` map (the whole map if none)."""
-    c = protocol.get("gt_crop")
-    if not c:
-        return 0, 0, width, height
-    w, h = int(c["width"]), int(c["height"])
-    if w > width or h > height:
-        raise NightbenchError(f"GT map {width}x{height} is smaller than protocol {protocol.get('name')}'s crop {w}x{h}")
-    return (width - w) // 2, (height - h) // 2, w, h
-
-
-def dense_prediction(pred: np.ndarray, protocol: dict, width: int, height: int, scale: float,
-                     pred_type: str = "depth") -> np.ndarray:
-    """Prediction (h, w) -> depth (height, width) float32 metres: to depth, resized by the protocol's rule, scaled by
-    eval's per-image ``scale``, clipped to [min_depth, max_depth] when the protocol clips."""
-    import cv2
-
-    p = np.asarray(pred, dtype=np.float32)
-    depth = 1.0 / p if pred_type == "disparity" else p
-    rs = protocol.get("resize") or {}
-    interp = cv2.INTER_NEAREST if rs.get("method", "nearest") == "nearest" else cv2.INTER_LINEAR
-    if depth.shape != (height, width):
-        if rs.get("domain", rs.get("on", "depth")) == "disparity":
-            depth = 1.0 / cv2.resize(1.0 / depth, (width, height), interpolation=interp)
-        else:
-            depth = cv2.resize(depth, (width, height), interpolation=interp)
-    depth = depth * np.float32(scale)
-    if protocol.get("clip_after_scaling"):
-        depth = np.clip(depth, protocol["min_depth"], protocol["max_depth"])
-    return depth.astype(np.float32)
 
 
 def _to_display(img: np.ndarray, width: int, nearest: bool) -> np.ndarray:
@@ -101,7 +71,7 @@ def _to_display(img: np.ndarray, width: int, nearest: bool) -> np.ndarray:
     return cv2.resize(img, size, interpolation=cv2.INTER_NEAREST if nearest else cv2.INTER_AREA)
 
 
-def frame_panels(dataset: Dataset, role: str, frame_id: str, pred: np.ndarray, protocol: dict, scale: float,
+def frame_panels(dataset: Dataset, role: str, frame_id: str, pred: np.ndarray, protocol: Protocol,
                  expected_abs_rel: float, pred_type: str = "depth", display_width: int = DISPLAY_WIDTH) -> FramePanels:
     """Compute the five panels of one frame (see module docstring); error if the recomputed AbsRel disagrees."""
     import cv2
@@ -111,18 +81,22 @@ def frame_panels(dataset: Dataset, role: str, frame_id: str, pred: np.ndarray, p
     kind = dataset.kind
     gt_full = dataset.load_gt(frame_id)
     H, W = gt_full.shape
-    x, y, w, h = crop_box(protocol, W, H)
-    gt = gt_full[y:y + h, x:x + w]
+    aligned = align(gt_full, pred, protocol, frame_id, pred_type)
+    if aligned is None:
+        raise NightbenchError(f"frame '{frame_id}' has no valid GT pixel under {protocol.id}, yet per_image.csv "
+                              "scores it: the dataset is not the one that was scored")
+    gt, (x, y, w, h) = crop_gt(gt_full, protocol)
     rgb = dataset.load_image(frame_id)
     if rgb.shape[:2] != (H, W):  # RNW layouts may store images at another size than the GT
         rgb = cv2.resize(rgb, (W, H), interpolation=cv2.INTER_AREA)
     rgb = np.ascontiguousarray(rgb[y:y + h, x:x + w])
-    depth = dense_prediction(pred, protocol, w, h, scale, pred_type)
-    with np.errstate(invalid="ignore"):
-        valid = (gt > protocol["min_depth"]) & (gt < protocol["max_depth"])
-    err = np.zeros_like(gt, dtype=np.float64)
-    err[valid] = np.abs(depth[valid].astype(np.float64) - gt[valid]) / gt[valid]
-    recomputed = float(err[valid].mean()) if valid.any() else float("nan")
+    depth = dense_prediction(pred, aligned, protocol, pred_type)
+    valid = np.zeros(w * h, dtype=bool)
+    valid[aligned.pixels] = True
+    valid = valid.reshape(h, w)
+    err = np.zeros((h, w), dtype=np.float64)
+    err[valid] = np.abs(aligned.pred.astype(np.float64) - aligned.gt) / aligned.gt
+    recomputed = float(err[valid].mean())
     if not np.isclose(recomputed, expected_abs_rel, rtol=ABS_REL_TOLERANCE, atol=1e-7):
         raise NightbenchError(f"frame '{frame_id}': AbsRel recomputed from the predictions is {recomputed:.6f} but "
                               f"per_image.csv says {expected_abs_rel:.6f}; these are not the predictions that were "
@@ -131,7 +105,7 @@ def frame_panels(dataset: Dataset, role: str, frame_id: str, pred: np.ndarray, p
     radius = max(1, int(np.ceil(factor / 2)))
     sigma = MCIE_SIGMA.get(kind, DEFAULT_SIGMA)
     return FramePanels(
-        role=role, frame_id=frame_id, abs_rel=recomputed, scale=scale, valid_pixels=int(valid.sum()),
+        role=role, frame_id=frame_id, abs_rel=recomputed, scale=aligned.scale, valid_pixels=int(valid.sum()),
         image=_to_display(rgb, display_width, nearest=False),
         enhanced=_to_display(enhance_image(rgb, sigma), display_width, nearest=False),
         depth=_to_display(colorize_depth(depth, kind), display_width, nearest=False),

@@ -23,7 +23,8 @@ from nightbench.io.atomic import write_text
 from nightbench.io.hashing import sha256_file
 from nightbench.leaderboard.board import all_rows, default_board_path, select
 from nightbench.leaderboard.render import LEADERBOARD_CSS, html_tables
-from nightbench.leaderboard.results import HIGHER_IS_BETTER, METRIC_LABELS, METRICS, read_per_image, read_results
+from nightbench.metrics.core import HIGHER_IS_BETTER, METRIC_LABELS, METRIC_NAMES, PAPER_METRICS
+from nightbench.metrics.results import Results, read_results
 from nightbench.report.colorize import DEPTH_CMAP, ERROR_CMAP, ERROR_RANGE, colorbar, depth_range
 from nightbench.report.frames import MCIE_SIGMA, FramePanels, frame_panels, select_samples
 from nightbench.report.plots import plot_abs_rel_distribution, plot_bins
@@ -80,22 +81,32 @@ def _info_table(rows: list[tuple[str, str]]) -> str:
     return f'<table class="info">{body}</table>'
 
 
-def _metrics_table(res: dict) -> str:
+def _metrics_table(res: Results) -> str:
     head = "<tr><th>metric</th><th>value</th><th>95% CI</th><th>better</th></tr>"
     rows = []
-    for m in METRICS:
-        if m not in res["metrics"]:
+    for m in METRIC_NAMES:
+        if m not in res.metrics:
             continue
-        ci = (res.get("ci95") or {}).get(m)
+        ci = res.ci95.get(m)
         ci_text = f"[{_fmt(ci[0])}, {_fmt(ci[1])}]" if ci else "–"
         better = "higher" if m in HIGHER_IS_BETTER else "lower"
-        rows.append(f"<tr><td>{_e(METRIC_LABELS[m])} <code>{m}</code></td><td>{_fmt(res['metrics'][m])}</td>"
+        rows.append(f"<tr><td>{_e(METRIC_LABELS[m])} <code>{m}</code></td><td>{_fmt(res.metrics[m])}</td>"
                     f"<td>{ci_text}</td><td>{better}</td></tr>")
     return f'<table class="metrics" id="metrics">{head}{"".join(rows)}</table>'
 
 
+def _groups_table(groups: dict[str, dict]) -> str:
+    """The per-condition-group means (md4all's table), or "" without groups."""
+    if not groups:
+        return ""
+    head = "<tr><th>group</th><th>images</th>" + "".join(f"<th>{c}</th>" for c in PAPER_METRICS) + "</tr>"
+    rows = [f"<tr><td>{_e(name)}</td><td>{g['images']}</td>"
+            + "".join(f"<td>{_fmt(g.get(c))}</td>" for c in PAPER_METRICS) + "</tr>" for name, g in groups.items()]
+    return f'<h3>By condition group</h3><table class="metrics" id="groups">{head}{"".join(rows)}</table>'
+
+
 def _breakdown_table(bins: list[dict], first: str) -> str:
-    cols = ["abs_rel", "sq_rel", "rmse", "rmse_log", "a1"]
+    cols = PAPER_METRICS[:5]
     head = f"<tr><th>{_e(first)}</th><th>images</th>" + "".join(f"<th>{c}</th>" for c in cols) + "</tr>"
     rows = []
     for b in bins:
@@ -138,13 +149,11 @@ def build_report(results_dir: str | Path, dataset_dir: str | Path | None = None,
     (manifest hash) that was scored. ``out`` defaults to RESULTS_DIR/report.html, ``board`` to the default board
     file (``$NIGHTBENCH_BOARD`` or ./leaderboard.csv; a missing board shows only the published rows).
     """
-    from nightbench.predictors.files import as_2d_prediction, load_entry, open_predictions
+    from nightbench.predictors.files import ORDERS, as_2d_prediction, load_entry, open_predictions
 
-    res_path = Path(results_dir)
-    res_path = res_path / "results.json" if res_path.is_dir() else res_path
-    res = read_results(res_path)
-    per_image = read_per_image(res_path)
-    ds_info, proto = res["dataset"], res["protocol"]
+    res = read_results(results_dir)
+    per_image = res.per_image()
+    ds_info, protocol = res.dataset, res.protocol
     dataset_dir = Path(dataset_dir) if dataset_dir is not None else Path(ds_info.get("root", ""))
     if not dataset_dir.is_dir():
         raise NightbenchError("dataset directory of this result not found (pass --dataset DIR)", dataset_dir)
@@ -153,78 +162,79 @@ def build_report(results_dir: str | Path, dataset_dir: str | Path | None = None,
         raise NightbenchError(f"dataset content (manifest {dataset.manifest_hash[:12]}) differs from the one scored "
                               f"({ds_info['manifest_hash'][:12]}); pass the dataset the result was computed on",
                               dataset_dir)
-    pred_info = res.get("predictions") or {}
-    pred_path = Path(pred) if pred is not None else Path(pred_info.get("path", ""))
-    pred_type = pred_info.get("type", "depth")
-    ids = dataset.split_ids(res["split"])
-    pset = open_predictions(pred_path, ids)
+    pred_path = Path(pred) if pred is not None else Path(res.predictions.get("path", ""))
+    pred_type = res.predictions.get("type", "depth")
+    order = res.predictions.get("order")
+    pset = open_predictions(pred_path, dataset.split_ids(res.split), order if order in ORDERS else protocol.pred_order)
     entries = {e.frame_id: e for e in pset.entries}
 
     panels = []
-    samples = select_samples(per_image)
-    rows = per_image.set_index(per_image["id"].astype(str))
-    for role, fid in tqdm(samples, desc="report frames", unit="frame", disable=not progress):
+    for role, fid in tqdm(select_samples(per_image), desc="report frames", unit="frame", disable=not progress):
         arr, _ = load_entry(entries[fid])
         arr = as_2d_prediction(arr, fid, entries[fid].path)
-        scale = float(rows.loc[fid, "scale"]) if "scale" in rows.columns else 1.0
-        panels.append(frame_panels(dataset, role, fid, arr, proto, scale, float(rows.loc[fid, "abs_rel"]),
+        panels.append(frame_panels(dataset, role, fid, arr, protocol, per_image.by_id[fid].metrics["abs_rel"],
                                    pred_type))
 
     board_path = Path(board) if board is not None else default_board_path()
-    lb = select(all_rows(board_path, published="all"), dataset=ds_info["name"], protocol=proto["name"])
-    results_sha = sha256_file(res_path)
-    out_path = Path(out) if out is not None else res_path.parent / REPORT_NAME
-    page = _page(res, res_path, results_sha, dataset, pred_path, pred_type, per_image, panels, lb, board_path)
+    lb = select(all_rows(board_path, published="all"), dataset=ds_info["name"], protocol=res.protocol_id)
+    results_sha = sha256_file(res.path)
+    out_path = Path(out) if out is not None else res.out_dir / REPORT_NAME
+    page = _page(res, results_sha, dataset, pred_path, pred_type, per_image, panels, lb, board_path)
     write_text(out_path, page)
     return out_path
 
 
-def _page(res, res_path, results_sha, dataset, pred_path, pred_type, per_image, panels, lb, board_path) -> str:
-    ds_info, proto, counts = res["dataset"], res["protocol"], res.get("counts") or {}
+def _page(res: Results, results_sha, dataset, pred_path, pred_type, per_image, panels, lb, board_path) -> str:
+    ds_info, proto, counts, res_path = res.dataset, res.protocol_definition, res.counts, res.path
     kind = dataset.kind
-    prov = res.get("provenance") or {}
+    prov = res.data.get("provenance") or {}
     title = f"nightbench report — {ds_info['name']} / {proto['name']}"
     summary = _info_table([
         ("dataset", f"{_e(ds_info['name'])} ({_e(ds_info.get('kind', ''))}, {_e(ds_info.get('layout', ''))} layout)"),
         ("dataset root", f"<code>{_e(dataset.root)}</code>"),
         ("manifest sha256", f"<code>{_e(ds_info['manifest_hash'])}</code>"),
-        ("split", _e(res.get("split", ""))),
+        ("split", _e(res.split)),
         ("images", f"{counts.get('images', '?')} ({counts.get('images_scored', counts.get('images', '?'))} scored, "
                    f"{counts.get('images_without_valid_gt', 0)} without a valid GT pixel), "
                    f"{counts.get('valid_pixels', '?')} valid GT pixels"),
         ("predictions", f"<code>{_e(pred_path)}</code> ({_e(pred_type)})"),
-        ("predictions sha256", f"<code>{_e((res.get('predictions') or {}).get('sha256', ''))}</code>"),
+        ("predictions sha256", f"<code>{_e(res.predictions.get('sha256', ''))}</code>"),
         ("results", f"<code>{_e(res_path)}</code>"),
         ("results sha256", f"<code>{_e(results_sha)}</code>"),
-        ("written by", f"{_e(prov.get('tool', 'nightbench eval'))} {_e(res.get('nightbench_version', ''))}; "
+        ("written by", f"{_e(prov.get('tool', 'nightbench eval'))} {_e(res.data.get('nightbench_version', ''))}; "
                        f"report by nightbench {_e(__version__)}"),
     ])
-    crop = proto.get("gt_crop")
+    p = res.protocol
+    crop = p.gt_crop
+    box = "" if not crop else (f"box {crop['width']}x{crop['height']} at ({crop['x']}, {crop['y']})"
+                               if crop["mode"] == "box" else f"centre {crop['width']}x{crop['height']}")
     protocol_rows = [
-        ("name", f"<b>{_e(proto['name'])}</b>"),
-        ("description", _e(proto.get("description", ""))),
-        ("GT crop", "none" if not crop else f"centre {crop['width']}x{crop['height']}"),
-        ("resize", _e(proto.get("resize", ""))),
-        ("valid GT", f"({_e(proto.get('min_depth'))}, {_e(proto.get('max_depth'))}) m"),
-        ("scaling", _e(proto.get("scaling", ""))),
-        ("clip after scaling", _e(proto.get("clip_after_scaling", ""))),
-        ("aggregation", _e(proto.get("aggregation", ""))),
+        ("name", f"<b>{_e(p.id)}</b>"),
+        ("description", _e(p.description)),
+        ("GT crop", "none" if not crop else box),
+        ("resize", _e(f"{p.resize_method} on {p.resize_domain}")),
+        ("valid GT", f"({_e(p.min_depth)}, {_e(p.max_depth)}{']' if p.max_inclusive else ')'} m"),
+        ("scaling", _e(p.scaling if p.scaling == "none" else f"median ({p.median}, over {p.median_pixels} pixels)")),
+        ("clip after scaling", _e("no" if p.clip is None else f"[{p.clip[0]:g}, {p.clip[1]:g}] m")),
+        ("arithmetic", _e(p.arithmetic)),
+        ("aggregation", _e(p.aggregation)),
     ]
     if proto.get("not_comparable_with"):
         protocol_rows.append(("not comparable with", _e(", ".join(proto["not_comparable_with"]))))
     if proto.get("citation"):
         protocol_rows.append(("citation", _e(proto["citation"])))
-    excluded = (res.get("images_without_valid_gt") or {}).get("ids") or []
+    excluded = (res.data.get("images_without_valid_gt") or {}).get("ids") or []
     warn = ""
     if excluded:
         warn = (f'<p class="warn">{len(excluded)} image(s) without a valid GT pixel were excluded from every mean: '
                 f"{_e(', '.join(excluded[:10]))}{' …' if len(excluded) > 10 else ''}</p>")
     scaling = str(proto.get("scaling", ""))
     frames_html = "".join(_frame_html(p, kind, scaling) for p in panels) or "<p>No scored image to show.</p>"
-    abs_rel = np.asarray(per_image["abs_rel"], dtype=np.float64)
+    abs_rel = np.array([r.metrics["abs_rel"] if r.metrics else np.nan for r in per_image.rows], dtype=np.float64)
     plots = [
-        (plot_bins(res.get("by_depth_range") or [], "AbsRel by GT depth range", "GT depth"), "error by depth range"),
-        (plot_bins(res.get("by_darkness") or [], "AbsRel by image darkness", "mean luminance (0-255)"),
+        (plot_bins(res.data.get("by_depth_range") or [], "AbsRel by GT depth range", "GT depth"),
+         "error by depth range"),
+        (plot_bins(res.data.get("by_darkness") or [], "AbsRel by image darkness", "mean luminance (0-255)"),
          "error by darkness"),
         (plot_abs_rel_distribution(abs_rel), "distribution of per-image AbsRel"),
     ]
@@ -242,6 +252,7 @@ def _page(res, res_path, results_sha, dataset, pred_path, pred_type, per_image, 
 <h2>Metrics</h2>
 {_metrics_table(res)}
 <p class="note">Per-image metrics averaged over images; intervals: 95 % bootstrap over images.</p>
+{_groups_table(res.groups)}
 {warn}
 <h2>Frames: best, median and worst by AbsRel</h2>
 {_legend(kind)}
@@ -250,9 +261,9 @@ def _page(res, res_path, results_sha, dataset, pred_path, pred_type, per_image, 
 <div class="plots">{plots_html}</div>
 <h2>Breakdowns</h2>
 <h3>By GT depth range</h3>
-{_breakdown_table(res.get("by_depth_range") or [], "depth range")}
+{_breakdown_table(res.data.get("by_depth_range") or [], "depth range")}
 <h3>By image darkness (mean luminance)</h3>
-{_breakdown_table(res.get("by_darkness") or [], "luminance")}
+{_breakdown_table(res.data.get("by_darkness") or [], "luminance")}
 <h2>Protocol</h2>
 {_info_table(protocol_rows)}
 <h2>Leaderboard: {_e(ds_info['name'])} / {_e(proto['name'])}</h2>

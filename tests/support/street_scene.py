@@ -123,4 +123,4 @@ def scored_scene(tmp: Path, protocol: str = "rnw-nuscenes", stacked: bool = Fals
     results = run_eval(tmp / "dataset", protocol, pred=tmp / "pred", out_dir=tmp / "results", progress=False,
                        pred_type=pred_type)
     return {"scene": scene, "dataset": tmp / "dataset", "pred": tmp / "pred", "results": tmp / "results",
-            "res": results}
+            "res": results.data}
