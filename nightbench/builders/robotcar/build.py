@@ -221,7 +221,7 @@ class _Splits:
 def _split_files(opts: BuildOptions, sequence: str) -> _Splits:
     """Read the test split of one sequence: md4all's ``DIR/<sequence>_test.txt`` or ``--test-split``."""
     if opts.md4all_splits is not None:
-        path = md4all.test_split_path(opts.md4all_splits, sequence)
+        path = md4all.split_file(opts.md4all_splits, sequence)
         return _Splits(path, tuple(md4all.read_test_split(path)), opts.train_split, "--md4all-splits")
     if opts.test_split is not None:
         return _Splits(opts.test_split, tuple(read_robotcar_split(opts.test_split).timestamps), opts.train_split)

@@ -22,7 +22,7 @@ SEQUENCES: dict[str, str] = {DAY: "day-clear", NIGHT: "night-clear"}
 CROP = {"x": 0, "y": 0, "width": 1280, "height": 768}
 
 
-def test_split_path(splits_dir: str | Path, sequence: str) -> Path:
+def split_file(splits_dir: str | Path, sequence: str) -> Path:
     """md4all's test split file of ``sequence`` in the folder the user gives (``--md4all-splits DIR``)."""
     return Path(splits_dir) / f"{sequence}_test.txt"
 
