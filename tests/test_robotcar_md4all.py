@@ -202,6 +202,10 @@ def test_rc_md4all_defaults_and_refused_options(synth_robotcar_root, tmp_path): 
     assert (opts.pose, opts.pose_interp, opts.gt) == ("vo", "sdk-legacy", MD4ALL_GT)
     night = resolve_options(BuildOptions(raw=tmp_path, calib=tmp_path, out=tmp_path / "o", preset="rc-night"))
     assert (night.pose, night.pose_interp, night.gt) == ("ins", "exact", GtParams())
+    with pytest.raises(NightbenchError, match="unknown GT pixel_rule 'middle' \\(use one of central, nearest\\)"):
+        GtParams(pixel_rule="middle")
+    with pytest.raises(NightbenchError, match="GT min_range must be >= 0 m"):
+        GtParams(min_range=-1.0)
     for kw, message in ((dict(sequence=DAY), "--sequence does not apply"), (dict(layout="rnw"), "--layout rnw"),
                         (dict(test_split=tmp_path / "t.txt"), "--test-split"),
                         (dict(md4all_splits=tmp_path, test_split=tmp_path / "t.txt"), "use one")):
