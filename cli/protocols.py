@@ -16,7 +16,8 @@ def list_cmd() -> None:
     from nightbench.protocols import available_protocols
 
     for pid, proto in available_protocols().items():
-        click.echo(f"{pid:<28} {proto.description}")
+        superseded = f"[superseded by {proto.superseded_by}] " if proto.superseded_by else ""
+        click.echo(f"{pid:<28} {superseded}{proto.description}")
 
 
 @protocols.command("show")
@@ -31,3 +32,6 @@ def show_cmd(name: str) -> None:
     click.echo(yaml.safe_dump(proto.definition(), sort_keys=False, width=110).rstrip())
     if proto.not_comparable_with:
         click.echo(f"\nnote: results under {proto.id} are not comparable with {', '.join(proto.not_comparable_with)}.")
+    if proto.superseded_by:
+        click.echo(f"note: {proto.id} is superseded by {proto.superseded_by}; it stays so that results scored under it "
+                   "can be read, but it is not the setup its name refers to.")

@@ -144,6 +144,12 @@ class Protocol:
             "superseded_by": self.superseded_by,
         }
 
+    def scoring_rules(self) -> dict[str, Any]:
+        """The part of :meth:`definition` that decides the numbers (every field but the texts: description,
+        citation, notes, not_comparable_with, superseded_by): two results share a protocol when these are equal."""
+        texts = {"description", "citation", "notes", "not_comparable_with", "superseded_by", "valid_gt"}
+        return {k: v for k, v in self.definition().items() if k not in texts}
+
     def crop_box(self, width: int, height: int, path: str | Path | None = None) -> tuple[int, int, int, int]:
         """(x, y, w, h) of the GT crop for a GT map of ``width`` x ``height``; the whole map when no crop."""
         if self.gt_crop is None:

@@ -51,7 +51,7 @@ def test_b_better_worse_and_same(two):
 
 
 def test_refuses_different_protocols(two):
-    run_eval(two / "ds", "md4all-nuscenes", pred=two / "good", out_dir=two / "r_md4all", progress=False)
+    run_eval(two / "ds", "md4all-nuscenes@1", pred=two / "good", out_dir=two / "r_md4all", progress=False)
     with pytest.raises(NightbenchError, match=r"different protocols \(protocol rnw-nuscenes@1 vs md4all-nuscenes@1"):
         compare_results(two / "r_bad", two / "r_md4all")
     # same name, edited definition: refused, naming the fields that differ

@@ -9,8 +9,9 @@ from cli.main import cli
 from nightbench.errors import NightbenchError
 from nightbench.protocols import available_protocols, default_depth_bins, load_protocol, protocol_dir
 
-SHIPPED = {"rnw-robotcar@1", "rnw-nuscenes@1", "steps-robotcar@1", "md4all-robotcar@1", "md4all-robotcar-metric@1",
-           "md4all-nuscenes@1", "md4all-nuscenes-metric@1"}
+MD4ALL = ("md4all-robotcar", "md4all-robotcar-metric", "md4all-nuscenes", "md4all-nuscenes-metric")
+SHIPPED = {"rnw-robotcar@1", "rnw-nuscenes@1", "steps-robotcar@1", "steps-nuscenes@1", "adds-robotcar@1",
+           *(f"{n}@{v}" for n in MD4ALL for v in (1, 2))}
 
 
 def test_all_shipped_protocols_load():
@@ -48,8 +49,19 @@ def test_steps_is_rnw_robotcar_at_60m_and_says_it_is_not_comparable():
                                                      ("md4all-nuscenes", 80.0, "median"),
                                                      ("md4all-nuscenes-metric", 80.0, "none")])
 def test_md4all_variants(name, max_depth, scaling):
-    p = load_protocol(name)
-    assert (p.min_depth, p.max_depth, p.scaling, p.resize_method) == (0.1, max_depth, scaling, "bilinear")
+    p = load_protocol(name)  # a bare name is the highest version: md4all's released evaluation
+    assert p.version == 2 and not p.superseded_by
+    assert (p.min_depth, p.max_depth, p.scaling, p.resize_method) == (0.1, max_depth, scaling,
+                                                                       "bilinear_align_corners")
+    assert (p.median, p.arithmetic, p.condition_groups[0]) == ("lower", "float32", "all")
+    assert p.gt_crop == ({"mode": "box", "x": 0, "y": 0, "width": 1280, "height": 768, "expect_width": 1280,
+                          "expect_height": 960} if "robotcar" in name else None)
+    old = load_protocol(f"{name}@1")  # nightbench 0.1's: stays resolvable, says it is not md4all's setup
+    assert old.superseded_by == f"{name}@2" and old.resize_method == "bilinear"
+    out = CliRunner().invoke(cli, ["protocols", "list"]).output
+    assert f"{name}@1" in out and f"[superseded by {name}@2]" in out
+    shown = CliRunner().invoke(cli, ["protocols", "show", f"{name}@1"]).output
+    assert f"note: {name}@1 is superseded by {name}@2" in shown
 
 
 def test_lookup_with_and_without_version_and_unknown(tmp_path):

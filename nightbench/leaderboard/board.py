@@ -43,14 +43,20 @@ def default_board_path() -> Path:
     return Path(os.environ.get(BOARD_ENV) or DEFAULT_BOARD)
 
 
-def protocol_sha256(definition: dict) -> str:
-    """Hash of a protocol definition as a protocol (canonical JSON of :func:`protocol_from_definition`'s definition,
-    so fields an older nightbench did not write take their defaults): two results share a protocol only if these
-    match."""
+def scoring_rules(definition: dict) -> dict:
+    """The rules of an embedded protocol definition that decide the numbers (:meth:`Protocol.scoring_rules`; fields
+    an older nightbench did not write take their defaults). A definition that is no complete protocol (a hand-made
+    file) is taken as it is."""
     try:
-        normal = protocol_from_definition(definition).definition()
-    except NightbenchError:  # a definition that is no complete protocol (a hand-made file) is hashed as it is
-        normal = definition
+        return protocol_from_definition(definition).scoring_rules()
+    except NightbenchError:
+        return definition
+
+
+def protocol_sha256(definition: dict) -> str:
+    """Hash of a protocol's scoring rules (canonical JSON): two results share a protocol only if these match; edited
+    descriptions or notes do not make another protocol."""
+    normal = scoring_rules(definition)
     return sha256_bytes(json.dumps(normal, sort_keys=True, separators=(",", ":")).encode())
 
 
@@ -208,30 +214,25 @@ def select(df: pd.DataFrame, dataset: list[str] | str | None = None,
     return out
 
 
-# Definition fields that change the numbers (descriptions, citations and bin edges for breakdowns do not).
-SEMANTIC_FIELDS = ("dataset_kind", "gt_crop", "resize", "min_depth", "max_depth", "max_inclusive", "aspect_tolerance",
-                   "scaling", "median", "median_pixels", "clip_after_scaling", "clip", "arithmetic", "pred_order",
-                   "aggregation", "condition_groups", "version")
-
-
 def cross_protocol_reason(df: pd.DataFrame) -> str:
     """Why rows under different protocols cannot share one ranking: the definition fields that differ."""
     protocols = sorted(df["protocol"].unique())
     defs: dict[str, dict] = {}
+    declared: dict[str, list] = {}
     for name in protocols:
         texts = [t for t in df.loc[df["protocol"] == name, "protocol_definition"].fillna("") if t]
         if texts:
-            defs[name] = json.loads(texts[0])
+            defs[name] = scoring_rules(json.loads(texts[0]))
+            declared[name] = json.loads(texts[0]).get("not_comparable_with") or []
     reason = (f"rows are ranked only within one protocol, and the selection holds {len(protocols)}: "
               f"{', '.join(protocols)}")
     if len(defs) >= 2:
         a, b = list(defs)[:2]
-        keys = [k for k in SEMANTIC_FIELDS if defs[a].get(k) != defs[b].get(k)]
+        keys = [k for k in defs[a] if k not in ("name", "base_name") and defs[a].get(k) != defs[b].get(k)]
         if keys:
             diffs = "; ".join(f"{k}: {_short(defs[a].get(k))} vs {_short(defs[b].get(k))}" for k in keys[:4])
             reason += f" ({a} and {b} differ in {diffs})"
-        declared = [x for x in defs[a].get("not_comparable_with") or [] if x == b]
-        if declared:
+        if b in declared[a]:
             reason += f"; {a} declares itself not comparable with {b}"
     return reason + ". Their numbers are not comparable; select one --protocol (or omit it to list each board apart)"
 

@@ -20,9 +20,9 @@ from nightbench.provenance import provenance
 
 
 def check_comparable(a: Results, b: Results) -> None:
-    """Refuse results under different protocols, datasets or splits, naming the difference. Definitions are
-    compared as protocols (fields a result of an older nightbench lacks take their defaults)."""
-    pa, pb = a.protocol.definition(), b.protocol.definition()
+    """Refuse results under different protocols, datasets or splits, naming the difference. Protocols are compared
+    by their scoring rules (fields a result of an older nightbench lacks take their defaults)."""
+    pa, pb = a.protocol.scoring_rules(), b.protocol.scoring_rules()
     if pa != pb:
         if pa.get("name") != pb.get("name"):
             why = f"protocol {pa.get('name')} vs {pb.get('name')}"

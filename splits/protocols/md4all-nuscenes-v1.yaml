@@ -1,6 +1,7 @@
-# md4all's evaluation (Gasperini et al., ICCV 2023) on nuscenes, median variant.
+# nightbench 0.1's md4all-style protocol, superseded by md4all-nuscenes@2 (md4all's released evaluation); kept so that results under it stay readable.
 name: md4all-nuscenes
 version: 1
+superseded_by: md4all-nuscenes@2
 description: >-
   md4all-style evaluation on nuscenes: valid GT in (0.1, 80) m, prediction upsampled bilinearly (on depth) to the GT,
   per-image median scaling, then clip to [0.1, 80], metrics per image, mean over images.
@@ -17,5 +18,7 @@ citation: >-
   S. Gasperini, N. Morbitzer, H. Jung, N. Navab, F. Tombari. Robust Monocular Depth Estimation under Challenging
   Conditions. ICCV 2023.
 notes: >-
+  NOT md4all's setup: this version borrows only md4all's depth range and scores RNW's frames with RNW's crop and
+  OpenCV's half-pixel bilinear resize, so its numbers compare with no published md4all number; use md4all-nuscenes@2.
   Different depth range (0.1 to 80 m) and interpolation from the RNW protocols, so numbers are not comparable
   with them.
