@@ -246,7 +246,11 @@ def test_cli_subprocess_uses_board_from_environment(tmp_path, monkeypatch):
 
 def test_published_rows_are_complete_and_well_formed():
     pub = published_rows()
-    assert set(pub["table"]) == {"Table 1", "Ablation", "Supp. reference scenes", "Supp. mixed data"}
+    assert set(pub["table"]) == {"Table 1", "Ablation", "Supp. reference scenes", "Supp. mixed data", "STEPS README"}
+    steps = pub[pub["table"] == "STEPS README"]
+    assert list(steps["protocol"]) == ["steps-robotcar@1", "steps-nuscenes@1", "steps-nuscenes@1"]
+    assert steps["citation"].str.contains("ICRA 2023").all()
+    pub = pub[pub["table"] != "STEPS README"]
     assert (pub["source"] == "published").all() and pub["citation"].str.contains("ICCV 2021").all()
     counts = pub.groupby(["table", "dataset"]).size().to_dict()
     assert counts == {("Table 1", "rc-night"): 10, ("Table 1", "ns-night"): 6, ("Ablation", "rc-night"): 7,
@@ -259,7 +263,7 @@ def test_published_rows_are_complete_and_well_formed():
 
 
 def test_rows_repeated_verbatim_across_paper_tables_are_shown_once_with_their_printed_decimals(tmp_path):
-    pub = select(all_rows(tmp_path / "none.csv", published="all"), dataset="ns-night")
+    pub = select(all_rows(tmp_path / "none.csv", published="all"), dataset="ns-night", protocol="rnw-nuscenes")
     # 6 (Table 1) + 7 (ablation) + 7 (supp. reference scenes) + 5 (supp. mixed) rows, of which Table 1's five
     # baselines reappear verbatim in the reference-scenes table and the ablation's MonoDepth2 in the mixed table
     assert len(pub) == 25 - 5 - 1

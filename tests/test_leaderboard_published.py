@@ -77,7 +77,11 @@ def test_parser_finds_the_four_result_tables(paper_tables):
     assert not any("Mix" in lbl for _, lbl, _ in paper_tables["tab.compare"])
 
 
-@pytest.mark.parametrize("yaml_file", sorted(PUBLISHED_DIR.glob("*.yaml")), ids=lambda p: p.name)
+PAPER_FILES = [p for p in sorted(PUBLISHED_DIR.glob("*.yaml"))
+               if load_published_file(p)[0]["source_document"] == "rnw_paper.tex"]
+
+
+@pytest.mark.parametrize("yaml_file", PAPER_FILES, ids=lambda p: p.name)
 def test_every_shipped_number_matches_the_paper(paper_tables, yaml_file):
     rows = load_published_file(yaml_file)
     labels = {r["table_label"] for r in rows}
@@ -90,5 +94,21 @@ def test_every_shipped_number_matches_the_paper(paper_tables, yaml_file):
 
 
 def test_every_paper_table_is_shipped(paper_tables):
-    shipped = {load_published_file(f)[0]["table_label"] for f in PUBLISHED_DIR.glob("*.yaml")}
+    shipped = {load_published_file(f)[0]["table_label"] for f in PAPER_FILES}
     assert shipped == set(paper_tables)
+
+
+def test_steps_rows_match_the_readme_lines_they_quote():
+    """STEPS's README prints each result as a PyTable line ``| 0.170 | 1.686 | ... |`` in the order abs_rel, sq_rel,
+    rmse, rmse_log, a1, a2, a3; every shipped number equals its quoted line, under STEPS's own protocols."""
+    import yaml
+
+    doc = yaml.safe_load((PUBLISHED_DIR / "steps_readme.yaml").read_text())
+    assert doc["source_document"].startswith("github ucaszyp/STEPS")
+    rows = load_published_file(PUBLISHED_DIR / "steps_readme.yaml")
+    assert [(r["dataset"], r["protocol"]) for r in rows] == [("rc-night", "steps-robotcar@1"),
+                                                              ("ns-night", "steps-nuscenes@1"),
+                                                              ("ns-night-denoised", "steps-nuscenes@1")]
+    for raw, row in zip(doc["rows"], rows):
+        quoted = [float(c) for c in raw["quote"].strip("|").split("|")]
+        assert quoted == [row[m] for m in PAPER_METRICS]

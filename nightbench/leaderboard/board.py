@@ -24,7 +24,7 @@ from nightbench import __version__
 from nightbench.errors import NightbenchError
 from nightbench.io.atomic import write_text
 from nightbench.io.hashing import sha256_bytes, sha256_file
-from nightbench.leaderboard.published import REAL_BENCHMARKS, published_rows
+from nightbench.leaderboard.published import DATASET_KINDS, REAL_BENCHMARKS, published_rows
 from nightbench.metrics.core import HIGHER_IS_BETTER, METRIC_NAMES, PAPER_METRICS
 from nightbench.metrics.results import Results, read_results
 from nightbench.protocols import protocol_from_definition
@@ -177,7 +177,7 @@ def all_rows(board_path: str | Path | None = None, published: str = "all") -> pd
     if published != "none":
         pub = _merge_repeats(published_rows(["Table 1"] if published == "main" else None))
         pub = pub.assign(manifest_hash="", group=ALL_GROUP, dataset_kind=pub["dataset"].map(
-            {"rc-night": "robotcar", "ns-night": "nuscenes"}).fillna(""))
+            DATASET_KINDS).fillna(""))
         frames.append(pub.reindex(columns=COLUMNS + ["label", "table_label", "digits"]))
     frames = [f for f in frames if len(f)]
     if not frames:

@@ -1,8 +1,10 @@
-"""The numbers published in the RNW paper, shipped as reference leaderboard rows.
+"""Published numbers, shipped as reference leaderboard rows: the RNW paper's tables and the STEPS release's README.
 
-They live as YAML under ``nightbench/data/published/`` (one file per paper table), typed from the paper's
-LaTeX source; a test checks every number against ``../shared/reference/rnw_paper.tex``. They were measured
-by the paper's authors on the real RobotCar-Night / nuScenes-Night benchmarks and are never recomputed here.
+They live as YAML under ``nightbench/data/published/`` (one file per source table), typed from their source; tests
+check every RNW number against ``../shared/reference/rnw_paper.tex`` and every STEPS number against the README line
+its row quotes. They were measured by their authors on the real RobotCar-Night / nuScenes-Night benchmarks and are
+never recomputed here. md4all's paper tables are not shipped: no stored copy of them could be read here
+(docs/leaderboard.md).
 """
 
 from __future__ import annotations
@@ -20,7 +22,10 @@ from nightbench.metrics.core import PAPER_METRICS
 PUBLISHED_DIR = Path(__file__).resolve().parents[1] / "data" / "published"
 ROW_FIELDS = ["dataset", "protocol", "method", "label", "source", "citation", "table", "metrics"]
 # The benchmark each published dataset name stands for (shown so nobody mistakes them for synthetic runs).
-REAL_BENCHMARKS = {"rc-night": "real RobotCar-Night (paper)", "ns-night": "real nuScenes-Night (paper)"}
+REAL_BENCHMARKS = {"rc-night": "real RobotCar-Night (paper)", "ns-night": "real nuScenes-Night (paper)",
+                   "ns-night-denoised": "real nuScenes-Night, AP-BSN-denoised images (paper)"}
+DATASET_KINDS = {"rc-night": "robotcar", "ns-night": "nuscenes", "ns-night-denoised": "nuscenes"}
+PAPER_SOURCE = "rnw_paper.tex"  # a table file without source_document comes from the RNW paper
 
 
 def _check_row(row: dict, path: Path, index: int) -> None:
@@ -54,6 +59,7 @@ def load_published_file(path: str | Path) -> list[dict]:
         flat = {k: v for k, v in row.items() if k != "metrics"}
         flat.update({m: float(row["metrics"][m]) for m in PAPER_METRICS})
         flat["table_label"] = doc.get("table_label", "")
+        flat["source_document"] = doc.get("source_document", PAPER_SOURCE)
         flat["digits"] = int(doc.get("digits", 4))
         flat["order"] = int(doc.get("order", 99))
         flat.setdefault("note", "")

@@ -12,9 +12,10 @@ from nightbench.leaderboard.published import REAL_BENCHMARKS
 from nightbench.metrics.core import METRIC_LABELS, METRIC_NAMES, PAPER_METRICS
 
 FORMATS = ("csv", "md", "html")
-PUBLISHED_NOTE = ("Rows marked 'published' are the numbers reported in Wang et al., ICCV 2021 (RNW), measured on "
-                  "the real RobotCar-Night / nuScenes-Night test sets; they are references, not re-run and not ranked. "
-                  "Ranks compare user rows on the same dataset content (sha256) and protocol only.")
+PUBLISHED_NOTE = ("Rows marked 'published' are the numbers their authors reported (the RNW paper, Wang et al., ICCV "
+                  "2021; the STEPS release's README), measured on the real RobotCar-Night / nuScenes-Night test sets; "
+                  "they are references, not re-run and not ranked. Ranks compare user rows on the same dataset "
+                  "content (sha256), protocol and condition group only.")
 
 
 def display_frame(board: pd.DataFrame, ci: bool = False, digits: int = 4) -> pd.DataFrame:
