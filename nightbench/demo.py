@@ -60,11 +60,13 @@ DEMO_NUSCENES_SCENES = {"day_scenes": 2, "night_scenes": 2, "rain_scenes": 0}  #
 def run_demo(out: str | Path = "nightbench-demo", quick: bool = False, seed: int = 0, progress: bool = True,
              echo: Callable[[str], None] = print) -> dict[str, Any]:
     """Run (or complete) the demo in ``out``; returns the summary written to ``out/demo_summary.json``."""
+    from nightbench.leaderboard.board import DEFAULT_BOARD
     from nightbench.metrics.run import format_results
+    from nightbench.train.checkpoint import BEST_NAME
 
     out = Path(out).resolve()
     scale = QUICK if quick else FULL
-    board = out / "leaderboard.csv"
+    board = out / DEFAULT_BOARD
     summary: dict[str, Any] = {"provenance": provenance("nightbench demo", {"quick": quick, "seed": seed,
                                                                              **scale.__dict__}),
                                "raw": {}, "datasets": {}, "models": {}, "results": {}, "reports": {}}
@@ -90,12 +92,12 @@ def run_demo(out: str | Path = "nightbench-demo", quick: bool = False, seed: int
                          overrides + [f"max_steps={scale.day_steps}"], progress=progress)
         rnw_run = _train("rnw", bench, night_ds, out / "runs" / f"{bench}-rnw",
                          overrides + [f"max_steps={scale.rnw_steps[bench]}"], day_dataset=day_ds,
-                         day_model=day_run / "best.pt", progress=progress)
+                         day_model=day_run / BEST_NAME, progress=progress)
         untrained = _train("day", bench, day_ds, out / "runs" / f"{bench}-untrained", overrides + ["max_steps=0"],
                            progress=progress)
-        summary["models"][f"{bench}-day"] = str(day_run / "best.pt")
-        summary["models"][f"{bench}-rnw"] = str(rnw_run / "best.pt")
-        summary["models"][f"{bench}-untrained"] = str(untrained / "best.pt")
+        summary["models"][f"{bench}-day"] = str(day_run / BEST_NAME)
+        summary["models"][f"{bench}-rnw"] = str(rnw_run / BEST_NAME)
+        summary["models"][f"{bench}-untrained"] = str(untrained / BEST_NAME)
 
     clock.start("[4/5] predict + evaluate + leaderboard")
     from nightbench.leaderboard.board import add_result
@@ -232,12 +234,13 @@ def _build_nuscenes(dataroot: Path, out: Path, preset: str, progress: bool) -> P
 
 def _train(mode: str, recipe: str, dataset: str, run_dir: Path, overrides: list[str], progress: bool,
            day_dataset: str | None = None, day_model: Path | None = None) -> Path:
+    from nightbench.train.checkpoint import BEST_NAME, LAST_NAME
     from nightbench.train.loop import train
     from nightbench.train.recipes import resolve
 
-    if (run_dir / "best.pt").is_file():
+    if (run_dir / BEST_NAME).is_file():
         return run_dir
-    resume = (run_dir / "last.pt").is_file()
+    resume = (run_dir / LAST_NAME).is_file()
     resolved = None if resume else resolve(recipe, overrides, mode=mode)
     return Path(train(mode, dataset, run_dir, resolved, day_dataset=day_dataset, day_model=day_model,
                       resume=resume, device="cpu", progress=progress))

@@ -78,16 +78,19 @@ GT_STATS_CSV = "gt_stats.csv"
 SKIPPED_CSV = "skipped_frames.csv"
 
 
+NB_IMAGE_DIR, NB_GT_DIR, SPLITS_DIR = "images", "gt", "splits"
+
+
 def nightbench_image(sequence: str, frame_id: str, ext: str) -> str:
-    return f"images/{sequence}/{frame_id}.{ext}"
+    return f"{NB_IMAGE_DIR}/{sequence}/{frame_id}.{ext}"
 
 
 def nightbench_gt(frame_id: str) -> str:
-    return f"gt/{frame_id}.npy"
+    return f"{NB_GT_DIR}/{frame_id}.npy"
 
 
 def nightbench_split(name: str) -> str:
-    return f"splits/{name}.txt"
+    return f"{SPLITS_DIR}/{name}.txt"
 
 
 # --- RNW's RobotCar layout (one folder per sequence) ----------------------------------------------------------
@@ -131,7 +134,7 @@ def ns_file_list(scene_token: str) -> str:
 
 def ns_split(condition: str, part: str) -> str:
     """``splits/<condition>_<part>_split.txt``, part ``train`` (scene tokens) or ``test`` (image basenames)."""
-    return f"splits/{condition}_{part}_split.txt"
+    return f"{SPLITS_DIR}/{condition}_{part}_split.txt"
 
 
 # --- detection and file lists ---------------------------------------------------------------------------------
@@ -142,7 +145,7 @@ def detect(root: Path) -> str | None:
         return NIGHTBENCH.name
     if (root / RC_TEST_SPLIT).is_file() and (root / RC_GT_DIR).is_dir():
         return RNW_ROBOTCAR.name
-    if (root / "splits").is_dir() and list((root / "splits").glob("*_split.txt")) and (root / "test").is_dir():
+    if (root / SPLITS_DIR).is_dir() and list((root / SPLITS_DIR).glob("*_split.txt")) and (root / "test").is_dir():
         return "rnw-nuscenes"
     return None
 

@@ -82,7 +82,7 @@ class Dataset:
             return self.meta["manifest_hash"]
         known = known or {}
         files = sorted({f.gt_path for f in self._frames.values() if f.gt_path is not None})
-        files += sorted(self.root.glob("*split*.txt")) + sorted(self.root.glob("splits/*.txt"))
+        files += sorted(self.root.glob("*split*.txt")) + sorted(self.root.glob(f"{layouts.SPLITS_DIR}/*.txt"))
         return manifest_hash({p.relative_to(self.root).as_posix(): known.get(p) or sha256_file(p) for p in files})
 
     def identity(self, content_hash: str | None = None) -> dict:
@@ -217,8 +217,8 @@ def _rnw_build_meta(root: Path) -> dict:
 
 
 def _open_nightbench(root: Path) -> Dataset:
-    meta = read_json(root / "dataset.json", "dataset description")
-    frames_csv = root / "frames.csv"
+    meta = read_json(root / layouts.NIGHTBENCH.marker, "dataset description")
+    frames_csv = root / layouts.FRAMES_CSV
     if not frames_csv.is_file():
         raise NightbenchError("frames.csv is missing", root)
     reader = csv.DictReader(io.StringIO(read_text(frames_csv, "frame table")))
@@ -238,7 +238,7 @@ def _open_nightbench(root: Path) -> Dataset:
         except (TypeError, ValueError):
             raise NightbenchError(f"line {line}: a non-number in a number column, or a short row",
                                   frames_csv) from None
-    splits = {p.stem: read_id_lines(p, allow_empty=True) for p in sorted((root / "splits").glob("*.txt"))}
+    splits = {p.stem: read_id_lines(p, allow_empty=True) for p in sorted((root / layouts.SPLITS_DIR).glob("*.txt"))}
     return Dataset(root, "nightbench", meta.get("kind", "unknown"), frames, splits, meta)
 
 
@@ -272,7 +272,7 @@ def _open_rnw_robotcar(root: Path) -> Dataset:
 def _open_rnw_nuscenes(root: Path) -> Dataset:
     splits: dict[str, list[str]] = {}
     frames: dict[str, Frame] = {}
-    for p in sorted((root / "splits").glob("*_split.txt")):
+    for p in sorted((root / layouts.SPLITS_DIR).glob("*_split.txt")):
         name = p.name[: -len("_split.txt")]  # e.g. night_test
         ids = read_id_lines(p, allow_empty=True)
         if name.endswith("_test"):

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from nightbench.datasets import layouts
 from nightbench.datasets.integrity import compare, recorded_manifest
 from nightbench.datasets.layouts import data_files
 from nightbench.datasets.luminance import crop_key, luminance_of_file
@@ -151,10 +152,11 @@ def check_integrity(dataset: Dataset, frames: list, results: list[ImageResult],
         return ({"verified": False, "reason": "no build manifest (a dataset not built by nightbench)"},
                 dataset.identity(dataset.content_hash(read)))
     actual = {p.relative_to(root).as_posix(): h for p, h in read.items()}
-    tables = sorted(p for p in expected if p == "frames.csv" or p.startswith("splits/") or p.endswith("split.txt"))
+    tables = sorted(p for p in expected if p == layouts.FRAMES_CSV or p.startswith(f"{layouts.SPLITS_DIR}/")
+                    or p.endswith("split.txt"))
     present = {t for t in tables if (root / t).is_file()}
     actual.update({t: sha256_file(root / t) for t in present})
-    folders = {p.rsplit("/", 1)[0] for p in actual if "/" in p and not p.startswith("splits/")}
+    folders = {p.rsplit("/", 1)[0] for p in actual if "/" in p and not p.startswith(f"{layouts.SPLITS_DIR}/")}
     for folder in folders:  # files in the scored GT folders that the manifest does not list are reported too
         present |= {f"{folder}/{x}" for x in data_files(root / folder)}
     diff = compare(expected, actual, present | set(actual), folders | set(tables))

@@ -20,6 +20,8 @@ from nightbench.errors import NightbenchError
 from nightbench.io.atomic import atomic_path
 
 FORMAT = "nightbench-checkpoint"
+BEST_NAME = "best.pt"  # RUN_DIR/best.pt: the final model a run hands on (predict, eval --model)
+LAST_NAME = "last.pt"  # RUN_DIR/last.pt: the state a resumed run continues from
 ARCHITECTURE = "rnw-release-2021"  # depth net, pose net and discriminator as RNW's released code
 
 
@@ -34,7 +36,7 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     """Read a checkpoint written by :func:`save_checkpoint`; one-line errors for missing or foreign files."""
     path = Path(path)
     if path.is_dir():
-        path = path / "last.pt"
+        path = path / LAST_NAME
     if not path.is_file():
         raise NightbenchError("checkpoint file is missing", path)
     try:

@@ -43,6 +43,8 @@ from nightbench.models.warping import warp_source
 from nightbench.provenance import provenance
 from nightbench.train import distributed as dist_
 from nightbench.train.checkpoint import (
+    BEST_NAME,
+    LAST_NAME,
     build_depth_net,
     build_pose_net,
     load_checkpoint,
@@ -340,7 +342,7 @@ class Trainer:
                 if ctx.is_main and int(r["preview_every"]) > 0 and self.step % int(r["preview_every"]) == 0:
                     self._preview(out["_preview"])
                 if int(r["checkpoint_every"]) > 0 and self.step % int(r["checkpoint_every"]) == 0:
-                    self._save("last.pt")
+                    self._save(LAST_NAME)
                 if self.step >= total:
                     break
             if self.batch_in_epoch >= len(batches):
@@ -350,17 +352,17 @@ class Trainer:
                 if ctx.is_main and every > 0 and self.epoch % every == 0:  # as Lightning's every_n_epochs
                     save_checkpoint(self.out / f"epoch_{self.epoch - 1:03d}.pt", self.model_state())
                 if int(r["checkpoint_every"]) > 0:
-                    self._save("last.pt")
+                    self._save(LAST_NAME)
         bar.close()
-        self._save("last.pt")
+        self._save(LAST_NAME)
         if ctx.is_main:
-            save_checkpoint(self.out / "best.pt", self.model_state())
+            save_checkpoint(self.out / BEST_NAME, self.model_state())
             atomic.write_json(self.out / "run.json", {
                 "format": "nightbench-run", "mode": self.mode,
                 "provenance": provenance(f"nightbench train {self.mode}", {"recipe": r}),
                 "dataset": self.dataset.identity(), "day_model": self.day_model_path,
                 "steps": self.step, "epochs_done": self.epoch, "world_size": ctx.world,
-                "best": {"path": "best.pt", "sha256": sha256_file(self.out / "best.pt"),
+                "best": {"path": BEST_NAME, "sha256": sha256_file(self.out / BEST_NAME),
                          "selection": "final model (last step)"}})
         dist_.barrier(ctx)
         return self.out
@@ -426,9 +428,9 @@ def train(mode: str, dataset: str | Path | None, out: str | Path, recipe: dict[s
     try:
         state = None
         if resume:
-            state = load_checkpoint(out / "last.pt")
+            state = load_checkpoint(out / LAST_NAME)
             if state["mode"] != mode:
-                raise NightbenchError(f"this run trains '{state['mode']}', not '{mode}'", out / "last.pt")
+                raise NightbenchError(f"this run trains '{state['mode']}', not '{mode}'", out / LAST_NAME)
             bad = [o.split("=", 1)[0] for o in overrides if o.split("=", 1)[0] not in RUN_CONTROL_KEYS]
             if bad:
                 keys = ", ".join(sorted(RUN_CONTROL_KEYS))
@@ -441,7 +443,7 @@ def train(mode: str, dataset: str | Path | None, out: str | Path, recipe: dict[s
         else:
             if recipe is None:
                 raise NightbenchError("no recipe given")
-            if (out / "last.pt").exists():
+            if (out / LAST_NAME).exists():
                 raise NightbenchError("a run is already here (last.pt); use --resume to continue it", out)
         if dataset is None:
             raise NightbenchError("no dataset given (--dataset)")

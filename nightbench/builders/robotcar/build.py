@@ -588,11 +588,11 @@ def _remove_orphans(out: Path, layout: str, image_ids: dict[str, set[str]], gt_i
     """Delete images/GT of frames that left the dataset (e.g. segments re-cut around a failed frame);
     ``image_ids``: the frames kept, per sequence."""
     for sequence, ids in image_ids.items():
-        img_dir = out / layouts.RC_IMAGE_DIR if layout == "rnw" else out / "images" / sequence
+        img_dir = out / layouts.RC_IMAGE_DIR if layout == "rnw" else out / layouts.NB_IMAGE_DIR / sequence
         for p in sorted(img_dir.glob("*.png")) if img_dir.is_dir() else []:
             if p.stem not in ids:
                 p.unlink()
-    gt_dir = out / layouts.RC_GT_DIR if layout == "rnw" else out / "gt"
+    gt_dir = out / layouts.RC_GT_DIR if layout == "rnw" else out / layouts.NB_GT_DIR
     suffix = layouts.RC_GT_SUFFIX if layout == "rnw" else ".npy"
     for p in sorted(gt_dir.glob(f"*{suffix}")) if gt_dir.is_dir() else []:
         if p.name[: -len(suffix)] not in gt_ids:
