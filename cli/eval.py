@@ -14,7 +14,9 @@ from cli.predict import flip_average_option, resize_to_option
               help="Prediction directory (<id>.npy/.npz/16-bit .png) or stacked predictions.npy in split order.")
 @click.option("--model", default=None,
               help="Instead of --pred: a checkpoint .pt or a 'package.module:function' to run (writes OUT/pred).")
-@click.option("--protocol", required=True, help="Protocol name (rnw-robotcar, rnw-robotcar@1) or a .yaml file.")
+@click.option("--protocol", "protocols", required=True, multiple=True,
+              help="Protocol name (rnw-robotcar, rnw-robotcar@1) or a .yaml file; repeat it to score several "
+                   "protocols in one pass (one results folder each: OUT/<protocol>).")
 @click.option("--split", default="test", show_default=True, help="Split to score (e.g. test, night_test).")
 @click.option("--out", "out_dir", default=None, type=click.Path(path_type=str),
               help="Output directory [default: results/<dataset>/<protocol>/<split>].")
@@ -30,19 +32,28 @@ from cli.predict import flip_average_option, resize_to_option
 @click.option("--pred-order", type=click.Choice(["split", "sorted"]), default=None,
               help="Row order of a stacked predictions.npy: the split file's order, or the ids sorted (STEPS). "
                    "Default: the protocol's; an ids file beside the array (predictions.ids.txt) wins over both.")
+@click.option("--pack", default=None, type=click.Path(path_type=str),
+              help="The split's GT pack (a gt_pack_<split>.npz, or the folder `nightbench pack --out` wrote it to); "
+                   "default: the pack beside the data, when there is one.")
+@click.option("--no-pack", is_flag=True, help="Read the per-frame GT files even when a pack is there.")
 @click.option("--device", default="cpu", show_default=True, help="Device for --model checkpoints.")
 @resize_to_option
 @flip_average_option
 @click.option("--force", is_flag=True, help="Overwrite results already in OUT.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def eval_cmd(dataset_dir, pred, model, protocol, split, out_dir, workers, pred_type, pred_scale, allow_modified,
-             pred_order, device, resize_to, flip_average, force, quiet):
+def eval_cmd(dataset_dir, pred, model, protocols, split, out_dir, workers, pred_type, pred_scale, allow_modified,
+             pred_order, pack, no_pack, device, resize_to, flip_average, force, quiet):
     """Score predictions: writes OUT/results.json and OUT/per_image.csv and prints the table."""
-    from nightbench.metrics.run import format_results, run_eval
+    from nightbench.errors import NightbenchError
+    from nightbench.metrics.results import PER_IMAGE_NAME
+    from nightbench.metrics.run import format_results, run_eval_many
 
-    results = run_eval(dataset_dir, protocol, pred=pred, model=model, split=split, out_dir=out_dir,
-                       workers=workers, pred_type=pred_type, force=force, device=device, progress=not quiet,
-                       pred_scale=pred_scale, allow_modified=allow_modified, resize_to=resize_to,
-                       pred_order=pred_order, flip_average=flip_average)
-    click.echo(format_results(results))
-    click.echo(f"\nwrote {results.path} and {results.per_image().path.name}")
+    if pack is not None and no_pack:
+        raise NightbenchError("give --pack or --no-pack, not both")
+    every = run_eval_many(dataset_dir, list(protocols), pred=pred, model=model, split=split, out_dir=out_dir,
+                          workers=workers, pred_type=pred_type, force=force, device=device, progress=not quiet,
+                          pred_scale=pred_scale, allow_modified=allow_modified, resize_to=resize_to,
+                          pred_order=pred_order, flip_average=flip_average, pack=False if no_pack else pack)
+    for k, results in enumerate(every):
+        click.echo(("\n" if k else "") + format_results(results))
+        click.echo(f"\nwrote {results.path} and {PER_IMAGE_NAME}")

@@ -16,6 +16,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "build": ("cli.build:build", "Build RC-Night/RC-Day or NS-Night/NS-Day datasets from raw logs."),
     "splits": ("cli.splits:splits", "Import and convert published split files."),
     "eval": ("cli.eval:eval_cmd", "Score depth predictions under a named protocol."),
+    "pack": ("cli.pack:pack", "Write a dataset's sparse GT pack, which eval reads instead of every GT map."),
     "compare": ("cli.compare:compare", "Paired bootstrap test between two results.json files."),
     "verify": ("cli.verify:verify", "Check a dataset's files against its build manifest or a shared manifest."),
     "manifest": ("cli.manifest:manifest", "Write a shareable manifest (paths, sizes, SHA-256; no data)."),

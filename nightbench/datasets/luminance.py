@@ -84,10 +84,22 @@ def luminance_of_file(path: str | Path, crop: tuple[int, int, int, int], gt_shap
                       reduced: bool = True) -> float:
     """Eval's fallback for datasets without stored values: decode the file to greyscale (at 1/4 size when
     ``reduced``: tests check that its darkness bins match a full decode) and average over the crop."""
+    return mean_luminance(_decode_grey(path, reduced), crop, gt_shape)
+
+
+def luminance_of_file_crops(path: str | Path, crops: list[tuple[int, int, int, int]], gt_shape: tuple[int, int]
+                            ) -> dict[str, float]:
+    """{crop key: :func:`luminance_of_file`} for several crops from one decode (what ``nightbench pack`` stores
+    for a dataset made elsewhere: exactly the values eval's fallback would compute)."""
+    grey = _decode_grey(path, True)
+    return {crop_key(c): mean_luminance(grey, c, gt_shape) for c in crops}
+
+
+def _decode_grey(path: str | Path, reduced: bool) -> np.ndarray:
     import cv2
 
     from nightbench.io.images import read_image_strict
 
     flags = {2: cv2.IMREAD_REDUCED_GRAYSCALE_2, 4: cv2.IMREAD_REDUCED_GRAYSCALE_4,
              8: cv2.IMREAD_REDUCED_GRAYSCALE_8}[REDUCED_FACTOR] if reduced else cv2.IMREAD_GRAYSCALE
-    return mean_luminance(read_image_strict(path, flags), crop, gt_shape)
+    return read_image_strict(path, flags)

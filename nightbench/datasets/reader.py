@@ -96,18 +96,22 @@ class Dataset:
     def split_names(self) -> list[str]:
         return sorted(self._splits)
 
-    def split_ids(self, split: str = "test") -> list[str]:
-        """Frame ids of a split, in file order. ``test`` also resolves a single ``*_test`` split."""
+    def split_name(self, split: str = "test") -> str:
+        """The name of the split ``split`` refers to: itself, or the one ``*_test`` split for ``test``."""
         if split in self._splits:
-            return list(self._splits[split])
+            return split
         matches = [s for s in self._splits if s.endswith(f"_{split}")]
         if len(matches) == 1:
-            return list(self._splits[matches[0]])
+            return matches[0]
         if matches:
             raise NightbenchError(f"split '{split}' is ambiguous here: choose one of {', '.join(matches)}",
                                   self.root)
         raise NightbenchError(f"no split '{split}' (available: {', '.join(self.split_names) or 'none'})",
                               self.root)
+
+    def split_ids(self, split: str = "test") -> list[str]:
+        """Frame ids of a split, in file order. ``test`` also resolves a single ``*_test`` split."""
+        return list(self._splits[self.split_name(split)])
 
     def frame(self, frame_id: str) -> Frame:
         try:

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from nightbench.datasets.gtpack import SparseGT
 from nightbench.errors import NightbenchError
 from nightbench.predictors.files import as_2d_prediction
 from nightbench.protocols import Protocol
@@ -48,6 +49,8 @@ class Aligned:
 def check_values(pred: np.ndarray, frame_id: str, path: str | Path | None, kind: str = "depth") -> None:
     """Every prediction pixel must be finite and > 0; the error names the id and how many pixels are bad."""
     p = np.asarray(pred)
+    if p.size and _all_positive_finite(p):
+        return
     if np.issubdtype(p.dtype, np.floating):
         n_nan = int(np.count_nonzero(np.isnan(p)))
         n_inf = int(np.count_nonzero(np.isinf(p)))
@@ -64,11 +67,23 @@ def check_values(pred: np.ndarray, frame_id: str, path: str | Path | None, kind:
 FLOAT32 = np.finfo(np.float32)
 
 
+def _all_positive_finite(p: np.ndarray, lowest: float = 0.0) -> bool:
+    """Whether every value is finite and > ``lowest`` (>= it when ``lowest`` > 0), by two reductions (a NaN makes
+    both false): the common case, checked without counting anything."""
+    with np.errstate(invalid="ignore"):
+        lo, hi = p.min(), p.max()
+    if np.issubdtype(p.dtype, np.floating):
+        return bool((lo >= lowest if lowest > 0 else lo > 0) and hi < np.inf)
+    return bool(lo > 0)
+
+
 def scored_values(pred: np.ndarray, frame_id: str, path: str | Path | None, kind: str = "depth",
                   pred_scale: float | None = None) -> np.ndarray:
     """The float32 map the scorer uses: ``pred / pred_scale`` when a scale is given; integer arrays need one (they
     are never read as metres). One-line errors for bad pixels and for values that float32 cannot hold."""
     p = np.asarray(pred)
+    if p.dtype == np.float32 and pred_scale is None and p.size and _all_positive_finite(p, FLOAT32.tiny):
+        return p  # already what the scorer uses, every value normal and > 0
     if np.issubdtype(p.dtype, np.integer) or p.dtype == np.bool_:
         if pred_scale is None:
             raise NightbenchError(f"prediction for '{frame_id}' is an integer array ({p.dtype}); give --pred-scale S "
@@ -211,17 +226,21 @@ def crop_gt(gt_full: np.ndarray, protocol: Protocol, gt_path: str | Path | None 
     return gt_full[y:y + h, x:x + w], (x, y, w, h)
 
 
-def align(gt_full: np.ndarray, pred: np.ndarray, protocol: Protocol, frame_id: str,
+def align(gt_full: np.ndarray | SparseGT, pred: np.ndarray, protocol: Protocol, frame_id: str,
           pred_type: str = "depth", gt_path: str | Path | None = None,
           pred_path: str | Path | None = None, pred_scale: float | None = None) -> Aligned | None:
-    """Run steps 1-6 above; None when the GT has no valid pixel under the protocol (the caller reports it)."""
-    gt, crop = crop_gt(gt_full, protocol, gt_path)
-    p = prepare_prediction(pred, gt.shape, protocol, frame_id, pred_type, pred_path, pred_scale)
-    flat = gt.ravel()
+    """Run steps 1-6 above on a dense (H, W) GT map or its non-zero pixels (a :class:`SparseGT`, e.g. from the GT
+    pack: the same pixels in the same order, so the same numbers); None when the GT has no valid pixel under the
+    protocol (the caller reports it)."""
+    sparse = gt_full if isinstance(gt_full, SparseGT) else SparseGT.from_dense(gt_full)
+    H, W = sparse.shape
+    crop = protocol.crop_box(W, H, gt_path)
+    p = prepare_prediction(pred, (crop[3], crop[2]), protocol, frame_id, pred_type, pred_path, pred_scale)
+    pixels, values = sparse.cropped(crop)
     with np.errstate(invalid="ignore"):
         lowest = 0.0 if protocol.median_pixels == "positive_gt" else protocol.min_depth
-        idx = np.flatnonzero(flat > lowest)  # the pixels any step needs: scale pixels include the valid ones
-    gt_v = flat[idx].astype(np.float32)
+        keep = values > lowest  # the pixels any step needs: scale pixels include the valid ones
+    idx, gt_v = pixels[keep], values[keep].astype(np.float32)
     valid = protocol.valid_gt(gt_v)
     if not valid.any():
         return None

@@ -1,8 +1,11 @@
-"""Streaming evaluation of a prediction set against a dataset split under one protocol.
+"""Streaming evaluation of a prediction set against a dataset split under one or several protocols.
 
 Each image is scored independently (GT, prediction and test image are loaded, scored and dropped), so memory stays
-bounded by a few images whatever the split size; ``workers > 1`` scores images in a process pool whose results come
-back in split order, so the output does not depend on the number of workers.
+bounded by a few images whatever the split size. GT comes from the split's sparse GT pack when there is one (one
+small file read and hashed once; :mod:`nightbench.datasets.gtpack`), else from the per-frame maps, each read and
+hashed once. Several protocols are scored in the same pass over the same GT and prediction vectors. ``workers > 1``
+scores images in a process pool whose results come back in split order, so the output does not depend on the number
+of workers.
 """
 
 from __future__ import annotations
@@ -15,12 +18,13 @@ from pathlib import Path
 import numpy as np
 
 from nightbench.datasets import layouts
+from nightbench.datasets.gtpack import GtPack, SparseGT, check_current, pack_name, read_pack, sparse_from_npy_bytes
 from nightbench.datasets.integrity import compare, recorded_manifest
 from nightbench.datasets.layouts import data_files
 from nightbench.datasets.luminance import crop_key, luminance_of_file
-from nightbench.datasets.reader import Dataset, read_depth_hashed
+from nightbench.datasets.reader import Dataset
 from nightbench.errors import NightbenchError
-from nightbench.io.hashing import manifest_hash, sha256_file
+from nightbench.io.hashing import manifest_hash, sha256_bytes, sha256_file
 from nightbench.metrics.align import align
 from nightbench.metrics.core import METRIC_NAMES, binned_metrics
 from nightbench.predictors.files import Entry, PredictionSet, load_entry, open_predictions, predictions_hash
@@ -49,14 +53,16 @@ class ImageResult:
 
 @dataclass
 class Evaluation:
-    """Everything ``nightbench eval`` measured, in split order, and what it found of the data it read:
-    ``integrity`` (the comparison with the build manifest) and the dataset identity of what was scored."""
+    """Everything ``nightbench eval`` measured under one protocol, in split order, and what it found of the data it
+    read: ``integrity`` (the comparison with the build manifest), the dataset identity of what was scored, and
+    ``gt_source`` (the pack, or the per-frame files)."""
 
     images: list[ImageResult]
     predictions: PredictionSet
     predictions_sha256: str
     integrity: dict = field(default_factory=dict)
     dataset_identity: dict = field(default_factory=dict)
+    gt_source: dict = field(default_factory=dict)
 
     @property
     def scored(self) -> list[ImageResult]:
@@ -67,28 +73,77 @@ class Evaluation:
         return [r.id for r in self.images if r.metrics is None]
 
 
-def score_frame(task: tuple[str, str, str, Entry, dict | None, str], protocol: Protocol, pred_type: str,
-                pred_scale: float | None = None) -> ImageResult:
-    """Load and score one frame (runs in a worker process when ``workers > 1``)."""
-    frame_id, gt_path, image_path, entry, stored_luminance, condition = task
-    gt, gt_sha = read_depth_hashed(Path(gt_path))
-    pred, sha = load_entry(entry)
-    aligned = align(gt, pred, protocol, frame_id, pred_type, gt_path=gt_path, pred_path=entry.path,
-                    pred_scale=None if entry.path.suffix.lower() == ".png" else pred_scale)
-    crop = aligned.crop if aligned is not None else protocol.crop_box(gt.shape[1], gt.shape[0], gt_path)
-    lum = (stored_luminance or {}).get(crop_key(crop))
-    if lum is None:  # a dataset without the builder's stored value: decode the image (at reduced size)
-        lum = luminance_of_file(image_path, crop, gt.shape)
+@dataclass(frozen=True)
+class FrameTask:
+    """What a worker needs to score one frame: small and picklable."""
+
+    id: str
+    gt_path: str
+    image_path: str
+    entry: Entry
+    luminance: dict
+    condition: str
+
+
+@dataclass(frozen=True)
+class Scoring:
+    """What every frame of a pass shares: the protocols, the prediction type and scale, and the pack's path."""
+
+    protocols: tuple[Protocol, ...]
+    pred_type: str
+    pred_scale: float | None
+    pack: str | None
+
+
+_PACKS: dict[str, GtPack] = {}  # the pass's pack, read once per process (forked workers inherit it)
+
+
+def _gt_of(task: FrameTask, pack: str | None) -> tuple[SparseGT, str]:
+    """(sparse GT, SHA-256 of the per-frame file) from the pack or from the file's bytes."""
+    if pack is not None:
+        if pack not in _PACKS:
+            _PACKS.clear()
+            _PACKS[pack] = read_pack(pack)
+        p = _PACKS[pack]
+        return p.frame(task.id), str(p.arrays["file_sha256"][p.index[task.id]])
+    path = Path(task.gt_path)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise NightbenchError("ground-truth file is missing", path) from None
+    except OSError as exc:
+        raise NightbenchError(f"cannot read ground-truth file ({exc.strerror})", path) from None
+    return sparse_from_npy_bytes(data, path), sha256_bytes(data)
+
+
+def score_frame(task: FrameTask, scoring: Scoring) -> list[ImageResult]:
+    """Load one frame's GT and prediction once and score them under each protocol (runs in a worker process when
+    ``workers > 1``); one result per protocol, in order."""
+    gt, gt_sha = _gt_of(task, scoring.pack)
+    pred, sha = load_entry(task.entry)
+    scale = None if task.entry.path.suffix.lower() == ".png" else scoring.pred_scale
+    return [_score(task, gt, pred, protocol, scoring.pred_type, scale, sha, gt_sha)
+            for protocol in scoring.protocols]
+
+
+def _score(task: FrameTask, gt: SparseGT, pred: np.ndarray, protocol: Protocol, pred_type: str,
+           pred_scale: float | None, sha: str | None, gt_sha: str) -> ImageResult:
+    aligned = align(gt, pred, protocol, task.id, pred_type, gt_path=task.gt_path, pred_path=task.entry.path,
+                    pred_scale=pred_scale)
+    crop = aligned.crop if aligned is not None else protocol.crop_box(gt.shape[1], gt.shape[0], task.gt_path)
+    lum = task.luminance.get(crop_key(crop))
+    if lum is None:  # a dataset without the builder's (or the pack's) stored value: decode the image
+        lum = luminance_of_file(task.image_path, crop, gt.shape)
     if aligned is None:
-        return ImageResult(frame_id, None, 0, None, lum, pred_sha256=sha, gt_sha256=gt_sha, condition=condition)
+        return ImageResult(task.id, None, 0, None, lum, pred_sha256=sha, gt_sha256=gt_sha, condition=task.condition)
     edges = np.asarray(protocol.depth_bins)
     labels = np.digitize(aligned.gt, edges) - 1
     per_bin, counts = binned_metrics(aligned.gt, aligned.pred, labels, len(edges) - 1, protocol.arithmetic)
     overall, _ = binned_metrics(aligned.gt, aligned.pred, arithmetic=protocol.arithmetic)
     metrics = {k: float(overall[k][0]) for k in METRIC_NAMES}
     bins = {k: [float(v) for v in per_bin[k]] for k in METRIC_NAMES}
-    return ImageResult(frame_id, metrics, int(aligned.gt.size), aligned.scale, lum, bins,
-                       [int(c) for c in counts], sha, gt_sha, condition)
+    return ImageResult(task.id, metrics, int(aligned.gt.size), aligned.scale, lum, bins,
+                       [int(c) for c in counts], sha, gt_sha, task.condition)
 
 
 def check_protocol_fits(dataset: Dataset, protocol: Protocol) -> None:
@@ -98,20 +153,93 @@ def check_protocol_fits(dataset: Dataset, protocol: Protocol) -> None:
                               f"{dataset.kind}", dataset.root)
 
 
-def evaluate(dataset: Dataset, split: str, pred_path: str | Path, protocol: Protocol, pred_type: str = "depth",
-             workers: int = 1, progress: bool = True, pred_scale: float | None = None,
-             allow_modified: bool = False, pred_order: str | None = None) -> Evaluation:
-    """Score every frame of ``split``; errors (missing/extra ids, bad values, bad files) stop before any write.
+def find_pack(dataset: Dataset, split: str, pack: str | Path | None) -> GtPack | None:
+    """The split's GT pack: ``pack`` (a pack file, or a folder holding ``gt_pack_<split>.npz``), else the one beside
+    the data, else None; ``pack=False`` never uses one. A pack that does not list exactly the split's ids, or whose
+    GT files changed since it was written, is a one-line error."""
+    if pack is False:
+        return None
+    resolved = dataset.split_name(split)
+    if pack is None:
+        path = dataset.root / pack_name(resolved)
+        if not path.is_file():
+            return None
+    else:
+        path = Path(pack)
+        path = path / pack_name(resolved) if path.is_dir() else path
+        if not path.is_file():
+            raise NightbenchError(f"no GT pack for split '{resolved}' here (nightbench pack writes one)", path)
+    found = read_pack(path)
+    ids = dataset.split_ids(split)
+    if found.ids != ids:
+        raise NightbenchError(f"the GT pack lists other frames than split '{resolved}' ({len(found.ids)} vs "
+                              f"{len(ids)} ids, or another order): run nightbench pack again", path)
+    check_current(found, dataset.root)
+    return found
+
+
+def _tasks(dataset: Dataset, frames: list, pset: PredictionSet, pack: GtPack | None) -> list[FrameTask]:
+    stored = dataset.meta.get("luminance") or {}
+    return [FrameTask(f.id, str(f.gt_path), str(f.image_path), e,
+                      {**(pack.luminance(f.id) if pack is not None else {}), **(stored.get(f.id) or {})},
+                      dataset.condition_of(f.id)) for f, e in zip(frames, pset.entries)]
+
+
+def _run(fn, tasks: list, workers: int, bar) -> list:
+    if workers <= 1:
+        return list(bar(map(fn, tasks)))
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        try:
+            return list(bar(pool.map(fn, tasks, chunksize=max(1, min(16, len(tasks) // (4 * workers))))))
+        except BaseException:
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+
+
+def evaluate(dataset: Dataset, split: str, pred_path: str | Path, protocol: Protocol | list[Protocol],
+             pred_type: str = "depth", workers: int = 1, progress: bool = True, pred_scale: float | None = None,
+             allow_modified: bool = False, pred_order: str | None = None,
+             pack: str | Path | bool | None = None) -> Evaluation | list[Evaluation]:
+    """Score every frame of ``split`` under ``protocol`` (or each of a list, in one pass: one Evaluation each);
+    errors (missing/extra ids, bad values, bad files) stop before any write.
 
     ``pred_scale`` divides .npy/.npz predictions (required for integer arrays); 16-bit PNGs keep depth x 256.
-    The GT maps scored and the split / frame tables are compared with the build manifest: a difference is an
-    error unless ``allow_modified`` (then recorded, with the identity of what was actually read). ``pred_order``
-    (``split`` | ``sorted``) pairs the rows of a stacked array with the ids; default: the protocol's."""
+    The GT scored and the split / frame tables are compared with the build manifest: a difference is an error
+    unless ``allow_modified`` (then recorded, with the identity of what was actually read). ``pred_order``
+    (``split`` | ``sorted``) pairs the rows of a stacked array with the ids; default: the (first) protocol's.
+    ``pack``: None uses the split's GT pack when one lies beside the data, a path names one, False reads the
+    per-frame files."""
     from tqdm import tqdm
 
+    protocols = list(protocol) if isinstance(protocol, list | tuple) else [protocol]
     if pred_type not in ("depth", "disparity"):
         raise NightbenchError(f"prediction type must be depth or disparity, not '{pred_type}'")
-    check_protocol_fits(dataset, protocol)
+    for p in protocols:
+        check_protocol_fits(dataset, p)
+    frames = _frames_with_gt(dataset, split)
+    if pred_scale is not None and not (np.isfinite(pred_scale) and pred_scale > 0):
+        raise NightbenchError(f"--pred-scale must be a finite number > 0, got {pred_scale}")
+    pset = open_predictions(pred_path, [f.id for f in frames], pred_order or protocols[0].pred_order)
+    found = find_pack(dataset, split, pack)
+    scoring = Scoring(tuple(protocols), pred_type, pred_scale, None if found is None else str(found.path))
+    if found is not None:
+        _PACKS.clear()
+        _PACKS[str(found.path)] = found  # forked workers inherit it
+    desc = f"eval {protocols[0].id}" + (f" (+{len(protocols) - 1})" if len(protocols) > 1 else "")
+    bar = functools.partial(tqdm, total=len(frames), desc=desc, unit="img", disable=not progress)
+    per_frame = _run(functools.partial(score_frame, scoring=scoring), _tasks(dataset, frames, pset, found), workers,
+                     bar)
+    results = [[r[k] for r in per_frame] for k in range(len(protocols))]
+    file_hashes = {r.id: r.pred_sha256 for r in results[0] if r.pred_sha256 is not None}
+    integrity, identity = check_integrity(dataset, frames, results[0], allow_modified, found)
+    source = {"kind": "files"} if found is None else {"kind": "pack", "path": str(found.path),
+                                                       "sha256": found.sha256}
+    sha = predictions_hash(pset, file_hashes)
+    out = [Evaluation(r, pset, sha, integrity, identity, source) for r in results]
+    return out if isinstance(protocol, list | tuple) else out[0]
+
+
+def _frames_with_gt(dataset: Dataset, split: str) -> list:
     ids = dataset.split_ids(split)
     if not ids:
         raise NightbenchError(f"split '{split}' is empty", dataset.root)
@@ -120,31 +248,13 @@ def evaluate(dataset: Dataset, split: str, pred_path: str | Path, protocol: Prot
     if no_gt:
         raise NightbenchError(f"{len(no_gt)} frame(s) of split '{split}' have no ground truth, e.g. '{no_gt[0]}'",
                               dataset.root)
-    if pred_scale is not None and not (np.isfinite(pred_scale) and pred_scale > 0):
-        raise NightbenchError(f"--pred-scale must be a finite number > 0, got {pred_scale}")
-    pset = open_predictions(pred_path, ids, pred_order or protocol.pred_order)
-    stored = dataset.meta.get("luminance") or {}
-    tasks = [(f.id, str(f.gt_path), str(f.image_path), e, stored.get(f.id), dataset.condition_of(f.id))
-             for f, e in zip(frames, pset.entries)]
-    fn = functools.partial(score_frame, protocol=protocol, pred_type=pred_type, pred_scale=pred_scale)
-    bar = functools.partial(tqdm, total=len(tasks), desc=f"eval {protocol.id}", unit="img", disable=not progress)
-    if workers <= 1:
-        results = list(bar(map(fn, tasks)))
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            try:
-                results = list(bar(pool.map(fn, tasks, chunksize=max(1, min(16, len(tasks) // (4 * workers))))))
-            except BaseException:
-                pool.shutdown(wait=True, cancel_futures=True)
-                raise
-    file_hashes = {r.id: r.pred_sha256 for r in results if r.pred_sha256 is not None}
-    integrity, identity = check_integrity(dataset, frames, results, allow_modified)
-    return Evaluation(results, pset, predictions_hash(pset, file_hashes), integrity, identity)
+    return frames
 
 
-def check_integrity(dataset: Dataset, frames: list, results: list[ImageResult],
-                    allow_modified: bool) -> tuple[dict, dict]:
-    """(integrity record, dataset identity) of a scoring pass, from the GT hashes of the bytes it read."""
+def check_integrity(dataset: Dataset, frames: list, results: list[ImageResult], allow_modified: bool,
+                    pack: GtPack | None = None) -> tuple[dict, dict]:
+    """(integrity record, dataset identity) of a scoring pass, from the GT hashes of the bytes it read (or that the
+    pack recorded for them, and the pack's own hash when the pack lies in the dataset)."""
     root = dataset.root
     read = {Path(f.gt_path): r.gt_sha256 for f, r in zip(frames, results)}
     expected = recorded_manifest(dataset)
@@ -152,6 +262,8 @@ def check_integrity(dataset: Dataset, frames: list, results: list[ImageResult],
         return ({"verified": False, "reason": "no build manifest (a dataset not built by nightbench)"},
                 dataset.identity(dataset.content_hash(read)))
     actual = {p.relative_to(root).as_posix(): h for p, h in read.items()}
+    if pack is not None and pack.path.parent.resolve() == root:
+        actual[pack.path.name] = pack.sha256
     tables = sorted(p for p in expected if p == layouts.FRAMES_CSV or p.startswith(f"{layouts.SPLITS_DIR}/")
                     or p.endswith("split.txt"))
     present = {t for t in tables if (root / t).is_file()}

@@ -152,6 +152,7 @@ def build_results(ev: Evaluation, protocol: Protocol, dataset: Dataset, split: s
         "protocol": protocol.definition(),
         "dataset": ev.dataset_identity or dataset.identity(),
         "integrity": ev.integrity,
+        "gt_source": ev.gt_source,
         "split": split,
         "predictions": {"path": str(Path(pred_path).resolve()), "sha256": ev.predictions_sha256,
                         "type": pred_type, "form": ev.predictions.kind, "order": ev.predictions.order,

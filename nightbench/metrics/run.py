@@ -26,10 +26,24 @@ def run_eval(dataset_dir: str | Path, protocol: str, pred: str | Path | None = N
              force: bool = False, device: str = "cpu", progress: bool = True,
              pred_scale: float | None = None, allow_modified: bool = False,
              resize_to: tuple[int, int] | None = None, pred_order: str | None = None,
-             flip_average: bool = False) -> Results:
+             flip_average: bool = False, pack: str | Path | bool | None = None) -> Results:
     """Score ``pred`` (or the predictions of ``model``, written to OUT/pred, resized to ``resize_to`` = (width,
-    height) when given, flip-averaged with ``flip_average``) and write OUT/results.json + OUT/per_image.csv.
-    ``pred_order`` pairs the rows of a stacked array with the ids (default: the protocol's)."""
+    height) when given, flip-averaged with ``flip_average``) under one protocol and write OUT/results.json +
+    OUT/per_image.csv. ``pred_order`` pairs the rows of a stacked array with the ids (default: the protocol's);
+    ``pack`` as :func:`nightbench.metrics.evaluate.evaluate`."""
+    return run_eval_many(dataset_dir, [protocol], pred, model, split, out_dir, workers, pred_type, force, device,
+                         progress, pred_scale, allow_modified, resize_to, pred_order, flip_average, pack)[0]
+
+
+def run_eval_many(dataset_dir: str | Path, protocols: list[str], pred: str | Path | None = None,
+                  model: str | None = None, split: str = "test", out_dir: str | Path | None = None,
+                  workers: int = 1, pred_type: str = "depth", force: bool = False, device: str = "cpu",
+                  progress: bool = True, pred_scale: float | None = None, allow_modified: bool = False,
+                  resize_to: tuple[int, int] | None = None, pred_order: str | None = None,
+                  flip_average: bool = False, pack: str | Path | bool | None = None) -> list[Results]:
+    """:func:`run_eval` under several protocols in one pass over the data (each GT map and prediction read once):
+    one results folder per protocol, OUT/<protocol> when ``out_dir`` is given (OUT itself for a single protocol),
+    else the default folder of each."""
     if (pred is None) == (model is None):
         raise NightbenchError("give exactly one of --pred (prediction files) or --model (a predictor to run)")
     if (resize_to is not None or flip_average) and model is None:
@@ -37,27 +51,41 @@ def run_eval(dataset_dir: str | Path, protocol: str, pred: str | Path | None = N
                               "are scored as they are")
     if workers < 1:
         raise NightbenchError(f"--workers must be >= 1, got {workers}")
-    proto = load_protocol(protocol)
+    if not protocols or len(set(protocols)) != len(protocols):
+        raise NightbenchError("name each --protocol once")
+    protos = [load_protocol(p) for p in protocols]
     dataset = open_dataset(dataset_dir)
-    check_protocol_fits(dataset, proto)
+    for proto in protos:
+        check_protocol_fits(dataset, proto)
     dataset.split_ids(split)  # unknown split -> error before anything else
-    out = check_out_dir(out_dir if out_dir is not None else default_out_dir(dataset.name, proto.id, split), force)
+    outs = [check_out_dir(_out_dir(out_dir, dataset.name, proto.id, split, len(protos)), force) for proto in protos]
     if model is not None:
         from nightbench.predictors.run import predict_split
 
-        pred = predict_split(model, dataset, split, out / "pred", device=device, force=force, progress=progress,
-                             resize_to=resize_to, flip_average=flip_average)
+        pred = predict_split(model, dataset, split, (Path(out_dir) if out_dir is not None and len(protos) > 1
+                                                     else outs[0]) / "pred", device=device, force=force,
+                             progress=progress, resize_to=resize_to, flip_average=flip_average)
         pred_type = "depth"
-    ev = evaluate(dataset, split, pred, proto, pred_type=pred_type, workers=workers, progress=progress,
-                  pred_scale=pred_scale, allow_modified=allow_modified, pred_order=pred_order)
-    parameters = {"dataset": str(Path(dataset_dir)), "protocol": proto.id, "split": split,
-                  "predictions": str(pred), "pred_type": pred_type, "model": model, "pred_scale": pred_scale,
-                  "allow_modified": allow_modified, "resize_to": None if resize_to is None else list(resize_to)}
+    evs = evaluate(dataset, split, pred, protos, pred_type=pred_type, workers=workers, progress=progress,
+                   pred_scale=pred_scale, allow_modified=allow_modified, pred_order=pred_order, pack=pack)
+    parameters = {"dataset": str(Path(dataset_dir)), "split": split, "predictions": str(pred),
+                  "pred_type": pred_type, "model": model, "pred_scale": pred_scale, "allow_modified": allow_modified,
+                  "resize_to": None if resize_to is None else list(resize_to)}
     if pred_order is not None:
         parameters["pred_order"] = pred_order
     if flip_average:
         parameters["flip_average"] = True
-    return write_results(out, build_results(ev, proto, dataset, split, pred, pred_type, parameters), ev)
+    if pack is False:
+        parameters["no_pack"] = True
+    built = [build_results(ev, proto, dataset, split, pred, pred_type, {"protocol": proto.id, **parameters})
+             for ev, proto in zip(evs, protos)]  # every check before the first write
+    return [write_results(out, res, ev) for out, res, ev in zip(outs, built, evs)]
+
+
+def _out_dir(out_dir: str | Path | None, dataset_name: str, protocol_id: str, split: str, n: int) -> Path:
+    if out_dir is None:
+        return default_out_dir(dataset_name, protocol_id, split)
+    return Path(out_dir) / protocol_id.replace("@", "_v") if n > 1 else Path(out_dir)
 
 
 def _groups_table(groups: dict[str, dict[str, Any]]) -> list[str]:
