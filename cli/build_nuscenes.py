@@ -6,7 +6,7 @@ import json
 
 import click
 
-from cli.build_options import build_execution_options
+from cli.build_options import build_execution_options, echo_already_complete, only_option
 
 
 @click.command("nuscenes")
@@ -44,9 +44,10 @@ from cli.build_options import build_execution_options
 @click.option("--counts", is_flag=True, help="Only print the scenes/frames per condition and the planned build "
               "(from the tables alone: no image or LiDAR file is opened), then exit. ns-md4all: the frames per "
               "condition label and the descriptions that matched 'rain' only inside another word.")
+@only_option
 @build_execution_options
 def build_nuscenes(dataroot, version, preset, out, train_scenes, test_split, lidar_sweeps, min_dist, occlusion, layout,
-                   scale, min_gt_points, counts, execution, resume, force) -> None:
+                   scale, min_gt_points, counts, only, execution, resume, force) -> None:
     """Build NS-Night / NS-Day (or md4all's val) from raw nuScenes with projected LIDAR_TOP ground truth."""
     from nightbench.builders.nuscenes import build_nuscenes as build
     from nightbench.builders.nuscenes.build import check_md4all_options
@@ -56,22 +57,30 @@ def build_nuscenes(dataroot, version, preset, out, train_scenes, test_split, lid
     if preset == "ns-md4all":  # before anything is read, also for --counts
         check_md4all_options(layout, min_dist, occlusion, scale, min_gt_points)
     if counts:
-        click.echo(json.dumps(planned_counts(dataroot, version, preset, train_scenes, test_split, lidar_sweeps),
-                              indent=2))
+        click.echo(json.dumps(planned_counts(dataroot, version, preset, train_scenes, test_split, lidar_sweeps,
+                                             only), indent=2))
         return
     if out is None:
         raise NightbenchError("--out is required (unless --counts)")
     meta = build(dataroot, version, preset, out, train_scenes=train_scenes, test_split=test_split,
                  lidar_sweeps=lidar_sweeps, min_dist=min_dist, occlusion=occlusion, layout=layout, scale=scale,
-                 min_gt_points=min_gt_points,
-                 execution=execution, resume=resume, force=force)
+                 min_gt_points=min_gt_points, execution=execution, resume=resume, force=force, only=only)
+    if echo_already_complete(meta):
+        return
     plan, summary = meta["plan"], meta["stats_summary"]
+    if plan.get("test_only_reason"):
+        click.echo(f"test-only: {plan['test_only_reason']}")
     if preset == "ns-md4all":
         counts = ", ".join(f"{k} {v}" for k, v in meta["condition_counts"].items())
         click.echo(f"{out}: {preset} ({layout} layout): {plan['test_frames']} test frames of "
                    f"{plan['test_scenes']} {meta['scene_split']} scenes ({counts}; mean "
                    f"{summary.get('valid_pixels_mean', 0)} GT pixels per frame); test images and GT "
                    f"{'x'.join(map(str, meta['sizes']['test']))}; manifest {meta['manifest_hash'][:12]}")
+    elif not plan.get("training", True):
+        click.echo(f"{out}: {preset} ({layout} layout), test frames only: {plan['test_frames']} test frames of "
+                   f"{plan['test_scenes']} scenes (mean {summary.get('valid_pixels_mean', 0)} GT pixels per frame); "
+                   f"test images and GT {'x'.join(map(str, meta['sizes']['test']))}; no training part; manifest "
+                   f"{meta['manifest_hash'][:12]}")
     else:
         click.echo(f"{out}: {preset} ({layout} layout): {plan['train_scenes']} training scenes, "
                    f"{plan['train_frames']} training frames, {plan['test_frames']} test frames "

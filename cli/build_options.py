@@ -40,3 +40,22 @@ def build_execution_options(func: Callable) -> Callable:
     for option in reversed(_OPTIONS):
         wrapper = option(wrapper)
     return wrapper
+
+
+def only_option(func: Callable) -> Callable:
+    """``--only test``: the test frames and their GT alone (no training images, sweeps or segments); the
+    command receives ``only`` (None or "test")."""
+    return click.option("--only", type=click.Choice(["test"]), default=None,
+                        help="Build only the test frames and their GT (evaluation only: no training images, "
+                             "sweeps or segments); the dataset records that it has no training part, and "
+                             "'nightbench train' refuses it.")(func)
+
+
+def echo_already_complete(meta: dict) -> bool:
+    """Print the one line of a ``--resume`` that found the same build finished; True when it did (the command
+    then exits 0 without writing anything)."""
+    if not meta.get("already_complete"):
+        return False
+    click.echo(f"{meta['out']}: already complete ({meta.get('name')}, manifest {str(meta.get('manifest_hash'))[:12]}):"
+               " this build finished with the same parameters and inputs; nothing to do")
+    return True

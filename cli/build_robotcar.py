@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from cli.build_options import build_execution_options
+from cli.build_options import build_execution_options, echo_already_complete, only_option
 
 _GT_OPTIONS = [  # (option, GtParams field, click type, help); unset: the preset's value
     ("--pixel-rule", "pixel_rule", click.Choice(["central", "nearest"]),
@@ -43,7 +43,8 @@ def _gt_options(func):
               help="rc-night: sequence 2014-12-16-18-44-24; rc-day: 2014-12-09-13-21-02 (PBR references); "
                    "rc-md4all: md4all's test set, both sequences in one dataset (day-clear, night-clear) with "
                    "md4all's GT recipe as the defaults.")
-@click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path), help="Output directory.")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path),
+              help="Output directory (required unless --counts).")
 @click.option("--sequence", help="Sequence folder name, overriding the preset's (rc-night, rc-day).")
 @click.option("--pose", type=click.Choice(["ins", "vo"]), default=None,
               help="Pose source: gps/ins.csv or vo/vo.csv [default: ins; rc-md4all: vo].")
@@ -73,18 +74,26 @@ def _gt_options(func):
                    "[default: --window].")
 @click.option("--min-gt-points", type=click.IntRange(min=0), default=500, show_default=True,
               help="Own test selection: reject frames with fewer GT pixels.")
+@click.option("--counts", is_flag=True,
+              help="Only print (JSON) what the build would make and read, then exit: the selection counts, the "
+                   "frames, and for the images and the LMS scans it reads their number, download chunks, how many "
+                   "are missing and how many absent files it does not need; no image or scan is opened.")
 @_gt_options
+@only_option
 @build_execution_options
 def build_robotcar(raw, calib, preset, out, sequence, pose, pose_interp, window, test_split, train_split,
-                   md4all_splits, layout, execution, resume, force, min_speed, test_fraction, test_spacing, test_gap,
-                   min_gt_points, occlusion, **gt_values) -> None:
+                   md4all_splits, layout, counts, only, execution, resume, force, min_speed, test_fraction,
+                   test_spacing, test_gap, min_gt_points, occlusion, **gt_values) -> None:
     """Build RC-Night / RC-Day / md4all's RobotCar test set from raw Oxford RobotCar logs with projected front-LMS
     ground truth."""
+    import json
     from dataclasses import replace
 
     from nightbench.builders.robotcar import BuildOptions, preset_default
     from nightbench.builders.robotcar import build_robotcar as build
+    from nightbench.builders.robotcar.build import planned_counts
     from nightbench.builders.robotcar.frames import SelectionParams
+    from nightbench.errors import NightbenchError
 
     selection = replace(SelectionParams(), min_speed=min_speed, test_fraction=test_fraction, spacing=test_spacing,
                         min_gt_points=min_gt_points, gap_s=window if test_gap is None else test_gap)
@@ -92,13 +101,34 @@ def build_robotcar(raw, calib, preset, out, sequence, pose, pose_interp, window,
     opts = BuildOptions(raw=raw, calib=calib, out=out, preset=preset, sequence=sequence, pose=pose, window=window,
                         pose_interp=pose_interp, test_split=test_split, train_split=train_split,
                         md4all_splits=md4all_splits, layout=layout, execution=execution, resume=resume, force=force,
-                        selection=selection, gt=replace(preset_default(preset, "gt"), **given))
+                        selection=selection, gt=replace(preset_default(preset, "gt"), **given), only=only)
+    if counts:
+        click.echo(json.dumps(planned_counts(opts), indent=2))
+        return
+    if out is None:
+        raise NightbenchError("--out is required (unless --counts)")
     res = build(opts)
+    if echo_already_complete(res):
+        return
+    _echo_summary(res, layout)
+
+
+def _echo_summary(res: dict, layout: str) -> None:
+    """The terminal summary of a finished build: counts, the selection, absent raw files it did not need, GT."""
     segs = f"{res['segments']} segment" + ("" if res["segments"] == 1 else "s")
-    click.echo(f"{res['out']}: {res['name']} ({layout} layout), sequence {res['sequence']}: {res['train']} training "
-               f"frames in {segs} ({res['static']} static frames removed), {res['test']} test frames "
-               f"({res['rejected']} candidates rejected by GT checks); manifest {res['manifest_hash'][:12]}")
+    if res["only"] == "test":
+        click.echo(f"{res['out']}: {res['name']} ({layout} layout), sequence {res['sequence']}, test frames only: "
+                   f"{res['test']} test frames ({res['rejected']} candidates rejected by GT checks); no training "
+                   f"part; manifest {res['manifest_hash'][:12]}")
+    else:
+        click.echo(f"{res['out']}: {res['name']} ({layout} layout), sequence {res['sequence']}: {res['train']} "
+                   f"training frames in {segs} ({res['static']} static frames removed), {res['test']} test frames "
+                   f"({res['rejected']} candidates rejected by GT checks); manifest {res['manifest_hash'][:12]}")
     click.echo(f"selection: {res['selection']}")
+    absent = res["absent_not_needed"]
+    if sum(absent.values()):
+        click.echo(f"raw files absent and not needed by this build (a partial download): {absent['images']} "
+                   f"images, {absent['lidar_scans']} LMS scans listed in the timestamps files")
     click.echo(res["summary"])
     if res["errors"]:
         click.echo(f"skipped {len(res['errors'])} bad frame(s), listed in skipped_frames.csv", err=True)

@@ -74,14 +74,22 @@ class BuildDir:
         self.record = json.loads(json.dumps({"layout": layout.name, "marker": layout.marker, "parameters": parameters,
                                              "inputs": inputs}, default=str))
         self.others: set[str] = set()  # files (and records) of the other presets' builds in a shared root
+        self.already_complete = False  # --resume found this very build finished: the builder does nothing
         self.state = self.root / layouts.STATE_DIR
         self.frames_dir = self.state / FRAMES_DIR
         self._lock = self.root / layouts.LOCK_FILE
 
     @property
+    def key(self) -> str:
+        """SHA-256 of this build's layout, parameters and inputs' fingerprint. The layout's record keeps it
+        (``build_key``), so a ``--resume`` of a finished build with the same key is a no-op
+        (:attr:`already_complete`)."""
+        return sha256_bytes(json.dumps(self.record, sort_keys=True).encode())
+
+    @property
     def token(self) -> str:
         """Content key of this build (parameters and inputs): worker-side caches are valid for one token."""
-        return sha256_bytes(json.dumps(self.record, sort_keys=True).encode())[:16]
+        return self.key[:16]
 
     # --- opening --------------------------------------------------------------------------------------------
     def __enter__(self) -> BuildDir:
@@ -166,8 +174,8 @@ class BuildDir:
                         d.rmdir()
             entries = []
         if entries and not self.state.is_dir() and marker:
-            raise NightbenchError(f"a finished dataset is already here ({self.layout.marker}); use --force to "
-                                  "rebuild it", self.root)
+            self._check_finished()
+            return
         if entries and not self.resume:
             what = "an interrupted nightbench build" if ours else "files nightbench did not write"
             raise NightbenchError(f"output directory is not empty ({what}); use --resume to continue an interrupted "
@@ -181,6 +189,42 @@ class BuildDir:
             sweep_temporary_files(self.root)
         else:
             atomic.write_json(self.state / RESUME_RECORD, self.record)
+
+    def finished_record(self) -> dict[str, Any]:
+        """The layout's record of the dataset finished here ({} when it cannot be read)."""
+        try:
+            record = json.loads((self.root / self.layout.marker).read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+            return {}
+        return record if isinstance(record, dict) else {}
+
+    def already_complete_summary(self) -> dict[str, Any]:
+        """What a builder returns for a ``--resume`` of a build that had finished (:attr:`already_complete`): the
+        finished record, with ``already_complete: True`` and ``out``."""
+        return {**self.finished_record(), "already_complete": True, "out": self.root}
+
+    def _check_finished(self) -> None:
+        """OUT holds this layout's finished dataset and no build state. ``--resume`` with the same build key (the
+        same parameters and inputs) sets :attr:`already_complete`: a job re-run after a preemption succeeds
+        without writing anything. Anything else is refused, naming what differs."""
+        done = self.finished_record()
+        if self.resume and done.get("build_key") == self.key:
+            self.already_complete = True
+            return
+        head = f"a finished dataset is already here ({self.layout.marker})"
+        if not self.resume:
+            raise NightbenchError(f"{head}; use --force to rebuild it", self.root)
+        old = (done.get("provenance") or {}).get("parameters") or {}
+        new = self.record["parameters"]
+        changed = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+        if changed:
+            why = f"other parameters ({', '.join(changed)})"
+        elif done.get("build_key"):
+            why = "other inputs (a raw file, table or split file changed since: content, size or modification time)"
+        else:
+            why = "a nightbench that recorded no build key, so it cannot be compared"
+        raise NightbenchError(f"{head}, built with {why}; --resume continues or confirms only the same build: use "
+                              "--force to rebuild it", self.root)
 
     def _check_resume(self) -> None:
         path = self.state / RESUME_RECORD

@@ -186,7 +186,8 @@ def build_nuscenes(dataroot: str | Path, version: str, preset: str, out: str | P
                    train_scenes: str | Path | None = None, test_split: str | Path | None = None,
                    lidar_sweeps: int = 1, min_dist: float = 1.0, occlusion: bool | None = None,
                    layout: str = "nightbench", scale: float | None = None, min_gt_points: int | None = None,
-                   execution: Execution | None = None, resume: bool = False, force: bool = False, nusc=None) -> dict:
+                   execution: Execution | None = None, resume: bool = False, force: bool = False, nusc=None,
+                   only: str | None = None) -> dict:
     """Build NS-Night / NS-Day / md4all's val (``ns-md4all``) at ``out``; returns the metadata written to the
     finishing JSON file.
 
@@ -196,7 +197,10 @@ def build_nuscenes(dataroot: str | Path, version: str, preset: str, out: str | P
     flagged). ``occlusion`` applies the occlusion test to the GT points (default: when ``lidar_sweeps`` > 1;
     True also cleans single-sweep GT). ``ns-md4all`` fixes all of these (:func:`check_md4all_options`): full-size
     1600x900 test frames only, md4all's GT, every frame kept. The devkit is opened here unless ``nusc`` passes an
-    already loaded one.
+    already loaded one. ``only="test"`` builds the test frames and their GT alone (no training part; the test
+    frames of the full build); a condition the devkit's official split leaves no test scene (v1.0-mini's night) is
+    test-only by default (``plan.test_only_reason``). A ``resume`` of the same build, already finished, writes
+    nothing and returns its record with ``already_complete: True``.
     """
     execution = execution or Execution()
     if layout not in LAYOUTS:
@@ -210,7 +214,7 @@ def build_nuscenes(dataroot: str | Path, version: str, preset: str, out: str | P
     if min_dist < 0:
         raise NightbenchError(f"--min-dist must be >= 0, got {min_dist}")
     nusc = nsr.open_nuscenes(dataroot, version) if nusc is None else nusc
-    plan = plan_build(nusc, preset, train_scenes, test_split, lidar_sweeps)
+    plan = plan_build(nusc, preset, train_scenes, test_split, lidar_sweeps, only)
     _check_plan(plan, version, test_split, dataroot)
     occlusion = lidar_sweeps > 1 if occlusion is None else bool(occlusion)
     train_jobs, test_jobs = _jobs(plan, layout, scale, min_dist, occlusion, min_gt_points, test_split is not None)
@@ -221,17 +225,20 @@ def build_nuscenes(dataroot: str | Path, version: str, preset: str, out: str | P
                   "lidar_sweeps": lidar_sweeps, "min_dist": min_dist, "layout": layout, "scale": scale,
                   "min_gt_points": min_gt_points,
                   "crop": RNW_CROP.as_dict(), "jpeg_quality": JPEG_QUALITY,
-                  "occlusion": OCCLUSION.as_dict() if occlusion else None, "skip_bad": execution.skip_bad}
+                  "occlusion": OCCLUSION.as_dict() if occlusion else None, "skip_bad": execution.skip_bad,
+                  **({"only": only} if only else {})}
     if preset == MD4ALL:
         parameters.update({"crop": None, "gt_rule": "md4all"})
     target = layouts.NIGHTBENCH if layout == "nightbench" else layouts.rnw_nuscenes(plan.condition)
     execution.check_reachable()
     with BuildDir(out, target, resume=resume, force=force, parameters=parameters, inputs=inputs) as build:
+        if build.already_complete:
+            return build.already_complete_summary()
         _check_no_conflict(build, train_jobs + test_jobs)
         jobs = [(f"train-{j.frame.id}", j) for j in train_jobs] + [(f"test-{j.frame.id}", j) for j in test_jobs]
         frames = run_frames(_frame_work, str(build.root), jobs, build, execution, desc="nuscenes frames")
         meta = _finish(DatasetWriter(build.root), nusc, plan, layout, train_jobs, test_jobs, frames, parameters,
-                       inputs, occlusion, build.others)
+                       inputs, occlusion, build.others, build.key)
         build.complete()
     return meta
 
@@ -262,12 +269,17 @@ def _check_plan(plan: BuildPlan, version: str, test_split: str | Path | None, da
     if not plan.test_frames:
         pool = (f"scene(s) of the devkit's {plan.scene_split} split" if plan.scene_split else
                 "scene(s) of the condition outside the training scenes")
+        hint = "" if plan.scene_split else (f"; {len(plan.train_scenes)} {plan.condition} scene(s) train: list "
+                                            "fewer in --train-scenes, or name test frames with --test-split")
         raise NightbenchError(f"preset {plan.preset} has no test frame in {version}: the test pool "
                               f"({len(plan.test_scenes)} {pool}) is "
-                              f"empty{' or the --test-split names none' if test_split else ''}", dataroot)
+                              f"empty{' or the --test-split names none' if test_split else ''}{hint}", dataroot)
     if plan.training and not any(plan.train_frames.values()):
         raise NightbenchError(f"preset {plan.preset} has no training frame in {version}: "
-                              f"{len(plan.train_scenes)} training scene(s) with CAM_FRONT frames", dataroot)
+                              f"{len(plan.train_scenes)} training scene(s) with CAM_FRONT frames, "
+                              f"{len(plan.test_scenes)} test scene(s) with {len(plan.test_frames)} test frame(s); "
+                              "list training scenes in --train-scenes FILE, or build the test frames and their GT "
+                              "alone with --only test", dataroot)
 
 
 def _jobs(plan: BuildPlan, layout: str, scale: float, min_dist: float, occlusion: bool, min_gt_points: int,
@@ -293,8 +305,9 @@ def _check_no_conflict(build: BuildDir, jobs: list[FrameJob]) -> None:
 
 def _finish(writer: DatasetWriter, nusc, plan: BuildPlan, layout: str, train_jobs: list[FrameJob],
             test_jobs: list[FrameJob], frames: FrameResults, parameters: dict, inputs: dict, occlusion: bool,
-            others: set[str]) -> dict:
-    """Drop failed frames (``--skip-bad``), write the GT report, the layout's tables and its record."""
+            others: set[str], build_key: str = "") -> dict:
+    """Drop failed frames (``--skip-bad``), write the GT report, the layout's tables and its record (with
+    ``build_key``, :attr:`BuildDir.key`, which a ``--resume`` of the finished build compares)."""
     writer.hashes.update(frames.hashes)
     stats = [frames.records[f"test-{j.frame.id}"] for j in test_jobs if f"test-{j.frame.id}" in frames.records]
     luminance, stats = split_luminance(stats)
@@ -317,7 +330,8 @@ def _finish(writer: DatasetWriter, nusc, plan: BuildPlan, layout: str, train_job
              "plan": plan.summary(), "stats_summary": summarize([r for r in stats if r["status"] == "ok"]),
              "sizes": {"train": list(scaled_size(RNW_CROP, parameters["scale"])), "test": [RNW_CROP.width,
                                                                                       RNW_CROP.height]},
-             "skipped_frames": dict(sorted(frames.errors.items())), "luminance": luminance}
+             "skipped_frames": dict(sorted(frames.errors.items())), "luminance": luminance,
+             **({"build_key": build_key} if build_key else {}), **({} if plan.training else {"training_part": False})}
     if plan.preset == MD4ALL:
         extra.update({"crop": None, "sizes": {"train": None, "test": list(MD4ALL_SIZE)}, "test_order": "sample table",
                       "frame_list": MD4ALL_FRAME_LIST, "scene_split": plan.scene_split,
@@ -340,11 +354,13 @@ def _check_not_empty(plan: BuildPlan, train_jobs: list[FrameJob], test_jobs: lis
             f"the build yields no test frame: the test pool ({len(plan.test_scenes)} scene(s), source: "
             f"{plan.test_source}) gave {len(test_jobs)} candidate(s); {rejected} rejected by the GT check "
             f"(fewer than --min-gt-points {min_gt_points} GT pixels, listed in the GT report), "
-            f"{failed['test']} failed (--skip-bad)", root)
+            f"{failed['test']} failed (--skip-bad); a lower --min-gt-points keeps them, a --test-split keeps every "
+            "frame it names", root)
     if plan.training and len(train_jobs) == failed["train"]:
         raise NightbenchError(
             f"the build yields no training frame: {len(plan.train_scenes)} training scene(s) gave {len(train_jobs)} "
-            f"frame(s), {failed['train']} failed (--skip-bad)", root)
+            f"frame(s), {failed['train']} failed (--skip-bad); --only test builds the test frames and their GT "
+            "alone", root)
 
 
 def summarize(stats: list[dict]) -> dict:
@@ -399,8 +415,11 @@ def _finish_rnw(writer: DatasetWriter, plan: BuildPlan, train_jobs: list[FrameJo
     for sub in (layouts.NS_TEST_COLOR, layouts.NS_TEST_GT):  # RNW's reader (and open_dataset) expect them
         (writer.root / sub).mkdir(parents=True, exist_ok=True)
     train_scenes = [s["token"] for s in plan.train_scenes if s["token"] in by_scene]
-    writer.write_text(layouts.ns_split(cond, "train"), "".join(f"{t}\n" for t in train_scenes))
+    splits = {f"{cond}_train": len(train_scenes), f"{cond}_test": len(test_jobs)}
+    if plan.training:  # a test-only build has no training split file
+        writer.write_text(layouts.ns_split(cond, "train"), "".join(f"{t}\n" for t in train_scenes))
+    else:
+        del splits[f"{cond}_train"]
     writer.write_text(layouts.ns_split(cond, "test"), "".join(f"{j.frame.id}\n" for j in test_jobs))
     return writer.finish(layouts.rnw_nuscenes(cond), name=plan.preset, kind="nuscenes", tool=TOOL,
-                         parameters=parameters, splits={f"{cond}_train": len(train_scenes),
-                                                        f"{cond}_test": len(test_jobs)}, extra=extra, exclude=others)
+                         parameters=parameters, splits=splits, extra=extra, exclude=others)

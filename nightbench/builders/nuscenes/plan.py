@@ -21,6 +21,7 @@ from nightbench.errors import NightbenchError
 from nightbench.readers import nuscenes as nsr
 
 PRESETS = {"ns-night": "night", "ns-day": "day"}
+ONLY = (None, "test")  # --only: every part (None), or the test frames and their GT alone
 MD4ALL = "ns-md4all"
 ALL_PRESETS = (*PRESETS, MD4ALL)
 MD4ALL_FRAME_LIST = "md4all val (devkit create_splits_scenes)"
@@ -71,7 +72,8 @@ class BuildPlan:
     test_frames: list[PlannedFrame]
     test_source: str  # "key frames of the test scenes" or the --test-split file
     scene_split: str = ""  # ns-md4all: the devkit split of the test scenes (val / mini_val)
-    training: bool = True  # False for ns-md4all, a test set only
+    training: bool = True  # False for ns-md4all, --only test and the test-only default below: a test set only
+    test_only_reason: str = ""  # why a build with the default options is test-only (empty: it is not)
 
     def summary(self) -> dict:
         """Counts of scenes and frames (what docs/builder_nuscenes.md reports per preset); ns-md4all adds the
@@ -82,6 +84,10 @@ class BuildPlan:
                "train_frames": n_train,
                "train_key_frames": sum(f.is_key_frame for v in self.train_frames.values() for f in v),
                "test_frames": len(self.test_frames), "test_source": self.test_source}
+        if not self.training:
+            out["training"] = False
+        if self.test_only_reason:
+            out["test_only_reason"] = self.test_only_reason
         if self.scene_split:
             out.update({"scene_split": self.scene_split,
                         "test_conditions": condition_counts(f.condition for f in self.test_frames)})
@@ -154,9 +160,14 @@ def gt_sweeps(nusc, dataroot: Path, cam: dict, lidar_chain: list[dict], count: i
 
 
 def plan_build(nusc, preset: str, train_scenes: str | Path | None = None, test_split: str | Path | None = None,
-               lidar_sweeps: int = 1) -> BuildPlan:
+               lidar_sweeps: int = 1, only: str | None = None) -> BuildPlan:
     """Select scenes and frames for ``preset`` (``ns-night`` | ``ns-day`` | ``ns-md4all``); see the module
-    docstring."""
+    docstring. ``only="test"``: the test frames of the same plan, no training part. Without ``train_scenes`` and
+    ``test_split``, a condition whose scenes all lie in the devkit's official training split (v1.0-mini's night
+    scenes are all in ``mini_train``) is built test-only, every key frame of its scenes a test frame
+    (:attr:`BuildPlan.test_only_reason` says so)."""
+    if only not in ONLY:
+        raise NightbenchError(f"--only takes {' or '.join(o for o in ONLY if o)}, got {only!r}")
     if preset == MD4ALL:
         check_md4all_selection(train_scenes, test_split, lidar_sweeps)
         return plan_md4all(nusc)
@@ -166,6 +177,43 @@ def plan_build(nusc, preset: str, train_scenes: str | Path | None = None, test_s
         raise NightbenchError(f"--lidar-sweeps must be >= 1, got {lidar_sweeps}")
     dataroot = Path(nusc.dataroot)
     condition = PRESETS[preset]
+    train, test, reason = _split_scenes(nusc, condition, train_scenes, test_split is not None)
+    training = only is None and not reason
+    train_frames = {s["token"]: [planned_frame(nusc, dataroot, rec, s)
+                                 for rec in nsr.sensor_chain(nusc, s, nsr.CAMERA)] for s in train} if training else {}
+    lidar_chains: dict[str, list[dict]] = {}
+
+    def lidar_chain(scene: dict) -> list[dict]:
+        if scene["token"] not in lidar_chains:
+            lidar_chains[scene["token"]] = nsr.sensor_chain(nusc, scene, nsr.LIDAR)
+        return lidar_chains[scene["token"]]
+
+    if test_split is not None:
+        train_tokens = {s["token"] for s in train}
+        source = str(test_split)
+        test_frames = []
+        for cam in resolve_test_split(nusc, test_split):
+            scene = nsr.scene_of(nusc, cam)
+            if scene["token"] in train_tokens:
+                raise NightbenchError(f"test frame '{nsr.frame_id(cam)}' belongs to training scene {scene['name']} "
+                                      f"({scene['token']})", test_split)
+            test_frames.append(planned_frame(nusc, dataroot, cam, scene,
+                                             gt_sweeps(nusc, dataroot, cam, lidar_chain(scene), lidar_sweeps)))
+    else:
+        source = "key frames of the test scenes"
+        test_frames = [planned_frame(nusc, dataroot, cam, s,
+                                     gt_sweeps(nusc, dataroot, cam, lidar_chain(s), lidar_sweeps))
+                       for s in test for cam in nsr.key_frames(nusc, s)]
+    return BuildPlan(preset=preset, condition=condition, train_scenes=train, test_scenes=test,
+                     train_frames=train_frames, test_frames=test_frames, test_source=source, training=training,
+                     test_only_reason=reason)
+
+
+def _split_scenes(nusc, condition: str, train_scenes: str | Path | None, test_split: bool
+                  ) -> tuple[list[dict], list[dict], str]:
+    """The condition's training scenes and test pool (each sorted by name), and the reason when the build is
+    test-only by default: no ``train_scenes`` and no test split given, and the devkit's official training split
+    holds every scene of the condition (then every one of them is a test scene and none trains)."""
     selected = nsr.scenes_by_condition(nusc, condition)
     if train_scenes is not None:
         wanted = read_scene_list(nusc, train_scenes)
@@ -180,35 +228,13 @@ def plan_build(nusc, preset: str, train_scenes: str | Path | None = None, test_s
         train_tokens = {s["token"] for s in selected if s["name"] in names}
     train = [s for s in selected if s["token"] in train_tokens]
     test = [s for s in selected if s["token"] not in train_tokens]
-
-    train_frames = {s["token"]: [planned_frame(nusc, dataroot, rec, s)
-                                 for rec in nsr.sensor_chain(nusc, s, nsr.CAMERA)] for s in train}
-
-    lidar_chains: dict[str, list[dict]] = {}
-
-    def lidar_chain(scene: dict) -> list[dict]:
-        if scene["token"] not in lidar_chains:
-            lidar_chains[scene["token"]] = nsr.sensor_chain(nusc, scene, nsr.LIDAR)
-        return lidar_chains[scene["token"]]
-
-    if test_split is not None:
-        cams = resolve_test_split(nusc, test_split)
-        source = str(test_split)
-        test_frames = []
-        for cam in cams:
-            scene = nsr.scene_of(nusc, cam)
-            if scene["token"] in train_tokens:
-                raise NightbenchError(f"test frame '{nsr.frame_id(cam)}' belongs to training scene {scene['name']} "
-                                      f"({scene['token']})", test_split)
-            test_frames.append(planned_frame(nusc, dataroot, cam, scene,
-                                        gt_sweeps(nusc, dataroot, cam, lidar_chain(scene), lidar_sweeps)))
-    else:
-        source = "key frames of the test scenes"
-        test_frames = [planned_frame(nusc, dataroot, cam, s,
-                                     gt_sweeps(nusc, dataroot, cam, lidar_chain(s), lidar_sweeps))
-                       for s in test for cam in nsr.key_frames(nusc, s)]
-    return BuildPlan(preset=preset, condition=condition, train_scenes=train, test_scenes=test,
-                     train_frames=train_frames, test_frames=test_frames, test_source=source)
+    if train_scenes is None and not test_split and selected and not test:
+        split = "mini_train" if "mini" in nusc.version else "train"
+        return [], selected, (f"the devkit's {split} split holds all {len(selected)} {condition} scene(s) of "
+                              f"{nusc.version}, so no {condition} scene is left to test on: this build is test-only, "
+                              f"every {condition} key frame is a test frame (--train-scenes FILE gives a train/test "
+                              "split)")
+    return train, test, ""
 
 
 def check_md4all_selection(train_scenes: str | Path | None, test_split: str | Path | None, lidar_sweeps: int) -> None:
@@ -321,7 +347,7 @@ def table_counts(nusc) -> list[dict]:
 
 
 def planned_counts(dataroot: str | Path, version: str, preset: str, train_scenes: str | Path | None = None,
-                   test_split: str | Path | None = None, lidar_sweeps: int = 1) -> dict:
+                   test_split: str | Path | None = None, lidar_sweeps: int = 1, only: str | None = None) -> dict:
     """``nightbench build nuscenes --counts``: the scenes/frames per condition and the plan of a build, from the
     tables alone (no image or LiDAR file is opened); for ns-md4all :func:`md4all_counts`."""
     if preset == MD4ALL:
@@ -329,4 +355,4 @@ def planned_counts(dataroot: str | Path, version: str, preset: str, train_scenes
         return md4all_counts(nsr.open_nuscenes(dataroot, version))
     nusc = nsr.open_nuscenes(dataroot, version)
     return {"version": version, "conditions": table_counts(nusc),
-            "plan": plan_build(nusc, preset, train_scenes, test_split, lidar_sweeps).summary()}
+            "plan": plan_build(nusc, preset, train_scenes, test_split, lidar_sweeps, only).summary()}

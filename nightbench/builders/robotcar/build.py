@@ -32,6 +32,7 @@ from nightbench.builders.robotcar.frames import (
     test_region_start,
 )
 from nightbench.builders.robotcar.gt import MD4ALL_GT, GtParams, clear_scan_cache, frame_gt, scans_in_window
+from nightbench.builders.robotcar.rawfiles import RawNeeds, raw_needs
 from nightbench.builders.robotcar.sequence import RobotCarSequence, load_sequence
 from nightbench.builders.runner import Execution, FrameResults, run_frames
 from nightbench.builders.session import BuildDir, input_fingerprint, resolved
@@ -56,6 +57,7 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 _PRESET_DEFAULTS: dict[str, Any] = {"pose": "ins", "pose_interp": "exact", "gt": GtParams(), "crop": TRAIN_CROP}
 LAYOUTS = {"nightbench": layouts.NIGHTBENCH, "rnw": layouts.RNW_ROBOTCAR}
+ONLY = (None, "test")  # --only: every part (None), or the test frames and their GT alone
 REPORT_COLUMNS = ["id", "timestamp", "status", "checks", "scans", "returns", "points_projected", "points_occluded",
                   "share_occluded", "valid_pixels", "coverage", "valid_pixels_crop", "coverage_crop",
                   "depth_min", "depth_median", "depth_max", "window_coverage"]
@@ -83,7 +85,8 @@ def preset_sequences(preset: str, sequence: str | None = None) -> dict[str, str 
 @dataclass
 class BuildOptions:
     """Everything ``nightbench build robotcar`` accepts (see the CLI help). ``pose``, ``pose_interp`` and ``gt``
-    left None take the preset's default (:func:`preset_default`)."""
+    left None take the preset's default (:func:`preset_default`); ``only="test"`` builds the test frames and their
+    GT alone (the frames a full build with the same options would test, byte for byte)."""
 
     raw: Path
     calib: Path
@@ -102,6 +105,7 @@ class BuildOptions:
     force: bool = False
     selection: SelectionParams = field(default_factory=SelectionParams)
     gt: GtParams | None = None
+    only: str | None = None  # "test": the test frames and their GT only (evaluation only, no training part)
 
 
 def resolve_options(opts: BuildOptions) -> BuildOptions:
@@ -114,6 +118,8 @@ def resolve_options(opts: BuildOptions) -> BuildOptions:
         raise NightbenchError(f"unknown pose interpolation {opts.pose_interp!r} (use one of {INTERP_MODES})")
     if opts.window <= 0:
         raise NightbenchError(f"--window must be positive, got {opts.window}")
+    if opts.only not in ONLY:
+        raise NightbenchError(f"--only takes {' or '.join(o for o in ONLY if o)}, got {opts.only!r}")
     if opts.md4all_splits is not None and opts.test_split is not None:
         raise NightbenchError("--md4all-splits and --test-split both give the test frames: use one")
     if len(preset_sequences(opts.preset, opts.sequence)) > 1:
@@ -230,51 +236,72 @@ def _split_files(opts: BuildOptions, sequence: str) -> _Splits:
 
 def _plan(seq: RobotCarSequence, opts: BuildOptions, T_world: np.ndarray, usable: np.ndarray,
           splits: _Splits) -> dict[str, Any]:
-    """Choose training frames (with segments) and test candidates; returns indices into stereo_t."""
+    """Choose training frames (with segments) and test candidates; returns indices into stereo_t. With
+    ``--only test`` the training frames are chosen as a full build chooses them (they shape its test frames) and
+    then left out, so the test frames are the full build's."""
     sel = opts.selection
     t = seq.stereo_t
     moving = usable & (speeds(t, T_world) >= sel.min_speed)
-    gap_us = effective_gap_s(t, sel.gap_s) * 1e6
-    train_runs = None
     selection = {"frames": len(t), "without_pose": int((~usable).sum()), "static": int((usable & ~moving).sum())}
-    if splits.test is not None:  # the file's order is kept: RNW pairs line i with prediction row i
+    test_idx = _test_candidates(seq, opts, T_world, moving, splits, selection)
+    train_idx, train_runs, candidates = _training_frames(seq, opts, moving, splits, test_idx)
+    if splits.train is not None and splits.test is None:
+        test_idx = np.setdiff1d(test_idx, train_idx)
+    planned_train = len(train_idx)
+    if opts.only == "test":
+        train_idx, train_runs = np.zeros(0, np.int64), None
+    return {"train_idx": train_idx, "train_runs": train_runs, "test_idx": test_idx,
+            "test_t": [str(int(x)) for x in t[test_idx]], "static": selection["static"], "selection": selection,
+            "train_candidates": candidates, "train_planned": planned_train}
+
+
+def _test_candidates(seq: RobotCarSequence, opts: BuildOptions, T_world: np.ndarray, moving: np.ndarray,
+                     splits: _Splits, selection: dict[str, Any]) -> np.ndarray:
+    """Indices of the test frames: a split file's (its order kept: RNW pairs line i with prediction row i), or
+    nightbench's own selection; the counts of each step go into ``selection``."""
+    sel, t = opts.selection, seq.stereo_t
+    if splits.test is not None:
         test_idx = _lookup(seq, splits.test, list(splits.test_timestamps))
         selection["test_split"] = len(test_idx)
         if splits.option != "--test-split":
             selection["test_split_from"] = splits.option
-    else:
-        start = test_region_start(t, sel.test_fraction)
-        # Own candidates need a pose log covering their LiDAR window (an explicit split gets an error instead).
-        w = int(round(opts.window * 1e6))
-        lo = np.maximum(t - w, seq.lms_t[0])
-        hi = np.minimum(t + w, seq.lms_t[-1])
-        covered = seq.poses.covers(lo) & seq.poses.covers(hi)
-        cand = np.flatnonzero(moving & (t >= start) & covered)
-        test_idx = spaced_indices(cand, T_world, sel.spacing)
-        selection.update(test_region=int((t >= start).sum()), test_region_moving_covered=len(cand),
-                         test_spaced=len(test_idx))
+        return test_idx
+    start = test_region_start(t, sel.test_fraction)
+    # Own candidates need a pose log covering their LiDAR window (an explicit split gets an error instead).
+    w = int(round(opts.window * 1e6))
+    lo = np.maximum(t - w, seq.lms_t[0])
+    hi = np.minimum(t + w, seq.lms_t[-1])
+    covered = seq.poses.covers(lo) & seq.poses.covers(hi)
+    cand = np.flatnonzero(moving & (t >= start) & covered)
+    test_idx = spaced_indices(cand, T_world, sel.spacing)
+    selection.update(test_region=int((t >= start).sum()), test_region_moving_covered=len(cand),
+                     test_spaced=len(test_idx))
+    return test_idx
+
+
+def _training_frames(seq: RobotCarSequence, opts: BuildOptions, moving: np.ndarray, splits: _Splits,
+                     test_idx: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, int]:
+    """Training frames: indices into stereo_t (time order), their split-file runs (None: cut here) and how many
+    frames were candidates before the cut into runs of at least ``min_length`` frames."""
+    sel, t = opts.selection, seq.stereo_t
     if splits.train is not None:
         split = read_robotcar_split(splits.train)
         train_idx = _lookup(seq, splits.train, split.timestamps)
         order = np.argsort(train_idx, kind="stable")
-        train_idx = train_idx[order]
-        train_runs = segments_from_runs(split.runs)[order]
-        if splits.test is None:
-            test_idx = np.setdiff1d(test_idx, train_idx)
+        return train_idx[order], segments_from_runs(split.runs)[order], len(train_idx)
+    gap_us = effective_gap_s(t, sel.gap_s) * 1e6
+    if splits.test is not None:
+        near_test = np.zeros(len(t), dtype=bool)
+        if len(test_idx):
+            tt = np.sort(t[test_idx])
+            j = np.clip(np.searchsorted(tt, t), 1, len(tt) - 1) if len(tt) > 1 else np.zeros(len(t), int)
+            d = np.minimum(np.abs(t - tt[j]), np.abs(t - tt[np.maximum(j - 1, 0)]))
+            near_test = d <= gap_us
+        region = ~near_test
     else:
-        if splits.test is not None:
-            near_test = np.zeros(len(t), dtype=bool)
-            if len(test_idx):
-                tt = np.sort(t[test_idx])
-                j = np.clip(np.searchsorted(tt, t), 1, len(tt) - 1) if len(tt) > 1 else np.zeros(len(t), int)
-                d = np.minimum(np.abs(t - tt[j]), np.abs(t - tt[np.maximum(j - 1, 0)]))
-                near_test = d <= gap_us
-            region = ~near_test
-        else:
-            region = t < test_region_start(t, sel.test_fraction) - gap_us
-        train_idx = np.flatnonzero(cut_segments(t, moving & region, sel.max_gap_factor, sel.min_length) >= 0)
-    return {"train_idx": train_idx, "train_runs": train_runs, "test_idx": test_idx,
-            "test_t": [str(int(x)) for x in t[test_idx]], "static": selection["static"], "selection": selection}
+        region = t < test_region_start(t, sel.test_fraction) - gap_us
+    train_idx = np.flatnonzero(cut_segments(t, moving & region, sel.max_gap_factor, sel.min_length) >= 0)
+    return train_idx, None, int((moving & region).sum())
 
 
 def selection_text(selection: dict, sel: SelectionParams) -> str:
@@ -299,6 +326,7 @@ class _Part:
     splits: _Splits
     plan: dict[str, Any]
     errors: dict[str, str]
+    needs: RawNeeds | None = None  # the raw files its frames read (set once the jobs are listed)
 
     def where(self, several: bool) -> str:
         """Prefix of this sequence's messages when the build has several."""
@@ -309,19 +337,41 @@ def _prepare_part(opts: BuildOptions, name: str, condition: str | None, splits: 
     """Load one sequence, interpolate the poses of its images and plan its frames."""
     seq = load_sequence(opts.raw, opts.calib, name, opts.pose)
     usable = seq.poses.covers(seq.stereo_t)
-    if not usable.all() and not opts.execution.skip_bad:
+    if not usable.all() and not opts.execution.skip_bad and opts.only is None:
         seq.poses.interpolate(seq.stereo_t[~usable][:1], what="image")  # raises, naming the pose log
     T_world = np.tile(np.eye(4), (len(seq.stereo_t), 1, 1))
     T_world[usable] = seq.poses.interpolate(seq.stereo_t[usable], "exact", what="image")
     plan = _plan(seq, opts, T_world, usable, splits)
     part = _Part(seq, condition, splits, plan, {})
-    for what, key in (("test frame candidate", "test_idx"), ("training frame", "train_idx")):
-        if not len(plan[key]):
-            why = selection_text(plan["selection"], opts.selection)
-            raise NightbenchError(f"{part.where(several)}no {what}: {why}", seq.root)
+    why = selection_text(plan["selection"], opts.selection)
+    if not len(plan["test_idx"]):
+        raise NightbenchError(f"{part.where(several)}no test frame candidate: {why}", seq.root)
+    if not len(plan["train_idx"]) and opts.only is None:
+        raise NightbenchError(f"{part.where(several)}no training frame: {why}; {training_text(plan, opts, splits)}",
+                              seq.root)
+    # --only test needs the pose log at its test frames only (an image it does not build may lie outside it)
+    uncovered = ~usable if opts.only is None else ~usable & np.isin(np.arange(len(usable)), plan["test_idx"])
+    if uncovered.any() and not opts.execution.skip_bad:
+        seq.poses.interpolate(seq.stereo_t[uncovered][:1], what="image")  # raises, naming the pose log
     part.errors = {str(int(x)): f"{seq.poses.path}: pose log does not cover this image"
-                   for x in seq.stereo_t[~usable]}
+                   for x in seq.stereo_t[uncovered]}
     return part
+
+
+def training_text(plan: dict[str, Any], opts: BuildOptions, splits: _Splits) -> str:
+    """Why a build has no training frame, with the options that change it: the candidates (moving frames of
+    the training region, or a --train-split's frames) and the cut into runs."""
+    sel = opts.selection
+    if splits.train is not None:
+        where = f"listed in --train-split {splits.train.name}"
+    elif splits.test is not None:
+        where = f"moving (>= {sel.min_speed:g} m/s) and more than the {sel.gap_s:g} s gap from every test frame"
+    else:
+        where = (f"moving (>= {sel.min_speed:g} m/s) before the test region (last {sel.test_fraction:.0%}) and its "
+                 f"{sel.gap_s:g} s gap")
+    return (f"training: {plan['train_candidates']} frame(s) {where}, {plan['train_planned']} in runs of at least "
+            f"{sel.min_length} frames (--min-speed, --test-gap, --test-fraction, --train-split change them; "
+            "--only test builds the test frames and their GT alone, for evaluation)")
 
 
 def _labeller(raw: Path, calib: Path):
@@ -393,9 +443,10 @@ def _tasks(parts: list[_Part]) -> list[tuple[str, str, int]]:
     return tasks
 
 
-def build_robotcar(opts: BuildOptions) -> dict[str, Any]:
-    """Build one RobotCar dataset (one sequence, or every sequence of the preset); returns a summary (counts, GT
-    report rows, the terminal summary text)."""
+def _plan_build(opts: BuildOptions) -> tuple[BuildOptions, list[_Part], list[tuple[str, str, int]], GtParams]:
+    """Read the split files, load and plan every sequence of the preset, list the frame jobs and the raw files
+    they read (:func:`~nightbench.builders.robotcar.rawfiles.raw_needs`, one directory listing per folder); a
+    needed file that is absent is a one-line error naming it (with ``--skip-bad``: its frame is skipped)."""
     opts = resolve_options(opts)
     sequences = preset_sequences(opts.preset, opts.sequence)
     splits = {name: _split_files(opts, name) for name in sequences}  # every split file is read before any log
@@ -404,7 +455,37 @@ def build_robotcar(opts: BuildOptions) -> dict[str, Any]:
     parts = [_prepare_part(opts, name, label, splits[name], several) for name, label in sequences.items()]
     clear_scan_cache()
     tasks = _tasks(parts)
-    parameters = _parameters(opts, list(sequences), gt_params)
+    for p in parts:
+        mine = [(kind, t) for kind, name, t in tasks if name == p.seq.name]
+        p.needs = raw_needs(p.seq, np.asarray([t for _, t in mine], dtype=np.int64),
+                            np.asarray([t for kind, t in mine if kind == "test"], dtype=np.int64), gt_params.window_s)
+        if not opts.execution.skip_bad:
+            p.needs.check_complete(p.seq)
+    return opts, parts, tasks, gt_params
+
+
+def planned_counts(opts: BuildOptions) -> dict[str, Any]:
+    """``nightbench build robotcar --counts``: what a build with ``opts`` would make and read, without writing
+    anything or opening an image or scan: per sequence the selection counts, the frames (training, test) and, for
+    the images and the LMS scans it reads, how many, their download chunks, how many of them are missing and how
+    many listed files it does not need are absent (a partial download)."""
+    opts, parts, tasks, _ = _plan_build(replace(opts, execution=replace(opts.execution, skip_bad=True)))
+    out: dict[str, Any] = {"preset": opts.preset, "only": opts.only, "window_s": float(opts.window), "sequences": {}}
+    for p in parts:
+        kinds = Counter(kind for kind, name, _ in tasks if name == p.seq.name)
+        out["sequences"][p.seq.name] = {
+            "selection": p.plan["selection"], "frames": {"train": kinds["train"], "test": kinds["test"]},
+            "selection_text": selection_text(p.plan["selection"], opts.selection), **p.needs.as_dict()}
+    return out
+
+
+def build_robotcar(opts: BuildOptions) -> dict[str, Any]:
+    """Build one RobotCar dataset (one sequence, or every sequence of the preset); returns a summary (counts, GT
+    report rows, the terminal summary text). A ``resume`` of the same build, already finished, writes nothing and
+    returns the finished record with ``already_complete: True``."""
+    opts, parts, tasks, gt_params = _plan_build(opts)
+    sequences = [p.seq.name for p in parts]
+    parameters = _parameters(opts, sequences, gt_params)
     inputs = _inputs(parts, opts, tasks, gt_params.window_s)
     # RNW's layout keeps one folder per sequence under OUT, so rc-night and rc-day can share one data root.
     out = Path(opts.out) / parts[0].seq.name if opts.layout == "rnw" else Path(opts.out)
@@ -412,6 +493,8 @@ def build_robotcar(opts: BuildOptions) -> dict[str, Any]:
     crop = preset_default(opts.preset, "crop")
     with BuildDir(out, LAYOUTS[opts.layout], resume=opts.resume, force=opts.force, parameters=parameters,
                   inputs=inputs) as build:
+        if build.already_complete:
+            return build.already_complete_summary()
         ctx = _FrameContext(str(opts.raw), str(opts.calib), opts.pose, gt_params, opts.selection, str(out),
                             opts.layout, parts[0].splits.test is not None, build.token,
                             (crop["x"], crop["y"], crop["width"], crop["height"]))
@@ -419,7 +502,7 @@ def build_robotcar(opts: BuildOptions) -> dict[str, Any]:
         _LOADED.update({(ctx.token, p.seq.name): p.seq for p in parts})  # reused here and by forked workers
         frames = run_frames(_frame_work, ctx, [(str(x), (kind, name, x)) for kind, name, x in tasks], build,
                             opts.execution, desc=f"{' + '.join(sequences)} frames")
-        summary = _finish(parts, opts, out, gt_params, parameters, frames, inputs)
+        summary = _finish(parts, opts, out, gt_params, parameters, frames, inputs, build.key)
         build.complete()
     return summary
 
@@ -452,8 +535,9 @@ def _assemble(part: _Part, results: dict[str, dict], opts: BuildOptions) -> dict
 
 
 def _finish(parts: list[_Part], opts: BuildOptions, out: Path, gt_params: GtParams, parameters: dict,
-            frames: FrameResults, inputs: dict) -> dict[str, Any]:
-    """Assemble splits and segments from the frame records, write the finishing files and the layout's record."""
+            frames: FrameResults, inputs: dict, build_key: str = "") -> dict[str, Any]:
+    """Assemble splits and segments from the frame records, write the finishing files and the layout's record
+    (``build_key``: :attr:`BuildDir.key`, which a ``--resume`` of the finished build compares)."""
     errors = {k: v for p in parts for k, v in p.errors.items()}
     errors.update(frames.errors)
     several = len(parts) > 1
@@ -461,18 +545,13 @@ def _finish(parts: list[_Part], opts: BuildOptions, out: Path, gt_params: GtPara
     for p, a in zip(parts, done):
         ids = {str(int(x)) for x in p.seq.stereo_t}
         _check_not_empty(p.plan, opts.selection, a["test_rows"], a["test_ids"], a["train_ids"],
-                         {k: v for k, v in errors.items() if k in ids}, out, p.where(several))
+                         {k: v for k, v in errors.items() if k in ids}, out, p.where(several), opts.only is None)
     test_ids = [i for a in done for i in a["test_ids"]]
     train_ids = [i for a in done for i in a["train_ids"]]
     luminance, report = split_luminance([r for a in done for r in a["test_rows"]])  # rejected: no image, no value
     summary_text = summarize_report([r for r in report if r["status"] == "ok"])
     if any(r["status"] != "ok" for r in report):
         summary_text += f"\n  rejected by GT checks: {sum(r['status'] != 'ok' for r in report)}"
-    scans_used = [np.unique(np.concatenate([scans_in_window(p.seq, int(x), gt_params.window_s)
-                                            for x in a["test_ids"]])) if a["test_ids"] else np.zeros(0, np.int64)
-                  for p, a in zip(parts, done)]
-    used = [p.seq.stereo_t[np.concatenate([a["train_idx"], _idx_of(p.seq.stereo_t, a["test_ids"])]).astype(np.int64)]
-            for p, a in zip(parts, done)]
     writer = DatasetWriter(out)
     writer.hashes.update(frames.hashes)
     _remove_orphans(out, opts.layout, {p.seq.name: set(a["train_ids"]) | set(a["test_ids"]) for p, a in
@@ -481,24 +560,51 @@ def _finish(parts: list[_Part], opts: BuildOptions, out: Path, gt_params: GtPara
     if errors:
         writer.write_csv(layouts.SKIPPED_CSV, [{"id": k, "error": v} for k, v in sorted(errors.items())],
                          ["id", "error"])
-    extra = {
-        **_sequence_record(parts, opts), "train_crop": preset_default(opts.preset, "crop"),
-        "sources": _source_files(parts, opts, inputs, used, scans_used),
-        "gt_method": {"lidar": "lms_front", "pose_source": opts.pose, **gt_params.as_dict()},
-        "gt_stats": report, "gt_summary": summary_text, "luminance": luminance, **_frame_list(parts, opts),
-        "skipped_frames": dict(sorted(errors.items())), "intrinsics": _intrinsics(parts),
-    }
+    extra = {**_record_extra(parts, done, opts, inputs, gt_params, errors), "gt_stats": report,
+             "gt_summary": summary_text, "luminance": luminance, **({"build_key": build_key} if build_key else {})}
     name = opts.preset if opts.sequence is None or opts.sequence == PRESETS[opts.preset].get("sequence") \
         else f"{opts.preset}-{opts.sequence}"
     if opts.layout == "rnw":
-        _write_rnw_tables(writer, parts[0].seq, done[0]["seg"], done[0]["train_idx"], test_ids)
+        _write_rnw_tables(writer, parts[0].seq, done[0]["seg"], done[0]["train_idx"], test_ids, opts.only is None)
         meta = writer.finish(layouts.RNW_ROBOTCAR, name=name, kind="robotcar", tool=TOOL, parameters=parameters,
                              splits={"train": len(train_ids), "test": len(test_ids)}, extra=extra)
     else:
         rows = [r for p, a in zip(parts, done) for r in _frame_rows(p, a["train_idx"], a["seg"], a["test_ids"])]
         meta = writer.finalize(name=name, kind="robotcar", tool=TOOL, parameters=parameters, frames=rows,
-                               splits={"train": train_ids, "test": test_ids}, extra=extra)
+                               splits={"train": train_ids, "test": test_ids} if opts.only is None else
+                               {"test": test_ids}, extra=extra)
     return _summary(parts, done, opts, out, name, report, summary_text, errors, meta)
+
+
+def _record_extra(parts: list[_Part], done: list[dict], opts: BuildOptions, inputs: dict, gt_params: GtParams,
+                  errors: dict[str, str]) -> dict[str, Any]:
+    """The record's keys that describe the sources and the selection: sequences, crop, source files (with the
+    images and scans used), GT method, frame list, skipped frames, intrinsics; a test-only build (``--only test``)
+    adds ``training_part: false``, and a build from a partial download the count of absent files it did not
+    need (``sources.absent_not_needed``)."""
+    scans_used = [np.unique(np.concatenate([scans_in_window(p.seq, int(x), gt_params.window_s)
+                                            for x in a["test_ids"]])) if a["test_ids"] else np.zeros(0, np.int64)
+                  for p, a in zip(parts, done)]
+    used = [p.seq.stereo_t[np.concatenate([a["train_idx"], _idx_of(p.seq.stereo_t, a["test_ids"])]).astype(np.int64)]
+            for p, a in zip(parts, done)]
+    extra = {
+        **_sequence_record(parts, opts), "train_crop": preset_default(opts.preset, "crop"),
+        "sources": _source_files(parts, opts, inputs, used, scans_used),
+        "gt_method": {"lidar": "lms_front", "pose_source": opts.pose, **gt_params.as_dict()},
+        **_frame_list(parts, opts), "skipped_frames": dict(sorted(errors.items())), "intrinsics": _intrinsics(parts),
+    }
+    absent = _absent_not_needed(parts)
+    if sum(absent.values()):
+        extra["sources"]["absent_not_needed"] = absent
+    if opts.only is not None:
+        extra["training_part"] = False
+    return extra
+
+
+def _absent_not_needed(parts: list[_Part]) -> dict[str, int]:
+    """Files listed in the timestamps files, absent on disk and not read by this build (a partial download)."""
+    return {"images": sum(p.needs.as_dict()["images"]["absent_not_needed"] for p in parts if p.needs),
+            "lidar_scans": sum(p.needs.as_dict()["lidar_scans"]["absent_not_needed"] for p in parts if p.needs)}
 
 
 def _sequence_record(parts: list[_Part], opts: BuildOptions) -> dict[str, Any]:
@@ -546,15 +652,19 @@ def _summary(parts: list[_Part], done: list[dict], opts: BuildOptions, out: Path
             "segments": sum(int(a["seg"].max() + 1) if len(a["train_idx"]) else 0 for a in done),
             "static": sum(p.plan["static"] for p in parts),
             "rejected": sum(r["status"] != "ok" for r in report), "errors": errors, "report": report,
-            "summary": summary_text, "manifest_hash": meta["manifest_hash"],
+            "summary": summary_text, "manifest_hash": meta["manifest_hash"], "only": opts.only,
             "selection": "; ".join(p.where(several) + selection_text(p.plan["selection"], opts.selection)
-                                   for p in parts)}
+                                   for p in parts),
+            "raw_files": {p.seq.name: p.needs.as_dict() for p in parts if p.needs},
+            "absent_not_needed": _absent_not_needed(parts)}
 
 
 def _check_not_empty(plan: dict, sel: SelectionParams, test_rows: list[dict], test_ids: list[str],
-                     train_ids: list[str], errors: dict[str, str], out: Path, where: str = "") -> None:
-    """A build that ends with no test frame, or no training frame, is an error saying which step removed them
-    (``where`` names the sequence in a build of several)."""
+                     train_ids: list[str], errors: dict[str, str], out: Path, where: str = "",
+                     training: bool = True) -> None:
+    """A build that ends with no test frame, or (``training``: one that builds training frames) no training
+    frame, is an error saying which step removed them and the options that change it (``where`` names the
+    sequence in a build of several)."""
     if not test_ids:
         reasons = Counter(r["checks"].split(" (")[0] for r in test_rows if r["status"] != "ok")  # by check
         failed = sum(k in errors for k in plan["test_t"])
@@ -562,12 +672,14 @@ def _check_not_empty(plan: dict, sel: SelectionParams, test_rows: list[dict], te
             f"{where}the build yields no test frame: {selection_text(plan['selection'], sel)}; of those "
             f"{len(plan['test_t'])} candidate(s), {sum(reasons.values())} rejected by the GT checks"
             + (f" ({'; '.join(f'{n}x {why}' for why, n in reasons.most_common())})" if reasons else "")
-            + f", {failed} failed (--skip-bad)", out)
-    if not train_ids:
+            + f", {failed} failed (--skip-bad); --min-gt-points and the other selection options "
+            "(--test-fraction, --test-spacing, --min-speed) change them, a --test-split keeps every listed frame", out)
+    if not train_ids and training:
         raise NightbenchError(
             f"{where}the build yields no training frame: {len(plan['train_idx'])} planned (moving, outside the test "
             f"region and its {sel.gap_s:g} s gap), none left in runs of at least {sel.min_length} frames after "
-            f"{len(set(errors) - set(plan['test_t']))} failed frame(s)", out)
+            f"{len(set(errors) - set(plan['test_t']))} failed frame(s); --only test builds the test frames and "
+            "their GT alone", out)
 
 
 def _parameters(opts: BuildOptions, sequences: list[str], gt_params: GtParams) -> dict[str, Any]:
@@ -580,7 +692,7 @@ def _parameters(opts: BuildOptions, sequences: list[str], gt_params: GtParams) -
         "train_split": str(opts.train_split) if opts.train_split else None,
         "md4all_splits": str(opts.md4all_splits) if opts.md4all_splits else None,
         "layout": opts.layout, "skip_bad": opts.execution.skip_bad, "gt": gt_params.as_dict(),
-        "selection": opts.selection.as_dict(),
+        "selection": opts.selection.as_dict(), **({"only": opts.only} if opts.only else {}),
     }
 
 
@@ -636,13 +748,14 @@ def _frame_rows(part: _Part, train_idx: np.ndarray, seg: np.ndarray, test_ids: l
 
 
 def _write_rnw_tables(writer: DatasetWriter, seq: RobotCarSequence, seg: np.ndarray, train_idx: np.ndarray,
-                      test_ids: list[str]) -> None:
+                      test_ids: list[str], training: bool = True) -> None:
     """RNW's tables: ``intrinsic.npy`` (3x3 of the full 1280x960 undistorted image), ``train_split.txt`` (runs
-    between dash lines) and ``test_split.txt``."""
+    between dash lines; not written without a training part) and ``test_split.txt``."""
     writer.write_npy(layouts.RC_INTRINSIC, seq.K.astype(np.float32))
     runs: list[list[tuple[int, int]]] = []
     for s in range(int(seg.max()) + 1 if len(train_idx) else 0):
         idx = np.flatnonzero(seg == s)
         runs.append([(int(seq.stereo_t[i]), int(seq.stereo_chunk[i])) for i in idx])
-    writer.write_text(layouts.RC_TRAIN_SPLIT, format_rnw_train_split(seq.name, runs))
+    if training:
+        writer.write_text(layouts.RC_TRAIN_SPLIT, format_rnw_train_split(seq.name, runs))
     writer.write_text(layouts.RC_TEST_SPLIT, format_rnw_test_split([int(i) for i in test_ids]))

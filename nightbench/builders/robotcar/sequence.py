@@ -24,7 +24,8 @@ LIDAR = "lms_front"
 
 @dataclass(frozen=True)
 class RobotCarSequence:
-    """A loaded sequence. ``stereo_t``/``lms_t``: int64 microseconds; ``T_img_vehicle``: vehicle -> image axes;
+    """A loaded sequence. ``stereo_t``/``lms_t``: int64 microseconds, ``stereo_chunk``/``lms_chunk``: the download
+    chunk of each image / scan (the timestamps files' second column); ``T_img_vehicle``: vehicle -> image axes;
     ``T_camera_vehicle``: vehicle -> the SDK's camera frame (x forward, y right, z down; ``extrinsics/stereo.txt``)."""
 
     name: str
@@ -39,6 +40,7 @@ class RobotCarSequence:
     T_img_vehicle: np.ndarray = field(repr=False)
     T_camera_vehicle: np.ndarray = field(repr=False)
     source_files: tuple[Path, ...] = ()
+    lms_chunk: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
 
     @property
     def K(self) -> np.ndarray:
@@ -73,7 +75,7 @@ def load_sequence(raw_root: str | Path, calib: str | Path, sequence: str, pose: 
     stereo_file = root / "stereo.timestamps"
     lms_file = root / f"{LIDAR}.timestamps"
     stereo_t, stereo_chunk = rc.read_timestamps(stereo_file)
-    lms_t, _ = rc.read_timestamps(lms_file)
+    lms_t, lms_chunk = rc.read_timestamps(lms_file)
     camera = rc.read_camera_model(calib / "models", CAMERA)
     T_cam_vehicle = rc.read_extrinsics(calib / "extrinsics" / "stereo.txt")  # the SDK's G_camera_vehicle
     T_vehicle_laser = rc.read_extrinsics(calib / "extrinsics" / f"{LIDAR}.txt")
@@ -92,4 +94,4 @@ def load_sequence(raw_root: str | Path, calib: str | Path, sequence: str, pose: 
         raise NightbenchError(f"unknown pose source {pose!r} (use ins or vo)")
     T_img_vehicle = inv_se3(camera.G_camera_image) @ T_cam_vehicle
     return RobotCarSequence(sequence, root, calib, stereo_t, stereo_chunk, lms_t, poses, camera,
-                            T_vehicle_laser, T_img_vehicle, T_cam_vehicle, tuple(files))
+                            T_vehicle_laser, T_img_vehicle, T_cam_vehicle, tuple(files), lms_chunk)
