@@ -262,8 +262,8 @@ def check_integrity(dataset: Dataset, frames: list, results: list[ImageResult], 
         return ({"verified": False, "reason": "no build manifest (a dataset not built by nightbench)"},
                 dataset.identity(dataset.content_hash(read)))
     actual = {p.relative_to(root).as_posix(): h for p, h in read.items()}
-    if pack is not None and pack.path.parent.resolve() == root:
-        actual[pack.path.name] = pack.sha256
+    if pack is not None and pack.path.parent.resolve() == root and pack.path.name in expected:
+        actual[pack.path.name] = pack.sha256  # a pack the build wrote; one packed later is checked by its GT hashes
     tables = sorted(p for p in expected if p == layouts.FRAMES_CSV or p.startswith(f"{layouts.SPLITS_DIR}/")
                     or p.endswith("split.txt"))
     present = {t for t in tables if (root / t).is_file()}
