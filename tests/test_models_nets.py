@@ -1,5 +1,6 @@
-"""Networks as RNW's released code: parameter counts, the RNW encoder variant, the decoder's five scales, BGR
-inputs, torchvision-compatible pretrained loading, and ImageNet weights through the torch hub cache."""
+"""Networks as RNW's released code: parameter counts, the RNW encoder variants (depth and pose), the decoder's five
+scales, the pose network run per frame pair, BGR inputs, torchvision-compatible pretrained loading, and ImageNet
+weights through the torch hub cache."""
 
 from __future__ import annotations
 
@@ -75,11 +76,61 @@ def test_depth_and_pose_outputs():
     assert sorted(DepthNet(18, scales=(0, 1)).eval()(torch.rand(1, 3, 64, 64))) == [0, 1]
     pose = PoseNet(18).eval()
     with torch.no_grad():
-        aa, t = pose(torch.rand(3, 6, 64, 128))
+        [(aa, t)] = pose(torch.rand(3, 6, 64, 128))
     assert aa.shape == (3, 3) and t.shape == (3, 3)
     assert float(aa.abs().max()) < 1.0  # scaled by 0.01
     with pytest.raises(ValueError):
         DepthNet(18, scales=(1, 2))
+
+
+def test_rnw_pose_network_parameter_counts_and_structure():
+    """models/pose_encoder.py + pose_decoder.py: ResNet-18 without max-pool, layer1 stride 2 with a 1x1 conv + BN
+    shortcut, ReLU blocks, 6 input channels; 12,503,174 parameters with the decoder (torchvision's trunk with
+    max-pool had 12,498,950: the shortcut's 4,096 + 128 are the difference)."""
+    net = PoseNet(18)
+    assert n_params(net) == 12_503_174
+    enc = net.encoder
+    assert n_params(enc) == TORCHVISION[18][0] - 64 * 3 * 49 + 64 * 6 * 49 + 64 * 64 + 2 * 64
+    assert enc.maxpool is None and enc.conv1.in_channels == 6
+    short = enc.layer1[0].downsample
+    assert [type(m).__name__ for m in short] == ["Conv2d", "BatchNorm2d"]
+    assert short[0].kernel_size == (1, 1) and short[0].stride == (2, 2) and short[0].bias is None
+    assert enc.layer1[0].conv1.stride == (2, 2)
+    acts = {type(m).__name__ for m in enc.modules() if "ReLU" in type(m).__name__}
+    assert acts == {"ReLU"}  # plain ReLU blocks (the depth encoder's are LeakyReLU)
+    assert enc.keys_without_imagenet == {k for k in enc.state_dict() if k.startswith("layer1.0.downsample.")}
+    with torch.no_grad():
+        feats = enc(torch.zeros(1, 6, 64, 128))
+    assert [f.shape[-1] for f in feats] == [64, 32, 16, 8, 4]
+    layers = [(name, m.in_channels, m.out_channels, m.kernel_size[0], m.bias is not None)
+              for name, m in net.named_children() if isinstance(m, torch.nn.Conv2d)]
+    assert layers == [("reduce", 512, 256, 1, True), ("conv1", 256, 256, 3, True), ("conv2", 256, 256, 3, True),
+                      ("axis_conv", 256, 3, 1, True), ("trans_conv", 256, 3, 1, True)]
+
+
+def test_pose_network_runs_once_per_pair():
+    """models/disp_net.py predict_poses: one call per pair, so BatchNorm (train mode) normalises each pair with its
+    own statistics and updates its running buffers twice; a stacked batch of both pairs gives other poses."""
+    torch.manual_seed(0)
+    net = PoseNet(18).train()
+    a, b = torch.rand(2, 6, 64, 64), torch.rand(2, 6, 64, 64) * 0.5
+    start = {k: v.clone() for k, v in net.state_dict().items()}
+    with torch.no_grad():
+        (aa_a, t_a), (aa_b, t_b) = net(a, b)
+        net.load_state_dict(start)
+        [(aa_a1, t_a1)] = net(a)
+        [(aa_b1, t_b1)] = net(b)
+        assert int(net.encoder.bn1.num_batches_tracked) == 2
+        net.load_state_dict(start)
+        [(aa_s, t_s)] = net(torch.cat([a, b]))
+    torch.testing.assert_close(torch.cat([aa_a, t_a, aa_b, t_b]), torch.cat([aa_a1, t_a1, aa_b1, t_b1]))
+    assert not torch.allclose(torch.cat([aa_a, aa_b]), aa_s, rtol=1e-3, atol=0)
+    seen = []
+    net.encoder.register_forward_pre_hook(lambda m, args: seen.append(args[0]))
+    x = torch.rand(1, 6, 64, 64)
+    with torch.no_grad():
+        net.eval()(x)
+    torch.testing.assert_close(seen[0], (x - 0.45) / 0.225)  # input_order rgb: (x - 0.45) / 0.225 only
 
 
 def test_bgr_input_order():
@@ -122,11 +173,18 @@ def test_load_pretrained_torchvision_style_file(tmp_path):
     load_pretrained(pose_enc, path)
     w = state["conv1.weight"]
     torch.testing.assert_close(pose_enc.conv1.weight.detach(), torch.cat([w, w], 1) / 2)
-    rnw18 = ResNetEncoder(18, rnw=True)  # the strided layer1 shortcut keeps its own initialisation
+    rnw18 = ResNetEncoder(18, pool=False, leaky=True)  # the strided layer1 shortcut keeps its own initialisation
     fresh = rnw18.state_dict()["layer1.0.downsample.0.weight"].clone()
     load_pretrained(rnw18, path)
     torch.testing.assert_close(rnw18.state_dict()["layer1.0.downsample.0.weight"], fresh)
     torch.testing.assert_close(rnw18.state_dict()["layer1.0.conv1.weight"], state["layer1.0.conv1.weight"])
+    pose = PoseNet(18).encoder  # the released pose encoder: conv1 repeated and halved, the shortcut random
+    fresh = {k: v.clone() for k, v in pose.state_dict().items() if k.startswith("layer1.0.downsample.")}
+    load_pretrained(pose, path)
+    torch.testing.assert_close(pose.conv1.weight.detach(), torch.cat([w, w], 1) / 2)
+    torch.testing.assert_close(pose.layer1[0].conv1.weight.detach(), state["layer1.0.conv1.weight"])
+    for k, v in fresh.items():
+        torch.testing.assert_close(pose.state_dict()[k], v)
     with pytest.raises(NightbenchError, match="ResNet-50"):
         load_pretrained(ResNetEncoder(50), path)
     with pytest.raises(NightbenchError, match="missing"):

@@ -86,3 +86,32 @@ def test_pose_matrix_inverse_and_rotation():
     Rz = pose_matrix(torch.tensor([[0, 0, np.pi / 2]]).float(), torch.zeros(1, 3))
     torch.testing.assert_close(Rz[0, :3, :3] @ torch.tensor([1.0, 0, 0]), torch.tensor([0.0, 1, 0]), atol=1e-6,
                                rtol=0)
+
+
+def test_rotation_is_the_released_rodrigues_with_its_epsilon():
+    """models/utils.py rot_from_axisangle: angle = |v|, axis = v / (angle + 1e-7), Rodrigues' formula. The 1e-7
+    shrinks the axis of small rotations: at |v| = 1e-6 the rotation is 1/1.1 of the exact one (torch.matrix_exp
+    of the skew matrix), which the formula below restates."""
+    from nightbench.models.pose_net import rotation_from_axis_angle
+
+    def skew(k: torch.Tensor) -> torch.Tensor:
+        z = torch.zeros(())
+        return torch.stack([torch.stack([z, -k[2], k[1]]), torch.stack([k[2], z, -k[0]]),
+                            torch.stack([-k[1], k[0], z])])
+
+    g = torch.Generator().manual_seed(1)
+    vs = torch.cat([0.4 * torch.randn(3, 3, generator=g, dtype=torch.float64),
+                    torch.tensor([[1e-6, 0, 0], [0, 0, 0]], dtype=torch.float64)])
+    R = rotation_from_axis_angle(vs)
+    for v, r in zip(vs, R):
+        angle = v.norm()
+        k = v / (angle + 1e-7)
+        expected = torch.cos(angle) * torch.eye(3, dtype=torch.float64) + torch.sin(angle) * skew(k) + \
+            (1 - torch.cos(angle)) * torch.outer(k, k)
+        torch.testing.assert_close(r, expected, rtol=0, atol=1e-15)
+    torch.testing.assert_close(R[:3], torch.linalg.matrix_exp(torch.stack([skew(v) for v in vs[:3]])), rtol=0,
+                               atol=1e-6)
+    assert abs(float(R[3, 2, 1]) - 1e-6 / 1.1) < 1e-15 and abs(float(R[3, 2, 1]) - 1e-6) > 9e-8
+    assert torch.equal(R[4], torch.eye(3, dtype=torch.float64))
+    T = pose_matrix(vs[:1], torch.tensor([[1.0, 2.0, 3.0]], dtype=torch.float64), invert=True)
+    torch.testing.assert_close(T[0, :3, 3], -R[0].T @ torch.tensor([1.0, 2.0, 3.0], dtype=torch.float64))

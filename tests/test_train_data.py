@@ -52,7 +52,37 @@ def test_triplets_never_cross_runs(tmp_path):
     assert float(item["images"].max()) <= 1.0
 
 
+def test_crop_resize_flip_intrinsics_as_released():
+    """transforms/cv2_transforms.py: crop c -= offset, ResizeWithIntrinsic K[0] *= sx, K[1] *= sy (principal
+    point c * s), RandomHorizontalFlipWithIntrinsic cx -> W - cx."""
+    K = np.array([[100.0, 0, 60.0], [0, 100.0, 40.0], [0, 0, 1]])
+    rgb = np.zeros((90, 130, 3), np.uint8)
+    _, K2 = prepare_image(rgb, K, {"x": 10, "y": 5, "width": 120, "height": 80}, 60, 40)
+    np.testing.assert_array_equal(K2, [[50.0, 0, 25.0], [0, 50.0, 17.5], [0, 0, 1]])  # (60 - 10) / 2, (40 - 5) / 2
+    np.testing.assert_array_equal(flip_intrinsics(K2, 60), [[50.0, 0, 35.0], [0, 50.0, 17.5], [0, 0, 1]])
+    _, K3 = prepare_image(rgb, K, None, 65, 30)  # 130x90 -> 65x30: sx = 0.5, sy = 1/3
+    np.testing.assert_allclose(K3, [[50.0, 0, 30.0], [0, 100 / 3, 40 / 3], [0, 0, 1]], rtol=1e-15)
+    with pytest.raises(NightbenchError, match="unknown intrinsics rule"):
+        flip_intrinsics(K2, 60, "centre")
+
+
+def test_resized_and_flipped_sample_intrinsics(tmp_path):
+    """A training sample of a 96x64 frame (fx = fy = 50, cx = 47.5, cy = 31.5) at 64x64: cx = 47.5 * 2/3, and
+    64 - that when flipped (release); (47.5 + 0.5) * 2/3 - 0.5 and 63 - that under pixel-centre."""
+    ds = _two_run_dataset(tmp_path)
+    plain = TripletDataset(ds, "train", 64, 64, flip=False)[0]["K"].numpy().astype(np.float64)
+    np.testing.assert_allclose(plain, [[100 / 3, 0, 47.5 * 2 / 3], [0, 50, 31.5], [0, 0, 1]], rtol=1e-6)
+    a = TripletDataset(ds, "train", 64, 64, flip=True, seed=3)
+    i = next(i for i in range(len(a)) if draw(3, 0, i) < 0.5)  # a flipped sample
+    assert float(a[i]["K"][0, 2]) == pytest.approx(64 - 47.5 * 2 / 3, rel=1e-6)
+    pc = TripletDataset(ds, "train", 64, 64, flip=True, seed=3, intrinsics="pixel-centre")
+    assert float(pc[i]["K"][0, 2]) == pytest.approx(63 - (48 * 2 / 3 - 0.5), rel=1e-6)
+    j = next(j for j in range(len(a)) if draw(3, 0, j) >= 0.5)
+    assert float(pc[j]["K"][0, 2]) == pytest.approx(48 * 2 / 3 - 0.5, rel=1e-6)
+
+
 def test_crop_resize_intrinsics_follow_the_pixels():
+    """The pixel-centre rule is exact geometry: a projected point lands on its pixels after crop, resize, flip."""
     K = np.array([[100.0, 0, 60.0], [0, 100.0, 40.0], [0, 0, 1]])
     rgb = np.zeros((90, 130, 3), np.uint8)
     # a 3D point and its pixel in the original image
@@ -60,7 +90,7 @@ def test_crop_resize_intrinsics_follow_the_pixels():
     u, v = (K @ X)[:2] / X[2]
     rgb[int(round(v)) - 1:int(round(v)) + 2, int(round(u)) - 1:int(round(u)) + 2] = 255
     crop = {"x": 10, "y": 5, "width": 120, "height": 80}
-    img, K2 = prepare_image(rgb, K, crop, 60, 40)
+    img, K2 = prepare_image(rgb, K, crop, 60, 40, rule="pixel-centre")
     assert img.shape == (40, 60, 3)
     u2, v2 = (K2 @ X)[:2] / X[2]
     ys, xs = np.nonzero(img[..., 0])
@@ -68,7 +98,7 @@ def test_crop_resize_intrinsics_follow_the_pixels():
     assert np.average(xs, weights=wts) == pytest.approx(u2, abs=0.3)
     assert np.average(ys, weights=wts) == pytest.approx(v2, abs=0.3)
     # flip: the mirrored point (-X) projects to W - 1 - u under the flipped intrinsics
-    Kf = flip_intrinsics(K2, 60)
+    Kf = flip_intrinsics(K2, 60, "pixel-centre")
     uf = (Kf @ (X * [-1, 1, 1]))[0] / X[2]
     assert uf == pytest.approx(60 - 1 - u2)
     with pytest.raises(NightbenchError, match="smaller than the training crop"):
@@ -86,7 +116,7 @@ def test_flip_is_consistent_and_deterministic(tmp_path):
         flips.append(flipped)
         if flipped:
             torch.testing.assert_close(it["images"], ref["images"].flip(-1))
-            assert float(it["K"][0, 2]) == pytest.approx(63 - float(ref["K"][0, 2]))
+            assert float(it["K"][0, 2]) == pytest.approx(64 - float(ref["K"][0, 2]))
         assert draw(3, 0, i) == draw(3, 0, i)
     again = TripletDataset(ds, "train", 64, 64, flip=True, seed=3)
     assert all(torch.equal(again[i]["images"], a[i]["images"]) for i in range(len(a)))
@@ -124,6 +154,7 @@ def test_recipes_and_overrides():
         assert (r["pool_size"], r["sbm_beta"], r["input_order"], r["pretrained"], r["pose_pretrained"]) == (
             50, 0.98, "bgr", "imagenet", "imagenet")
         assert (r["published_world_size"], r["epoch_checkpoint_every"], r["num_workers"]) == (4, 2, 4)
+        assert (r["intrinsics"], r["day_model_bn"]) == ("release", "batch")
     assert ns["day"] == {"batch_size": 8} and rc["day"] == {}
     r = apply_overrides(rc, ["width=192", "epochs=1", "lr=1e-3", "flip=false", "max_steps=5"])
     assert (r["width"], r["epochs"], r["lr"], r["flip"], r["max_steps"]) == (192, 1, 1e-3, False, 5)
@@ -170,8 +201,9 @@ def test_rnw_robotcar_layout_runs_and_crop(tmp_path):
     assert len(data) == 1  # runs [1000 1001 1002] and [1003 1004]: one triplet, none across the dash line
     item = data[0]
     assert item["images"].shape == (3, 3, 320, 576)
-    # crop then halve: fx 983 -> 491.5, cx (643 - 64 + 0.5) * 0.5 - 0.5
-    np.testing.assert_allclose(item["K"].numpy()[0], [491.5, 0, (643 - 64 + 0.5) * 0.5 - 0.5], rtol=1e-6)
+    # crop then halve as datasets/robot_car.py: fx 983 -> 491.5, cx (643 - 64) * 0.5, cy (493 - 160) * 0.5
+    np.testing.assert_allclose(item["K"].numpy()[:2], [[491.5, 0, (643 - 64) * 0.5], [0, 491.5, (493 - 160) * 0.5]],
+                               rtol=1e-6)
 
 
 def test_rnw_nuscenes_layout_picks_the_stage_split(tmp_path):

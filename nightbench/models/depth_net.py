@@ -92,7 +92,7 @@ class DepthNet(nn.Module):
         if 0 not in scales or not set(scales) <= set(ALL_SCALES):
             raise ValueError(f"depth net scales must include 0 and lie in {list(ALL_SCALES)}, got {list(scales)}")
         reorder_channels(torch.zeros(1, 3, 1, 1), input_order)  # validates the order
-        self.encoder = ResNetEncoder(num_layers, 3, rnw=True)
+        self.encoder = ResNetEncoder(num_layers, 3, pool=False, leaky=True)
         self.decoder = DepthDecoder(self.encoder.num_ch_enc, tuple(scales))
         self.min_depth, self.max_depth = float(min_depth), float(max_depth)
         self.input_order = input_order

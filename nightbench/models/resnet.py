@@ -1,11 +1,12 @@
 """ResNet-18/34/50 encoders written in plain torch with torchvision's parameter names.
 
-Two variants share one class:
-- ``rnw=False`` (pose encoder): torchvision's trunk (7x7/2 stem, max-pool, ReLU), monodepth2's pose encoder.
-- ``rnw=True`` (depth encoder, RNW's ``models/disp_encoder.py``): no max-pool; instead layer1..layer4 all have
-  stride 2, and the residual blocks use LeakyReLU(0.01). ResNet-50 keeps torchvision's parameter shapes, so
-  ImageNet weights load unchanged; ResNet-18/34 gain one strided 1x1 shortcut in layer1 that ImageNet weights do
-  not have (it starts from random initialisation).
+Three variants share one class:
+- ``pool=True`` (the default): torchvision's trunk (7x7/2 stem, max-pool, stride-1 layer1, ReLU).
+- ``pool=False`` (RNW's ``ResNetWithoutPool``): no max-pool; instead layer1..layer4 all have stride 2. With
+  ``leaky=True`` the residual blocks use LeakyReLU(0.01): RNW's depth encoder (``models/disp_encoder.py``); with
+  ReLU and 6 input channels: RNW's pose encoder (``models/pose_encoder.py``). ResNet-50 keeps torchvision's
+  parameter shapes, so ImageNet weights load unchanged; ResNet-18/34 gain one strided 1x1 shortcut (conv + BN) in
+  layer1 that ImageNet weights do not have (it keeps its random initialisation).
 
 The fully-connected head is removed. ``load_pretrained`` reads an ImageNet ``state_dict`` saved by torchvision.
 """
@@ -84,22 +85,22 @@ class ResNetEncoder(nn.Module):
     """ResNet trunk returning five feature maps f0..f4 at strides 2, 4, 8, 16, 32.
 
     ``in_channels`` = 3 for the depth net, 6 for the pose net (two stacked frames). Input: (B, C, H, W), already
-    normalised by the caller. ``num_ch_enc`` lists the feature channels; ``rnw`` selects the depth variant
+    normalised by the caller. ``num_ch_enc`` lists the feature channels; ``pool`` and ``leaky`` select the variant
     (module docstring).
     """
 
-    def __init__(self, num_layers: int = 18, in_channels: int = 3, rnw: bool = False):
+    def __init__(self, num_layers: int = 18, in_channels: int = 3, pool: bool = True, leaky: bool = False):
         super().__init__()
         if num_layers not in LAYERS:
             raise NightbenchError(f"unsupported ResNet depth {num_layers} (choose 18, 34 or 50)")
         block, counts = LAYERS[num_layers]
-        self.num_layers, self.in_channels, self.rnw = num_layers, in_channels, rnw
+        self.num_layers, self.in_channels, self.pool, self.leaky = num_layers, in_channels, pool, leaky
         self._cin = 64
         self.conv1 = nn.Conv2d(in_channels, 64, 7, 2, 3, bias=False)
         self.bn1 = nn.BatchNorm2d(64)
         self.relu = nn.ReLU(inplace=True)
-        self.maxpool = None if rnw else nn.MaxPool2d(3, 2, 1)
-        self.layer1 = self._make_layer(block, 64, counts[0], 2 if rnw else 1)
+        self.maxpool = nn.MaxPool2d(3, 2, 1) if pool else None
+        self.layer1 = self._make_layer(block, 64, counts[0], 1 if pool else 2)
         self.layer2 = self._make_layer(block, 128, counts[1], 2)
         self.layer3 = self._make_layer(block, 256, counts[2], 2)
         self.layer4 = self._make_layer(block, 512, counts[3], 2)
@@ -116,16 +117,17 @@ class ResNetEncoder(nn.Module):
         if stride != 1 or self._cin != planes * block.expansion:
             downsample = nn.Sequential(nn.Conv2d(self._cin, planes * block.expansion, 1, stride, bias=False),
                                        nn.BatchNorm2d(planes * block.expansion))
-        layers = [block(self._cin, planes, stride, downsample, self.rnw)]
+        layers = [block(self._cin, planes, stride, downsample, self.leaky)]
         self._cin = planes * block.expansion
-        layers += [block(self._cin, planes, leaky=self.rnw) for _ in range(1, blocks)]
+        layers += [block(self._cin, planes, leaky=self.leaky) for _ in range(1, blocks)]
         return nn.Sequential(*layers)
 
     @property
     def keys_without_imagenet(self) -> set[str]:
-        """state_dict keys that torchvision's ResNet lacks (layer1's strided shortcut of ResNet-18/34 in the
-        depth variant); they keep their random initialisation when ImageNet weights are loaded."""
-        if self.rnw and LAYERS[self.num_layers][0] is BasicBlock:
+        """state_dict keys that torchvision's ResNet lacks (layer1's strided shortcut of ResNet-18/34 without
+        max-pool); they keep their random initialisation when ImageNet weights are loaded (as the released pose
+        encoder's non-strict load leaves them)."""
+        if not self.pool and LAYERS[self.num_layers][0] is BasicBlock:
             return {k for k in self.state_dict() if k.startswith("layer1.0.downsample.")}
         return set()
 
@@ -141,8 +143,11 @@ class ResNetEncoder(nn.Module):
 def load_pretrained(encoder: ResNetEncoder, path: str | Path) -> None:
     """Load a torchvision ImageNet ``state_dict`` (``fc.*`` ignored) from a local file into ``encoder``.
 
-    For a 6-channel pose encoder the RGB ``conv1`` filters are repeated and halved (monodepth2's convention),
-    so two identical frames give the ImageNet response.
+    For a 6-channel pose encoder the RGB ``conv1`` filters are repeated and halved (RNW's
+    ``models/pose_encoder.py`` build_backbone), so two identical frames give the ImageNet response. Keys in
+    ``keys_without_imagenet`` keep their initialisation: the released pose encoder loads non-strictly and keeps
+    them; its ResNet-18 depth encoder loads strictly and so cannot start from ImageNet at all (nightbench loads it
+    as the pose encoder is loaded).
     """
     path = Path(path)
     if not path.is_file():

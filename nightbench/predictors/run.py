@@ -2,7 +2,10 @@
 
 A predictor spec is either a Python entry point ``package.module:function`` (a callable taking an RGB uint8
 (H, W, 3) image and returning a depth (h, w) array in metres), or the path of a training checkpoint (``.pt``), loaded
-through ``nightbench.train.checkpoint.predictor_from_checkpoint(path, device)``.
+through ``nightbench.train.checkpoint.predictor_from_checkpoint(path, device)``, or ``rnw-checkpoint:PATH.ckpt``
+(``rnw-checkpoint:robotcar:PATH`` / ``rnw-checkpoint:nuscenes:PATH`` to fix the test script): one of the RNW
+authors' released Lightning checkpoints, predicted with RNW's test-time path
+(``nightbench.models.rnw_release``).
 Writing is resumable: files already written are kept (atomic writes never leave partial ones), and
 ``.predict.json`` records the spec so that a directory is never silently filled by two different models.
 """
@@ -23,10 +26,14 @@ from nightbench.predictors.files import MARKER, as_2d_prediction, read_marker
 from nightbench.provenance import provenance
 
 Predictor = Callable[[np.ndarray], np.ndarray]
+RNW_CHECKPOINT = "rnw-checkpoint"  # spec scheme of released RNW checkpoints (nightbench.models.rnw_release.SCHEME)
 
 
 def load_predictor(spec: str, device: str = "cpu") -> Predictor:
-    """Resolve ``spec`` (``module:function`` or a checkpoint path) to a callable rgb -> depth."""
+    """Resolve ``spec`` (``module:function``, a checkpoint path or ``rnw-checkpoint:PATH``) to a callable
+    rgb -> depth."""
+    if spec.startswith(RNW_CHECKPOINT + ":"):
+        return _released_predictor(spec, device)
     path = Path(spec)
     if path.is_file() or path.suffix in (".pt", ".pth", ".ckpt"):
         if not path.is_file():
@@ -55,7 +62,28 @@ def load_predictor(spec: str, device: str = "cpu") -> Predictor:
     return fn
 
 
+def _released_predictor(spec: str, device: str) -> Predictor:
+    """A released RNW checkpoint's predictor (``nightbench.models.rnw_release``)."""
+    try:
+        from nightbench.models.rnw_release import predictor_from_spec
+    except ImportError as exc:
+        raise NightbenchError(f"cannot load RNW checkpoints: the train extra (torch) is unavailable ({exc})",
+                              spec) from None
+    return predictor_from_spec(spec, device)
+
+
 def _spec_identity(spec: str) -> dict:
+    """What identifies the model in ``.predict.json``: the spec, and for a file its resolved path and SHA-256."""
+    if spec.startswith(RNW_CHECKPOINT + ":"):
+        try:
+            from nightbench.models.rnw_release import parse_spec
+        except ImportError:
+            return {"model": spec}
+        file, test = parse_spec(spec)
+        if file.is_file():
+            return {"model": f"{RNW_CHECKPOINT}:{test + ':' if test else ''}{file.resolve()}",
+                    "sha256": sha256_file(file)}
+        return {"model": spec}
     path = Path(spec)
     if path.is_file():
         return {"model": str(path.resolve()), "sha256": sha256_file(path)}

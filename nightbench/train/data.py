@@ -2,8 +2,10 @@
 continuous runs for self-supervised training, single frames for PBR's daytime references.
 
 Every image is cropped by ``Dataset.train_crop`` (when set), resized to the recipe's (width, height) with
-area interpolation, and optionally flipped horizontally; the 3x3 intrinsics follow each step with pixel centres
-at integer coordinates (crop: c -= offset; resize: f *= s, c = (c + 0.5) s - 0.5; flip: cx = W - 1 - cx).
+area interpolation, and optionally flipped horizontally. The 3x3 intrinsics follow each step by the recipe's
+``intrinsics`` rule: ``release`` (the default) as RNW's ``transforms/cv2_transforms.py`` (crop: c -= offset;
+resize: the first two rows of K times the scale, c = c s; flip: cx = W - cx), or ``pixel-centre`` (pixel
+centres at integer coordinates: resize c = (c + 0.5) s - 0.5, flip cx = W - 1 - cx), which is exact geometry.
 Augmentation draws come from (seed, epoch, index), so any worker count and a resumed run see the same data.
 Prepared (cropped, resized) frames are kept in memory up to ``cache_mb`` per process: each frame is read three
 times per epoch (as t-1, t and t+1), and decoding a full 1280x960 PNG costs more than a small training step.
@@ -21,12 +23,24 @@ from torch.utils.data import Dataset as TorchDataset
 from nightbench.datasets.reader import Dataset, Frame, read_rgb
 from nightbench.errors import NightbenchError
 
+RELEASE, PIXEL_CENTRE = "release", "pixel-centre"
+INTRINSICS_RULES = (RELEASE, PIXEL_CENTRE)
+
+
+def check_intrinsics_rule(rule: str) -> str:
+    """``rule`` if it names an intrinsics rule (release, pixel-centre), else a one-line error."""
+    if rule not in INTRINSICS_RULES:
+        raise NightbenchError(f"unknown intrinsics rule '{rule}' (choose {' or '.join(INTRINSICS_RULES)})")
+    return rule
+
 
 def prepare_image(rgb: np.ndarray, K: np.ndarray, crop: dict | None, width: int, height: int,
-                  path: object = None, interpolation: int = cv2.INTER_AREA) -> tuple[np.ndarray, np.ndarray]:
+                  path: object = None, interpolation: int = cv2.INTER_AREA,
+                  rule: str = RELEASE) -> tuple[np.ndarray, np.ndarray]:
     """Crop (x, y, width, height of the stored image) then resize an RGB uint8 image (OpenCV ``interpolation``:
     area for training, bilinear for prediction as RNW's test scripts); returns (image (height, width, 3) uint8,
-    K (3, 3) float64 of the result)."""
+    K (3, 3) float64 of the result, principal point by ``rule``: see the module docstring)."""
+    check_intrinsics_rule(rule)
     K = np.array(K, dtype=np.float64, copy=True)
     if crop is not None:
         x, y, cw, ch = int(crop["x"]), int(crop["y"]), int(crop["width"]), int(crop["height"])
@@ -40,17 +54,22 @@ def prepare_image(rgb: np.ndarray, K: np.ndarray, crop: dict | None, width: int,
     if (w0, h0) != (width, height):
         rgb = cv2.resize(rgb, (width, height), interpolation=interpolation)
         sx, sy = width / w0, height / h0
-        K[0, 0] *= sx
-        K[1, 1] *= sy
-        K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
-        K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
+        if rule == RELEASE:  # ResizeWithIntrinsic: K[0, :] *= sx, K[1, :] *= sy
+            K[0] *= sx
+            K[1] *= sy
+        else:
+            K[0, 0] *= sx
+            K[1, 1] *= sy
+            K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
+            K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
     return np.ascontiguousarray(rgb), K
 
 
-def flip_intrinsics(K: np.ndarray, width: int) -> np.ndarray:
-    """Intrinsics of the horizontally flipped image: cx -> W - 1 - cx (pixel centres at integers)."""
+def flip_intrinsics(K: np.ndarray, width: int, rule: str = RELEASE) -> np.ndarray:
+    """Intrinsics of the horizontally flipped image (width W): cx -> W - cx (``release``,
+    RandomHorizontalFlipWithIntrinsic) or W - 1 - cx (``pixel-centre``)."""
     K = np.array(K, dtype=np.float64, copy=True)
-    K[0, 2] = width - 1 - K[0, 2]
+    K[0, 2] = width - K[0, 2] if check_intrinsics_rule(rule) == RELEASE else width - 1 - K[0, 2]
     return K
 
 
@@ -103,8 +122,10 @@ def _to_tensor(rgb: np.ndarray) -> torch.Tensor:
 
 
 class _Frames(TorchDataset):
-    def __init__(self, dataset: Dataset, width: int, height: int, flip: bool, seed: int, cache_mb: float = 0):
+    def __init__(self, dataset: Dataset, width: int, height: int, flip: bool, seed: int, cache_mb: float = 0,
+                 intrinsics: str = RELEASE):
         self.dataset, self.width, self.height = dataset, int(width), int(height)
+        self.intrinsics = check_intrinsics_rule(intrinsics)
         self.crop = training_crop(dataset)
         self.flip, self.seed, self.epoch = bool(flip), int(seed), 0
         self.cache_bytes = int(float(cache_mb) * 2 ** 20)
@@ -124,7 +145,7 @@ class _Frames(TorchDataset):
         if hit is not None:
             return hit
         out = prepare_image(read_rgb(frame.image_path), frame.K, self.crop, self.width, self.height,
-                            frame.image_path)
+                            frame.image_path, rule=self.intrinsics)
         if (len(self.cache) + 1) * out[0].nbytes <= self.cache_bytes:
             self.cache[key] = out
         return out
@@ -132,11 +153,12 @@ class _Frames(TorchDataset):
 
 class TripletDataset(_Frames):
     """Item: ``images`` (3, 3, H, W) float in [0, 1] for frames (t-1, t, t+1), ``K`` (3, 3) float32 of the
-    network input, ``index``. All three frames share the flip draw."""
+    network input (principal point by ``intrinsics``: module docstring), ``index``. All three frames share the flip
+    draw."""
 
     def __init__(self, dataset: Dataset, split: str, width: int, height: int, flip: bool = True, seed: int = 0,
-                 cache_mb: float = 0):
-        super().__init__(dataset, width, height, flip, seed, cache_mb)
+                 cache_mb: float = 0, intrinsics: str = RELEASE):
+        super().__init__(dataset, width, height, flip, seed, cache_mb, intrinsics)
         self.items = triplets(dataset, split)
         if not self.items:
             raise NightbenchError(f"split '{split}' has no training triplets (runs of at least 3 frames)",
@@ -151,7 +173,7 @@ class TripletDataset(_Frames):
         K = loaded[1][1]
         if self.flip and draw(self.seed, self.epoch, index) < 0.5:
             images = [im[:, ::-1] for im in images]
-            K = flip_intrinsics(K, self.width)
+            K = flip_intrinsics(K, self.width, self.intrinsics)
         return {"images": torch.stack([_to_tensor(np.ascontiguousarray(im)) for im in images]),
                 "K": torch.from_numpy(K).float(), "index": index}
 

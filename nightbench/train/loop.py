@@ -52,6 +52,7 @@ from nightbench.train.checkpoint import (
     save_checkpoint,
 )
 from nightbench.train.data import (
+    RELEASE,
     FrameDataset,
     TripletDataset,
     collate,
@@ -62,6 +63,7 @@ from nightbench.train.data import (
 
 SCALAR_COLUMNS = ["step", "epoch", "lr", "loss", "photometric", "smoothness", "g_loss", "d_loss",
                   "sbm_threshold", "mask_share", "seconds"]
+DAY_BN_MODES = ("batch", "frozen")  # recipe day_model_bn: the release's behaviour first (the default)
 RUN_CONTROL_KEYS = {"max_steps", "epochs", "log_every", "preview_every", "checkpoint_every", "num_workers",
                     "image_cache_mb", "epoch_checkpoint_every"}
 
@@ -110,8 +112,11 @@ class Trainer:
         night = "night" if self.mode == "rnw" else "day"
         cache_mb = float(r.get("image_cache_mb") or 0)
         self.data = TripletDataset(dataset, train_split_name(dataset, night), self.width, self.height,
-                                   bool(r["flip"]), self.seed, cache_mb)
+                                   bool(r["flip"]), self.seed, cache_mb, str(r.get("intrinsics", RELEASE)))
         self.pbr = bool(r["pbr"])
+        self.day_bn = str(r.get("day_model_bn", DAY_BN_MODES[0]))
+        if self.day_bn not in DAY_BN_MODES:
+            raise NightbenchError(f"unknown day_model_bn '{self.day_bn}' (choose {' or '.join(DAY_BN_MODES)})")
         self.day_model_path = str(day_model) if day_model else None
         if self.pbr:  # checked before anything costly (ImageNet weights) happens
             if day_dataset is None or day_model is None:
@@ -194,6 +199,7 @@ class Trainer:
             state["optimizers"]["d"] = self.optim_d.state_dict()
             state["scaler"]["d"] = self.scaler_d.state_dict()
             state["pool"] = self.pool.state_dict()
+            state["day_bn"] = {k: v.detach().clone() for k, v in self.day_net.named_buffers()}
         return state
 
     def model_state(self) -> dict[str, Any]:
@@ -204,7 +210,11 @@ class Trainer:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         u = dist_.unwrap
         u(self.depth).load_state_dict(state["models"]["depth"])
-        u(self.pose).load_state_dict(state["models"]["pose"])
+        try:
+            u(self.pose).load_state_dict(state["models"]["pose"])
+        except RuntimeError:
+            raise NightbenchError("this run's pose network is of an earlier definition (torchvision trunk with "
+                                  "max-pool); it cannot be resumed: start a new run", self.out / LAST_NAME) from None
         self.optim_g.load_state_dict(state["optimizers"]["g"])
         self.scaler_g.load_state_dict(state["scaler"]["g"])
         if self.sbm and state.get("sbm"):
@@ -214,6 +224,9 @@ class Trainer:
             self.optim_d.load_state_dict(state["optimizers"]["d"])
             self.scaler_d.load_state_dict(state["scaler"]["d"])
             self.pool.load_state_dict(state["pool"])
+            buffers = dict(self.day_net.named_buffers())
+            for k, v in (state.get("day_bn") or {}).items():
+                buffers[k].copy_(v)
         torch.set_rng_state(state["rng"]["torch"])
         self.noise.set_state(state["rng"]["noise"])
         self.step, self.epoch = int(state["step"]), int(state["epoch"])
@@ -225,6 +238,10 @@ class Trainer:
 
     # --- one iteration -------------------------------------------------------------------------
     def train_step(self, batch: dict[str, torch.Tensor]) -> dict[str, Any]:
+        """One generator step (depth + pose, and L_G with PBR) and, with PBR, one discriminator step.
+
+        batch: ``images`` (B, 3, 3, H, W) frames (t-1, t, t+1) RGB in [0, 1], ``K`` (B, 3, 3) pixels. Returns the
+        logged scalars and ``_preview`` tensors."""
         r, dev = self.recipe, self.dev
         lr = learning_rate(r, self.step, self.epoch)
         for opt in [self.optim_g] + ([self.optim_d] if self.pbr else []):
@@ -235,15 +252,43 @@ class Trainer:
         imgs = batch["images"].to(dev, non_blocking=True)
         K = batch["K"].to(dev)
         prev, cur, nxt = imgs[:, 0], imgs[:, 1], imgs[:, 2]
-        b, _, h, w = cur.shape
         with torch.autocast(device_type=dev.type, enabled=self.amp):
             disps = self.depth(cur)
-            pairs = torch.cat([torch.cat([prev, cur], 1), torch.cat([cur, nxt], 1)], 0)
-            axisangle, translation = self.pose(pairs)
-        axisangle, translation = axisangle.float(), translation.float()
-        T_src_tgt = [pose_matrix(axisangle[:b], translation[:b], invert=True),
-                     pose_matrix(axisangle[b:], translation[b:], invert=False)]
-        sources = [prev, nxt]
+            # one pose-network call per pair (models/disp_net.py predict_poses): BatchNorm sees one pair at a time
+            poses = self.pose(torch.cat([prev, cur], 1), torch.cat([cur, nxt], 1))
+        (aa_p, t_p), (aa_n, t_n) = [(a.float(), t.float()) for a, t in poses]
+        T_src_tgt = [pose_matrix(aa_p, t_p, invert=True), pose_matrix(aa_n, t_n, invert=False)]
+        terms = self._view_synthesis_losses(cur, [prev, nxt], disps, T_src_tgt, K)
+        loss = terms["photometric"] + terms["smoothness"]
+        out = {"lr": lr, "photometric": float(terms["photometric"].detach()),
+               "smoothness": float(terms["smoothness"].detach()), "sbm_threshold": terms["threshold"],
+               "mask_share": float(1 - terms["won"].mean()), "g_loss": float("nan"), "d_loss": float("nan")}
+        disp0 = disps[0].float()
+        if self.pbr:
+            ref = self._reference_disparity(cur.shape[0])
+            with torch.autocast(device_type=dev.type, enabled=self.amp):
+                g_loss = lsgan_g_loss(self.disc(disp0).float())
+            loss = loss + float(r["g_weight"]) * g_loss
+            out["g_loss"] = float(g_loss.detach())
+        self.optim_g.zero_grad(set_to_none=True)
+        self.scaler_g.scale(loss).backward()
+        self.scaler_g.step(self.optim_g)
+        self.scaler_g.update()
+        if self.pbr:
+            out["d_loss"] = self._discriminator_step(ref, disp0.detach())
+        out["loss"] = float(loss.detach())
+        out["_preview"] = (cur[0], terms["enhanced"][0], terms["won"][0], disps[0][0].detach())
+        return out
+
+    def _view_synthesis_losses(self, cur: torch.Tensor, sources: list[torch.Tensor], disps: dict[int, torch.Tensor],
+                               T_src_tgt: list[torch.Tensor], K: torch.Tensor) -> dict[str, Any]:
+        """The released compute_disp_losses: per scale, the minimum reprojection (auto-mask, SBM) of the target
+        (B, 3, H, W) from each source through that scale's disparity upsampled to (H, W), plus the smoothness term,
+        each divided by the number of scales; MCIE-enhanced frames in every loss term when on. Returns
+        photometric and smoothness (scalar tensors), threshold (SBM, float), won (B, 1, H, W: pixels won by a
+        reprojection term at scale 0) and enhanced (the target as the losses see it)."""
+        r, dev = self.recipe, self.dev
+        b, _, h, w = cur.shape
         if r["mcie"]:  # one mapping from the target, applied to target and sources; network inputs stay raw
             gamma = mcie_mapping(cur, float(r["mcie_sigma"]))
             cur_p, src_p = apply_mapping(cur, gamma), [apply_mapping(s, gamma) for s in sources]
@@ -273,38 +318,29 @@ class Trainer:
             color = cur_p if s == 0 else F.interpolate(cur_p, disp.shape[-2:], mode="area")
             photometric = photometric + loss_map.mean() / len(scales)
             smooth_total = smooth_total + float(r["smoothness"]) * smoothness(disp, color) / 2 ** s / len(scales)
-        loss = photometric + smooth_total
-        out = {"lr": lr, "photometric": float(photometric.detach()), "smoothness": float(smooth_total.detach()),
-               "sbm_threshold": threshold, "mask_share": float(1 - won.mean()), "g_loss": float("nan"),
-               "d_loss": float("nan")}
-        disp0 = disps[0].float()
-        if self.pbr:
-            ref = self._reference_disparity(b)
-            with torch.autocast(device_type=dev.type, enabled=self.amp):
-                g_loss = lsgan_g_loss(self.disc(disp0).float())
-            loss = loss + float(r["g_weight"]) * g_loss
-            out["g_loss"] = float(g_loss.detach())
-        self.optim_g.zero_grad(set_to_none=True)
-        self.scaler_g.scale(loss).backward()
-        self.scaler_g.step(self.optim_g)
-        self.scaler_g.update()
-        if self.pbr:
-            fake = self.pool.query(disp0.detach())
-            with torch.autocast(device_type=dev.type, enabled=self.amp):
-                scores = self.disc(torch.cat([ref, fake], 0)).float()
-            d_loss = lsgan_d_loss(scores[: ref.shape[0]], scores[ref.shape[0]:])
-            self.optim_d.zero_grad(set_to_none=True)
-            self.scaler_d.scale(float(r["d_weight"]) * d_loss).backward()
-            self.scaler_d.step(self.optim_d)
-            self.scaler_d.update()
-            out["d_loss"] = float(d_loss.detach())
-        out["loss"] = float(loss.detach())
-        out["_preview"] = (cur[0], cur_p[0], won[0], disps[0][0].detach())
-        return out
+        return {"photometric": photometric, "smoothness": smooth_total, "threshold": threshold, "won": won,
+                "enhanced": cur_p}
+
+    def _discriminator_step(self, ref: torch.Tensor, fake_disp: torch.Tensor) -> float:
+        """One discriminator step on real ``ref`` and pooled fake (night) disparities (B, 1, H, W); returns L_D."""
+        fake = self.pool.query(fake_disp)
+        with torch.autocast(device_type=self.dev.type, enabled=self.amp):
+            scores = self.disc(torch.cat([ref, fake], 0)).float()
+        d_loss = lsgan_d_loss(scores[: ref.shape[0]], scores[ref.shape[0]:])
+        self.optim_d.zero_grad(set_to_none=True)
+        self.scaler_d.scale(float(self.recipe["d_weight"]) * d_loss).backward()
+        self.scaler_d.step(self.optim_d)
+        self.scaler_d.update()
+        return float(d_loss.detach())
 
     @torch.no_grad()
     def _reference_disparity(self, batch_size: int) -> torch.Tensor:
-        """PBR's real samples: the frozen day model's scale-0 disparity (B, 1, H, W) on unpaired daytime frames."""
+        """PBR's real samples: the frozen day model's scale-0 disparity (B, 1, H, W) on unpaired daytime frames.
+
+        ``day_model_bn: batch`` (the release under Lightning 1.x, whose per-epoch ``.train()`` reaches the frozen
+        day model): BatchNorm uses the day batch's statistics and updates its running buffers, without gradients;
+        ``frozen``: eval mode (running statistics, buffers unchanged)."""
+        self.day_net.train(self.day_bn == "batch")
         idx = reference_batch(len(self.day_data), batch_size, self.step, self.seed, self.ctx.rank)
         images = torch.stack([self.day_data[i]["image"] for i in idx]).to(self.dev)
         return self.day_net(images)[0].float()

@@ -26,6 +26,8 @@ input_order: bgr          # the released loaders feed cv2.imread's BGR images to
 pretrained: imagenet      # depth encoder: imagenet (torch hub), none, or a local torchvision state_dict file
 pose_pretrained: imagenet # pose encoder, likewise
 flip: true                # RandomHorizontalFlipWithIntrinsic(0.5)
+intrinsics: release       # principal point on resize c*s and on flip W - c (transforms/cv2_transforms.py
+                          # ResizeWithIntrinsic, RandomHorizontalFlipWithIntrinsic); pixel-centre: exact geometry
 # losses
 smoothness: 1.0e-3        # rnw_ns.yaml disparity_smoothness (eta), divided by 2^scale, on mean-normalised disparity
 automask: true            # rnw_ns.yaml automask
@@ -39,6 +41,9 @@ pbr_coords: true          # rnw_ns.yaml use_position_map: cat(y, x, disparity / 
 g_weight: 4.0e-4          # rnw_ns.yaml G_weight (xi)
 d_weight: 4.0e-4          # rnw_ns.yaml D_weight (tau)
 pool_size: 50             # models/rnw.py ImagePool(50)
+day_model_bn: batch       # the frozen day model under Lightning 1.x: .train() reaches it every epoch, so its
+                          # BatchNorm uses batch statistics and updates its buffers (models/rnw.py:23-24, 63);
+                          # frozen: eval mode throughout (the paper's intent)
 # the day stage (nightbench train day) = mono2_ns_day.yaml: these keys replace the ones above for `train day`.
 day:
   batch_size: 8           # mono2_ns_day.yaml imgs_per_gpu (its other keys equal rnw_ns.yaml's)
