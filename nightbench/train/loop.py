@@ -449,6 +449,20 @@ def _source_size(dataset: Dataset, frame) -> list[int]:
     return [int(im.shape[1]), int(im.shape[0])]
 
 
+def require_training_part(dataset: Dataset, condition: str) -> None:
+    """Refuse, in one line and before the run folder is touched, a dataset built for evaluation only (``nightbench
+    build ... --only test``, ns-md4all, NS-Night from v1.0-mini with the defaults): its record says
+    ``training_part: false``, or it has no training split (``train`` or ``<condition>_train``; RNW's nuScenes root
+    may hold only another condition's)."""
+    names = dataset.split_names
+    trains = [n for n in names if n == "train" or n.endswith("_train")]
+    only_other = f"{condition}_test" in names and f"{condition}_train" not in names and "train" not in names
+    if dataset.meta.get("training_part") is False or not trains or only_other:
+        raise NightbenchError(f"this dataset has no training part (splits: {', '.join(names) or 'none'}): it was "
+                              "built for evaluation only (--only test); build it with training frames to train on it",
+                              dataset.root)
+
+
 def train(mode: str, dataset: str | Path | None, out: str | Path, recipe: dict[str, Any] | None = None,
           day_dataset: str | Path | None = None, day_model: str | Path | None = None, resume: bool = False,
           overrides: list[str] | tuple[str, ...] = (), device: str | None = None, progress: bool = True) -> Path:
@@ -484,7 +498,10 @@ def train(mode: str, dataset: str | Path | None, out: str | Path, recipe: dict[s
         if dataset is None:
             raise NightbenchError("no dataset given (--dataset)")
         ds = open_dataset(dataset)
+        require_training_part(ds, "night" if recipe["mode"] == "rnw" else "day")
         day_ds = open_dataset(day_dataset) if (recipe["pbr"] and day_dataset) else None
+        if day_ds is not None:
+            require_training_part(day_ds, "day")
         if ctx.is_main:
             out.mkdir(parents=True, exist_ok=True)
             atomic.write_text(out / "recipe.yaml", yaml.safe_dump(recipe, sort_keys=True))

@@ -445,8 +445,9 @@ def _tasks(parts: list[_Part]) -> list[tuple[str, str, int]]:
 
 def _plan_build(opts: BuildOptions) -> tuple[BuildOptions, list[_Part], list[tuple[str, str, int]], GtParams]:
     """Read the split files, load and plan every sequence of the preset, list the frame jobs and the raw files
-    they read (:func:`~nightbench.builders.robotcar.rawfiles.raw_needs`, one directory listing per folder); a
-    needed file that is absent is a one-line error naming it (with ``--skip-bad``: its frame is skipped)."""
+    they read (:func:`~nightbench.builders.robotcar.rawfiles.raw_needs`, one directory listing per folder). A
+    needed file that is absent stops its frame with a one-line error naming it (``--skip-bad``: the frame is
+    skipped); files the build does not read may be absent."""
     opts = resolve_options(opts)
     sequences = preset_sequences(opts.preset, opts.sequence)
     splits = {name: _split_files(opts, name) for name in sequences}  # every split file is read before any log
@@ -459,8 +460,6 @@ def _plan_build(opts: BuildOptions) -> tuple[BuildOptions, list[_Part], list[tup
         mine = [(kind, t) for kind, name, t in tasks if name == p.seq.name]
         p.needs = raw_needs(p.seq, np.asarray([t for _, t in mine], dtype=np.int64),
                             np.asarray([t for kind, t in mine if kind == "test"], dtype=np.int64), gt_params.window_s)
-        if not opts.execution.skip_bad:
-            p.needs.check_complete(p.seq)
     return opts, parts, tasks, gt_params
 
 
@@ -469,7 +468,7 @@ def planned_counts(opts: BuildOptions) -> dict[str, Any]:
     anything or opening an image or scan: per sequence the selection counts, the frames (training, test) and, for
     the images and the LMS scans it reads, how many, their download chunks, how many of them are missing and how
     many listed files it does not need are absent (a partial download)."""
-    opts, parts, tasks, _ = _plan_build(replace(opts, execution=replace(opts.execution, skip_bad=True)))
+    opts, parts, tasks, _ = _plan_build(opts)
     out: dict[str, Any] = {"preset": opts.preset, "only": opts.only, "window_s": float(opts.window), "sequences": {}}
     for p in parts:
         kinds = Counter(kind for kind, name, _ in tasks if name == p.seq.name)

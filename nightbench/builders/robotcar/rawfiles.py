@@ -22,7 +22,6 @@ from pathlib import Path
 import numpy as np
 
 from nightbench.builders.robotcar.sequence import RobotCarSequence
-from nightbench.errors import NightbenchError
 
 
 def scans_within(lms_t: np.ndarray, t_img: np.ndarray, window_s: float) -> np.ndarray:
@@ -79,20 +78,6 @@ class RawNeeds:
 
     def as_dict(self) -> dict:
         return {"images": self.images.as_dict(), "lidar_scans": self.scans.as_dict()}
-
-    def check_complete(self, seq: RobotCarSequence) -> None:
-        """A one-line error naming the first needed file that is absent (its chunk, and how many of the build's
-        files are absent)."""
-        for kind, files, path, what in (("images", self.images, seq.image_path, "image listed in stereo.timestamps"),
-                                        ("LMS scans", self.scans, seq.scan_path, "LiDAR scan listed in the "
-                                                                                 "timestamps file")):
-            gone = np.flatnonzero(files.needed & files.absent)
-            if len(gone):
-                chunks = sorted(int(c) for c in np.unique(files.chunk[gone]))
-                raise NightbenchError(f"{what} is missing (chunk {int(files.chunk[gone[0]])}); this build needs "
-                                      f"{int(files.needed.sum())} {kind}, {len(gone)} of them are missing, in "
-                                      f"chunk(s) {', '.join(map(str, chunks))} (download those, or use --skip-bad)",
-                                      path(int(files.t[gone[0]])))
 
 
 def raw_needs(seq: RobotCarSequence, image_t: np.ndarray, test_t: np.ndarray, window_s: float) -> RawNeeds:
