@@ -77,3 +77,26 @@ def md4all_mini_truth():
     from nightbench.synth import load_truth
 
     return load_truth(md4all_mini_dataroot())
+
+
+# v1.0-mini's night scenes (names and descriptions as in the real v1.0-mini) and one of its day scenes, all four
+# in the devkit's mini_train: with the defaults neither ns-night nor ns-day has a test scene on mini, so both build
+# test-only (every key frame of the condition a test frame). "after rain" keeps scene-1094 a night scene.
+MINI_NIGHT_SCENES = (("scene-0061", "day", "Parked truck, construction, intersection, turn left, following a van"),
+                     ("scene-1077", "night", "Night, big street, bus stop, high speed"),
+                     ("scene-1094", "night", "Night, after rain, many peds, PMD, ped with bag, jaywalker, truck, "
+                                             "scooter"),
+                     ("scene-1100", "night", "Night, peds in sidewalk, peds cross crosswalk, scooter, PMD, difficult "
+                                             "lighting"))
+MINI_NIGHT = {"seconds_per_scene": 0.5, "seed": 0, "render_scale": 0.25}
+
+
+@functools.lru_cache(maxsize=1)
+def mini_night_dataroot() -> Path:
+    """Write the v1.0-mini of :data:`MINI_NIGHT_SCENES` (0.5 s per scene: 2 key frames each, camera rendered at
+    1/4 size) once per test run and return its dataroot."""
+    from nightbench.synth import write_nuscenes_logs
+
+    folder = made_once("synth_nuscenes_mini_night", lambda f: write_nuscenes_logs(
+        f / "nuscenes", version=VERSION, scenes=MINI_NIGHT_SCENES, progress=False, **MINI_NIGHT))
+    return folder / "nuscenes"
