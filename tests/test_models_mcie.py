@@ -91,7 +91,7 @@ def test_torch_mapping_equals_numpy_mapping():
     imgs = [_dark_image(s) for s in range(3)] + [_levels({100: 700, 0: 54, 50: 54, 150: 54, 200: 54, 250: 54,
                                                           255: 54}, (32, 32))[:24, :32]]
     for sigma in (0.004, 0.008, 0.0595):
-        for k, img in enumerate(imgs):
+        for img in imgs:
             batch = torch.from_numpy(img[None]).permute(0, 3, 1, 2).float() / 255
             np.testing.assert_array_equal(mapping_levels(batch, sigma)[0].numpy(), mcie_mapping_np(img, sigma))
             gamma = mcie_mapping(batch, sigma)

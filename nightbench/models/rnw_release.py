@@ -12,7 +12,9 @@ Key mapping (released -> nightbench ``DepthNet``):
 ``disp_conv<i>`` -> ``decoder.heads.<i>``. The ResNet depth (18, 34, 50) is read from the keys.
 
 Checkpoints from elsewhere are untrusted: they are read with ``torch.load(weights_only=True)`` only (tensors and
-plain containers); anything that needs other classes is refused with a one-line error and never unpickled.
+plain containers); anything that needs other classes is refused with a one-line error and never unpickled. The
+release saves with ``ModelCheckpoint(save_weights_only=True)`` (``train.py:55-59``), so its files hold epoch,
+global_step, the Lightning version and the state_dict, all of which load that way.
 
 Test-time path (``test_robotcar_disp.py:78-89``, ``test_nuscenes_disp.py:65-74``): RobotCar: centre crop
 1152x640 (``transforms.CenterCrop``: offsets floor((W - 1152) / 2), floor((H - 640) / 2)), bilinear resize to
@@ -66,6 +68,17 @@ def released_key(name: str) -> str:
     raise KeyError(name)
 
 
+def _load_error(exc: Exception) -> str:
+    """The informative part of a torch.load failure, on one line: the class a weights-only load refused, else
+    the first line of the message."""
+    text = str(exc)
+    found = re.search(r"Unsupported global: GLOBAL ([\w.]+)", text)
+    if found:
+        return f"it needs the class {found.group(1)}"
+    first = re.sub(r"\x1b\[[0-9;]*m", "", text).strip().splitlines()
+    return first[0] if first else type(exc).__name__
+
+
 def read_checkpoint(path: str | Path) -> dict[str, torch.Tensor]:
     """The ``state_dict`` of a Lightning checkpoint (or a bare state_dict file), read weights-only on CPU."""
     path = Path(path)
@@ -74,9 +87,8 @@ def read_checkpoint(path: str | Path) -> dict[str, torch.Tensor]:
     try:
         raw = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:
-        reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
         raise NightbenchError(f"refused: not loadable as weights only (tensors and plain containers), so it is "
-                              f"not unpickled ({reason})", path) from None
+                              f"not unpickled ({_load_error(exc)})", path) from None
     state = raw.get("state_dict", raw) if isinstance(raw, dict) else None
     if not isinstance(state, dict) or not state:
         raise NightbenchError("not a Lightning checkpoint: no 'state_dict' mapping of tensors", path)
@@ -91,14 +103,16 @@ def depth_prefix(state: dict[str, torch.Tensor], path: Path) -> str:
     for prefix in PREFIXES:
         if any(k.startswith(prefix + "DepthEncoder.") for k in state):
             return prefix
-    names = ", ".join(f"'{p}DepthEncoder.*'" for p in PREFIXES)
+    names = [f"'{p}DepthEncoder.*'" for p in PREFIXES]
+    names = ", ".join(names[:-1]) + " or " + names[-1]
     raise NightbenchError(f"no RNW depth network in the checkpoint: no {names} keys (first key: "
                           f"'{next(iter(state))}')", path)
 
 
 def encoder_layers(state: dict[str, torch.Tensor], prefix: str, path: Path) -> int:
     """ResNet depth of the released depth encoder from its keys: blocks in layer3 (2 or 6) and bottlenecks."""
-    layer3 = {k.split(".")[3] for k in state if k.startswith(prefix + "DepthEncoder.blocks.3.")}
+    head = prefix + "DepthEncoder.blocks.3."
+    layer3 = {k[len(head):].split(".")[0] for k in state if k.startswith(head)}
     bottleneck = prefix + "DepthEncoder.blocks.1.0.conv3.weight" in state
     layers = {(2, False): 18, (6, False): 34, (6, True): 50}.get((len(layer3), bottleneck))
     if layers is None:
