@@ -47,9 +47,9 @@ class SparseGT:
 
     @classmethod
     def from_dense(cls, gt: np.ndarray) -> SparseGT:
-        """The non-zero pixels of a dense (H, W) map."""
+        """The non-zero pixels of a dense (H, W) map (converted to float32 first, as the scorer reads every map)."""
         flat = np.asarray(gt, dtype=np.float32).ravel()
-        idx = np.flatnonzero(flat != 0)
+        idx = np.flatnonzero(flat != 0)  # NaN counts as non-zero; the comparison first is ~9x faster than on floats
         return cls((int(gt.shape[0]), int(gt.shape[1])), idx, flat[idx])
 
     def cropped(self, box: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -61,12 +61,27 @@ class SparseGT:
         return (rows[inside] - y) * w + (cols[inside] - x), self.depths[inside]
 
 
-def sparse_from_npy_bytes(data: bytes, path: Path) -> SparseGT:
-    """The non-zero pixels of a 2-D ``.npy`` GT map from its file bytes (one-line errors for a malformed file)."""
+def npy_view(data: bytes, path: Path) -> np.ndarray:
+    """The array of ``.npy`` file bytes as a read-only view of them (no copy: eval reads every GT map once); one-
+    line errors for a malformed or truncated file and for object arrays (never unpickled)."""
+    fmt = np.lib.format
     try:
-        arr = np.load(io.BytesIO(data), allow_pickle=False)
+        fp = io.BytesIO(data)
+        version = fmt.read_magic(fp)
+        shape, fortran, dtype = (fmt.read_array_header_1_0(fp) if version == (1, 0)
+                                 else fmt.read_array_header_2_0(fp))
+        if dtype.hasobject:
+            raise ValueError("object arrays are not read (they would need unpickling)")
+        count = int(np.prod(shape, dtype=np.int64))
+        arr = np.frombuffer(data, dtype=dtype, count=count, offset=fp.tell())
     except Exception as exc:
         raise NightbenchError(f"cannot read depth map ({type(exc).__name__}: {exc})", path) from None
+    return arr.reshape(shape, order="F" if fortran else "C")
+
+
+def sparse_from_npy_bytes(data: bytes, path: Path) -> SparseGT:
+    """The non-zero pixels of a 2-D ``.npy`` GT map from its file bytes (one-line errors for a malformed file)."""
+    arr = npy_view(data, path)
     if arr.ndim != 2:
         raise NightbenchError(f"depth map must be 2-D (H, W), got shape {arr.shape}", path)
     return SparseGT.from_dense(arr)

@@ -11,6 +11,9 @@ import yaml
 
 from nightbench.errors import NightbenchError
 
+# libyaml's safe loader when PyYAML was built with it (same documents, several times faster), else PyYAML's own.
+SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
 
 def read_text(path: str | Path, what: str = "file") -> str:
     """The file's text; ``what`` names it in errors (e.g. 'results file')."""
@@ -36,7 +39,7 @@ def read_json(path: str | Path, what: str = "file") -> Any:
 def read_yaml(path: str | Path, what: str = "file") -> Any:
     """Parsed YAML (safe loader) of the file."""
     try:
-        return yaml.safe_load(read_text(path, what))
+        return yaml.load(read_text(path, what), Loader=SAFE_LOADER)
     except yaml.YAMLError as exc:
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         mark = getattr(exc, "problem_mark", None)

@@ -25,28 +25,12 @@ METRIC_LABELS: dict[str, str] = {"abs_rel": "AbsRel", "sq_rel": "SqRel", "rmse":
                                  "log10": "log10"}
 
 
-def binned_metrics(gt: np.ndarray, pred: np.ndarray, labels: np.ndarray | None = None,
-                   n_bins: int = 1, arithmetic: str = "float64") -> tuple[dict[str, np.ndarray], np.ndarray]:
-    """Every metric over each group of pixels at once.
-
-    ``gt``, ``pred``: (N,) depths in metres, > 0. ``labels``: (N,) int group of each pixel in [0, n_bins)
-    (pixels labelled outside that range are ignored); None puts every pixel in group 0. ``arithmetic``: the dtype
-    of the per-pixel differences, ratios and logs (``float32`` as md4all's torch code computes them, so that a
-    ratio at a threshold falls on the same side); the means over pixels are always accumulated in float64.
-    Returns ({metric: (n_bins,) float64}, counts (n_bins,) int64); metrics of an empty group are NaN.
-    """
+def _terms(gt: np.ndarray, pred: np.ndarray, arithmetic: str) -> tuple[list[str], np.ndarray]:
+    """(names, (9, N) float64) of the per-pixel terms whose means make the metrics, computed in ``arithmetic``'s
+    dtype (``float32`` as md4all's torch code computes them, so that a ratio at a threshold falls on the same side)."""
     dtype = np.float32 if arithmetic == "float32" else np.float64
     gt = np.asarray(gt, dtype=dtype).ravel()
     pred = np.asarray(pred, dtype=dtype).ravel()
-    if labels is None:
-        labels = np.zeros(gt.shape, dtype=np.int64)
-    else:
-        labels = np.asarray(labels, dtype=np.int64).ravel()
-        keep = (labels >= 0) & (labels < n_bins)
-        if not keep.all():
-            gt, pred, labels = gt[keep], pred[keep], labels[keep]
-    counts = np.bincount(labels, minlength=n_bins).astype(np.int64)
-
     diff = gt - pred
     log_d = np.log(pred) - np.log(gt)
     thresh = np.maximum(gt / pred, pred / gt)
@@ -61,9 +45,22 @@ def binned_metrics(gt: np.ndarray, pred: np.ndarray, labels: np.ndarray | None =
         "log_d": log_d,
         "log10": np.abs(log_d) / dtype(np.log(10.0)),
     }
+    terms = np.empty((len(sums), gt.size), dtype=np.float64)
+    for row, v in zip(terms, sums.values()):
+        row[:] = v
+    return list(sums), terms
+
+
+def _group_metrics(names: list[str], terms: np.ndarray, labels: np.ndarray, n_bins: int
+                   ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Every metric per group of ``labels`` (N,) in [0, n_bins) from the terms of :func:`_terms`. One bincount over
+    the terms laid end to end, each term's groups offset by n_bins: every group's terms are added in pixel order (the
+    float64 sums nine separate bincounts would give), in one pass."""
+    counts = np.bincount(labels, minlength=n_bins).astype(np.int64)
+    groups = (labels[None, :] + n_bins * np.arange(len(names))[:, None]).ravel()
+    totals = np.bincount(groups, weights=terms.ravel(), minlength=n_bins * len(names)).reshape(len(names), n_bins)
     with np.errstate(invalid="ignore", divide="ignore"):
-        mean = {k: np.bincount(labels, weights=v.astype(np.float64), minlength=n_bins) / counts
-                for k, v in sums.items()}
+        mean = {k: totals[j] / counts for j, k in enumerate(names)}
         out = {
             "abs_rel": mean["abs_rel"],
             "sq_rel": mean["sq_rel"],
@@ -77,6 +74,39 @@ def binned_metrics(gt: np.ndarray, pred: np.ndarray, labels: np.ndarray | None =
             "log10": mean["log10"],
         }
     return out, counts
+
+
+def binned_metrics(gt: np.ndarray, pred: np.ndarray, labels: np.ndarray | None = None,
+                   n_bins: int = 1, arithmetic: str = "float64") -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Every metric over each group of pixels at once.
+
+    ``gt``, ``pred``: (N,) depths in metres, > 0. ``labels``: (N,) int group of each pixel in [0, n_bins)
+    (pixels labelled outside that range are ignored); None puts every pixel in group 0. ``arithmetic``: the dtype
+    of the per-pixel differences, ratios and logs (:func:`_terms`); the means over pixels are always accumulated in
+    float64. Returns ({metric: (n_bins,) float64}, counts (n_bins,) int64); metrics of an empty group are NaN.
+    """
+    names, terms = _terms(gt, pred, arithmetic)
+    if labels is None:
+        return _group_metrics(names, terms, np.zeros(terms.shape[1], dtype=np.int64), n_bins)
+    labels = np.asarray(labels, dtype=np.int64).ravel()
+    keep = (labels >= 0) & (labels < n_bins)
+    if not keep.all():
+        terms, labels = terms[:, keep], labels[keep]
+    return _group_metrics(names, terms, labels, n_bins)
+
+
+def image_metrics(gt: np.ndarray, pred: np.ndarray, labels: np.ndarray, n_bins: int, arithmetic: str = "float64"
+                  ) -> tuple[dict[str, float], dict[str, np.ndarray], np.ndarray]:
+    """(the metrics over all pixels, per group, and the group counts) of one image: :func:`binned_metrics` with and
+    without ``labels``, from one computation of the per-pixel terms (the same numbers)."""
+    names, terms = _terms(gt, pred, arithmetic)
+    overall, _ = _group_metrics(names, terms, np.zeros(terms.shape[1], dtype=np.int64), 1)
+    labels = np.asarray(labels, dtype=np.int64).ravel()
+    keep = (labels >= 0) & (labels < n_bins)
+    if not keep.all():
+        terms, labels = terms[:, keep], labels[keep]
+    per_bin, counts = _group_metrics(names, terms, labels, n_bins)
+    return {k: float(overall[k][0]) for k in METRIC_NAMES}, per_bin, counts
 
 
 def compute_metrics(gt: np.ndarray, pred: np.ndarray, arithmetic: str = "float64") -> dict[str, float]:

@@ -26,7 +26,7 @@ from nightbench.datasets.reader import Dataset
 from nightbench.errors import NightbenchError
 from nightbench.io.hashing import manifest_hash, sha256_bytes, sha256_file
 from nightbench.metrics.align import align
-from nightbench.metrics.core import METRIC_NAMES, binned_metrics
+from nightbench.metrics.core import METRIC_NAMES, image_metrics
 from nightbench.predictors.files import Entry, PredictionSet, load_entry, open_predictions, predictions_hash
 from nightbench.protocols import Protocol
 
@@ -138,9 +138,7 @@ def _score(task: FrameTask, gt: SparseGT, pred: np.ndarray, protocol: Protocol, 
         return ImageResult(task.id, None, 0, None, lum, pred_sha256=sha, gt_sha256=gt_sha, condition=task.condition)
     edges = np.asarray(protocol.depth_bins)
     labels = np.digitize(aligned.gt, edges) - 1
-    per_bin, counts = binned_metrics(aligned.gt, aligned.pred, labels, len(edges) - 1, protocol.arithmetic)
-    overall, _ = binned_metrics(aligned.gt, aligned.pred, arithmetic=protocol.arithmetic)
-    metrics = {k: float(overall[k][0]) for k in METRIC_NAMES}
+    metrics, per_bin, counts = image_metrics(aligned.gt, aligned.pred, labels, len(edges) - 1, protocol.arithmetic)
     bins = {k: [float(v) for v in per_bin[k]] for k in METRIC_NAMES}
     return ImageResult(task.id, metrics, int(aligned.gt.size), aligned.scale, lum, bins,
                        [int(c) for c in counts], sha, gt_sha, task.condition)
@@ -206,7 +204,8 @@ def evaluate(dataset: Dataset, split: str, pred_path: str | Path, protocol: Prot
     ``pred_scale`` divides .npy/.npz predictions (required for integer arrays); 16-bit PNGs keep depth x 256.
     The GT scored and the split / frame tables are compared with the build manifest: a difference is an error
     unless ``allow_modified`` (then recorded, with the identity of what was actually read). ``pred_order``
-    (``split`` | ``sorted``) pairs the rows of a stacked array with the ids; default: the (first) protocol's.
+    (``split`` | ``sorted``) pairs the rows of a stacked array with the ids; default: the protocols' (which must
+    agree).
     ``pack``: None uses the split's GT pack when one lies beside the data, a path names one, False reads the
     per-frame files."""
     from tqdm import tqdm
@@ -219,7 +218,11 @@ def evaluate(dataset: Dataset, split: str, pred_path: str | Path, protocol: Prot
     frames = _frames_with_gt(dataset, split)
     if pred_scale is not None and not (np.isfinite(pred_scale) and pred_scale > 0):
         raise NightbenchError(f"--pred-scale must be a finite number > 0, got {pred_scale}")
-    pset = open_predictions(pred_path, [f.id for f in frames], pred_order or protocols[0].pred_order)
+    orders = sorted({p.pred_order for p in protocols})
+    pset = open_predictions(pred_path, [f.id for f in frames], pred_order or orders[-1])
+    if pred_order is None and len(orders) > 1 and pset.kind == "stacked" and pset.order != "ids file":
+        raise NightbenchError(f"the protocols pair the rows of a stacked array differently ({', '.join(orders)}): "
+                              "give --pred-order, or an ids file beside the array", pset.entries[0].path)
     found = find_pack(dataset, split, pack)
     scoring = Scoring(tuple(protocols), pred_type, pred_scale, None if found is None else str(found.path))
     if found is not None:

@@ -166,7 +166,7 @@ def _stacked_row(path: Path, index: int) -> np.ndarray:
             _MMAPS[key] = np.load(path, mmap_mode="r", allow_pickle=False)
         except Exception as exc:
             raise NightbenchError(f"cannot read stacked predictions ({type(exc).__name__}: {exc})", path) from None
-    return np.array(_MMAPS[key][index])  # its own dtype: the scorer checks and converts (align.scored_values)
+    return _MMAPS[key][index]  # a view of the map (no copy), its own dtype: the scorer checks and converts
 
 
 def decode_bytes(data: bytes, path: Path, frame_id: str) -> np.ndarray:
