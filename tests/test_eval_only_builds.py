@@ -155,13 +155,16 @@ def test_robotcar_partial_download_builds_the_test_gt(rc, synth_robotcar_root, t
 
 
 def test_robotcar_nothing_to_build_names_the_options(synth_robotcar_root, tmp_path):  # noqa: F811
-    from dataclasses import replace
-
-    with pytest.raises(NightbenchError, match=r"no training frame: 16 images, .*; training: 0 frame\(s\) moving .*"
-                                              r"--min-speed, --test-gap, --test-fraction, --train-split change them; "
-                                              r"--only test builds the test frames and their GT alone"):
+    # GT for a short stretch: the last 4 images of the crawling synthetic sequence, the default selection
+    t, _ = read_timestamps(synth_robotcar_root / SEQ / "stereo.timestamps")
+    split = tmp_path / "test_split.txt"
+    split.write_text("".join(f"{x}\n" for x in t[-4:]))
+    with pytest.raises(NightbenchError, match=r"no training frame: 16 images, 16 static \(< 0.5 m/s\); 4 test frames "
+                                              r"from --test-split; training: 0 frame\(s\) moving .*; --only test "
+                                              r"builds the test frames and their GT alone") as e:
         build_robotcar(BuildOptions(raw=synth_robotcar_root, calib=synth_robotcar_root, out=tmp_path / "o",
-                                    preset="rc-night", selection=replace(SEL, test_fraction=1.0), execution=QUIET))
+                                    preset="rc-night", test_split=split, execution=QUIET))
+    assert "--min-speed, --test-gap, --test-fraction, --train-split" in str(e.value) and "\n" not in str(e.value)
     assert not (tmp_path / "o").exists()
 
 

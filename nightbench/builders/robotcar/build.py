@@ -347,8 +347,9 @@ def _prepare_part(opts: BuildOptions, name: str, condition: str | None, splits: 
     if not len(plan["test_idx"]):
         raise NightbenchError(f"{part.where(several)}no test frame candidate: {why}", seq.root)
     if not len(plan["train_idx"]) and opts.only is None:
-        raise NightbenchError(f"{part.where(several)}no training frame: {why}; {training_text(plan, opts, splits)}",
-                              seq.root)
+        gap = effective_gap_s(seq.stereo_t, opts.selection.gap_s)
+        raise NightbenchError(f"{part.where(several)}no training frame: {why}; "
+                              f"{training_text(plan, opts, splits, gap)}", seq.root)
     # --only test needs the pose log at its test frames only (an image it does not build may lie outside it)
     uncovered = ~usable if opts.only is None else ~usable & np.isin(np.arange(len(usable)), plan["test_idx"])
     if uncovered.any() and not opts.execution.skip_bad:
@@ -358,17 +359,17 @@ def _prepare_part(opts: BuildOptions, name: str, condition: str | None, splits: 
     return part
 
 
-def training_text(plan: dict[str, Any], opts: BuildOptions, splits: _Splits) -> str:
+def training_text(plan: dict[str, Any], opts: BuildOptions, splits: _Splits, gap_s: float) -> str:
     """Why a build has no training frame, with the options that change it: the candidates (moving frames of
-    the training region, or a --train-split's frames) and the cut into runs."""
+    the training region, or a --train-split's frames) and the cut into runs; ``gap_s``: the gap used (s)."""
     sel = opts.selection
     if splits.train is not None:
         where = f"listed in --train-split {splits.train.name}"
     elif splits.test is not None:
-        where = f"moving (>= {sel.min_speed:g} m/s) and more than the {sel.gap_s:g} s gap from every test frame"
+        where = f"moving (>= {sel.min_speed:g} m/s) and more than the {gap_s:.3g} s gap from every test frame"
     else:
         where = (f"moving (>= {sel.min_speed:g} m/s) before the test region (last {sel.test_fraction:.0%}) and its "
-                 f"{sel.gap_s:g} s gap")
+                 f"{gap_s:.3g} s gap")
     return (f"training: {plan['train_candidates']} frame(s) {where}, {plan['train_planned']} in runs of at least "
             f"{sel.min_length} frames (--min-speed, --test-gap, --test-fraction, --train-split change them; "
             "--only test builds the test frames and their GT alone, for evaluation)")
