@@ -32,7 +32,9 @@ OPTIONAL = ("dataset_kind", "citation", "notes", "not_comparable_with", "depth_b
 # corner pixels, source coordinate i * (in - 1) / (out - 1)).
 RESIZE_METHODS = ("nearest", "bilinear", "bilinear_align_corners")
 RESIZE_ON = ("depth", "disparity")
-SCALINGS = ("median", "none")
+# median: median(gt) / median(pred) per image; none: metric depth as it is; lsq_scale, affine_depth,
+# affine_disparity: per-image least-squares fits for relative-depth models (nightbench/metrics/align.py, fit_alignment).
+SCALINGS = ("median", "none", "lsq_scale", "affine_depth", "affine_disparity")
 AGGREGATIONS = ("per_image_mean",)
 CROP_MODES = ("centre", "box")
 # mean_of_middle: numpy's median (the mean of the two middle values for an even count); lower: torch.median's (the
@@ -279,6 +281,9 @@ def _optional_rules(d: dict, min_d: float, max_d: float, path: Path | str) -> di
     _check(_number(tol) and 0 <= tol < 1, "'aspect_tolerance' must be a number in [0, 1)", path)
     inclusive = d.get("max_inclusive", False)
     _check(isinstance(inclusive, bool), "'max_inclusive' must be true or false", path)
+    if d["scaling"] in ("lsq_scale", "affine_depth", "affine_disparity"):
+        _check(d["clip_after_scaling"], f"scaling {d['scaling']} needs clip_after_scaling: true (a fit can give "
+                                        "values outside the valid range, even below 0)", path)
     clip = d.get("clip")
     if clip is None:
         clip = (min_d, max_d) if d["clip_after_scaling"] else None

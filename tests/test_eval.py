@@ -85,7 +85,7 @@ def test_results_json_schema(tiny):
         assert lo <= res["metrics"][k] + 1e-12 and res["metrics"][k] <= hi + 1e-12
     assert res["provenance"]["tool"] == "nightbench eval" and res["nightbench_version"]
     cols = list(read_csv(tmp / "out" / "per_image.csv")[0])
-    assert cols == ["id", *METRIC_NAMES, "valid_pixels", "scale", "mean_luminance", "condition"]
+    assert cols == ["id", *METRIC_NAMES, "valid_pixels", "scale", "shift", "mean_luminance", "condition"]
 
 
 def test_breakdowns(tiny):

@@ -298,3 +298,50 @@ def test_md4all_metrics_equal_its_torch_code_restated():
         assert ours[k] == pytest.approx(float(v), rel=2e-6), k
     for k in ("a1", "a2", "a3"):  # counts of pixels below a threshold: exactly equal
         assert round(ours[k] * a.gt.size) == round(float(ref[k]) * a.gt.size)
+
+
+# --- alignment modes for zero-shot models ------------------------------------------------------------------------
+def test_least_squares_alignment_modes_by_hand():
+    from nightbench.metrics.align import Fit
+
+    gt = np.array([[2.0, 4.0, 6.0]], np.float32)
+    a = align(gt, np.array([[1.0, 2.0, 3.0]], np.float32), custom(scaling="lsq_scale", clip_after_scaling=True), "x")
+    assert (a.scale, a.shift) == (2.0, 0.0) and a.pred.tolist() == [2.0, 4.0, 6.0]  # s = 28 / 14
+    p = np.array([[1.0, 2.0, 4.0]], np.float32)
+    a = align(2 * p + 1, p, custom(scaling="affine_depth", clip_after_scaling=True), "x")  # gt = 2 p + 1
+    assert a.scale == pytest.approx(2.0) and a.shift == pytest.approx(1.0)
+    assert a.pred.tolist() == pytest.approx([3.0, 5.0, 9.0])
+    gt_d = (1.0 / (0.5 / p.astype(np.float64) + 0.1)).astype(np.float32)  # 1 / gt = 0.5 / p + 0.1
+    a = align(gt_d, p, custom(scaling="affine_disparity", clip_after_scaling=True), "x")
+    assert a.scale == pytest.approx(0.5, rel=1e-6) and a.shift == pytest.approx(0.1, rel=1e-5)
+    assert a.pred.tolist() == pytest.approx(gt_d.ravel().tolist(), rel=1e-6)
+    # a constant prediction leaves the scale undetermined: s = 0 and the mean target
+    a = align(gt, np.full((1, 3), 7.0, np.float32), custom(scaling="affine_depth", clip_after_scaling=True), "x")
+    assert (a.scale, a.shift) == (0.0, 4.0) and a.pred.tolist() == [4.0, 4.0, 4.0]
+    # a fitted value that is not > 0 is raised to the protocol's minimum of its domain before clipping
+    depth = custom(scaling="affine_depth", clip_after_scaling=True, min_depth=0.5, max_depth=80.0)
+    assert apply_scale(np.array([0.25, 1.0], np.float32), depth, Fit(2.0, -1.0)).tolist() == [0.5, 1.0]
+    disp = custom(scaling="affine_disparity", clip_after_scaling=True, min_depth=0.5, max_depth=80.0)
+    assert apply_scale(np.array([0.25, 1.0], np.float32), disp, Fit(1.0, -2.0)).tolist() == [0.5, 80.0]
+    with pytest.raises(NightbenchError, match="scaling affine_depth needs clip_after_scaling: true"):
+        custom(scaling="affine_depth")
+
+
+def test_zero_shot_protocols_fit_on_disparity_and_store_the_fit_per_image(tmp_path):
+    from support.eval_data import make_nightbench, write_preds
+
+    from nightbench.metrics.run import run_eval
+
+    ids, gts = make_nightbench(tmp_path / "ds", n=3, h=48, w=96)
+    rel = [np.where(g > 0, 3.0 / g + 0.2, 1.0).astype(np.float32) for g in gts]  # relative disparity, affine in 1/gt
+    write_preds(tmp_path / "pred", ids, rel)
+    zero = run_eval(tmp_path / "ds", "rnw-nuscenes-affine", pred=tmp_path / "pred", pred_type="disparity",
+                    out_dir=tmp_path / "z", progress=False)
+    assert zero.metrics["abs_rel"] < 1e-5 and zero.metrics["a1"] == 1.0  # the affine map is recovered exactly
+    rows = zero.per_image().rows
+    assert all(r.scale == pytest.approx(1 / 3, rel=1e-5) and r.shift == pytest.approx(-0.2 / 3, rel=1e-4)
+               for r in rows)
+    median = run_eval(tmp_path / "ds", "rnw-nuscenes", pred=tmp_path / "pred", pred_type="disparity",
+                      out_dir=tmp_path / "m", progress=False)
+    assert median.metrics["abs_rel"] > 0.05 and all(r.shift is None for r in median.per_image().rows)
+    assert "rnw-nuscenes@1" in zero.protocol.not_comparable_with

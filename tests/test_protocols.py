@@ -11,7 +11,19 @@ from nightbench.protocols import available_protocols, default_depth_bins, load_p
 
 MD4ALL = ("md4all-robotcar", "md4all-robotcar-metric", "md4all-nuscenes", "md4all-nuscenes-metric")
 SHIPPED = {"rnw-robotcar@1", "rnw-nuscenes@1", "steps-robotcar@1", "steps-nuscenes@1", "adds-robotcar@1",
-           *(f"{n}@{v}" for n in MD4ALL for v in (1, 2))}
+           *(f"{n}@{v}" for n in MD4ALL for v in (1, 2)),
+           *(f"{n}-affine@1" for n in ("rnw-robotcar", "rnw-nuscenes", "md4all-robotcar", "md4all-nuscenes"))}
+
+
+@pytest.mark.parametrize("name", ["rnw-robotcar", "rnw-nuscenes", "md4all-robotcar", "md4all-nuscenes"])
+def test_zero_shot_variants_are_the_median_protocol_with_an_affine_disparity_fit(name):
+    zero, median = load_protocol(f"{name}-affine"), load_protocol(name)
+    assert zero.scaling == "affine_disparity" and median.id in zero.not_comparable_with
+    diff = {k for k, v in zero.scoring_rules().items() if median.scoring_rules()[k] != v}
+    expected = {"name", "base_name", "scaling"}
+    expected |= {"version"} if median.version != 1 else set()  # md4all's are @2, the zero-shot variants @1
+    expected |= {"median"} if median.median != "mean_of_middle" else set()  # the fit uses no median
+    assert diff == expected
 
 
 def test_all_shipped_protocols_load():

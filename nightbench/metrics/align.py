@@ -35,15 +35,25 @@ from nightbench.protocols import Protocol
 @dataclass
 class Aligned:
     """Valid pixels of one image after the protocol: ``gt``, ``pred`` (N,) float32 metres at the flat ``pixels``
-    (N,) of the cropped GT (row-major); ``scale`` = median(gt) / median(pred) (1 without scaling), ``medians`` the
-    two medians it came from (None without scaling); ``crop`` (x, y, w, h) of the GT crop."""
+    (N,) of the cropped GT (row-major); ``scale`` = median(gt) / median(pred), or the fitted scale (1 without
+    scaling); ``fit`` what step 5 found (:class:`Fit`; None without scaling); ``crop`` (x, y, w, h) of the GT
+    crop."""
 
     gt: np.ndarray
     pred: np.ndarray
     scale: float
     crop: tuple[int, int, int, int]
     pixels: np.ndarray
-    medians: tuple[float, float] | None = None
+    fit: Fit | None = None
+
+    @property
+    def medians(self) -> tuple[float, float] | None:
+        return None if self.fit is None else self.fit.medians
+
+    @property
+    def shift(self) -> float | None:
+        """The fitted shift of a least-squares mode (0 for ``lsq_scale``); None for median scaling and none."""
+        return None if self.fit is None or self.fit.medians is not None else self.fit.shift
 
 
 def check_values(pred: np.ndarray, frame_id: str, path: str | Path | None, kind: str = "depth") -> None:
@@ -192,17 +202,53 @@ def median(values: np.ndarray, rule: str) -> float:
     return float(np.median(values))
 
 
-def apply_scale(pred: np.ndarray, protocol: Protocol, medians: tuple[float, float] | None) -> np.ndarray:
-    """Scale (when ``medians`` = (median gt, median pred)) and clip a float32 prediction (N,) or (h, w) by the
-    protocol: float64 arithmetic multiplies by float32(median gt / median pred) (RNW's numpy scripts), float32
-    computes (pred * median gt) / median pred (md4all's torch code); then clip to the protocol's ``clip``."""
+@dataclass(frozen=True)
+class Fit:
+    """What step 5 found for one image: the medians of ``scaling: median`` (median gt, median pred), or the
+    float64 least-squares ``scale`` and ``shift`` of ``lsq_scale`` / ``affine_depth`` / ``affine_disparity``."""
+
+    scale: float = 1.0
+    shift: float = 0.0
+    medians: tuple[float, float] | None = None
+
+
+def fit_alignment(gt: np.ndarray, pred: np.ndarray, protocol: Protocol) -> Fit:
+    """The least-squares fit of ``pred`` (N,) to ``gt`` (N,) over the valid pixels, in float64: ``lsq_scale``
+    s = Σ p·g / Σ p²; ``affine_depth`` (s, t) minimising Σ (s·p + t − g)²; ``affine_disparity`` the same on
+    disparities, (s, t) minimising Σ (s/p + t − 1/g)² (the convention of MiDaS / Depth Anything evaluations). A
+    prediction that is constant over the pixels leaves the scale undetermined: s = 0, t = the mean target."""
+    g, p = np.asarray(gt, np.float64), np.asarray(pred, np.float64)
+    if protocol.scaling == "affine_disparity":
+        g, p = 1.0 / g, 1.0 / p
+    if protocol.scaling == "lsq_scale":
+        return Fit(scale=float(np.dot(p, g) / np.dot(p, p)))
+    dp = p - p.mean()
+    var = float(np.dot(dp, dp))
+    scale = float(np.dot(dp, g - g.mean()) / var) if var > 0 else 0.0
+    return Fit(scale=scale, shift=float(g.mean() - scale * p.mean()))
+
+
+def apply_scale(pred: np.ndarray, protocol: Protocol, fit: Fit | tuple[float, float] | None) -> np.ndarray:
+    """Scale and clip a float32 prediction (N,) or (h, w) by the protocol. ``median``: float64 arithmetic
+    multiplies by float32(median gt / median pred) (RNW's numpy scripts), float32 computes (pred * median gt) /
+    median pred (md4all's torch code). The least-squares modes apply their fit in float64 (``affine_disparity``
+    on 1 / pred, then inverted); a fitted value that is not > 0 is raised to the protocol's minimum in its domain
+    (depth: the clip's lower end; disparity: 1 / the clip's upper end, i.e. as far as scored) before clipping.
+    Then clip to the protocol's ``clip``. ``fit``: a :class:`Fit`, or the (median gt, median pred) of one."""
+    fit = Fit(medians=fit) if isinstance(fit, tuple) else fit
     out = pred
-    if medians is not None:
-        m_gt, m_pred = medians
+    if fit is not None and fit.medians is not None:
+        m_gt, m_pred = fit.medians
         if protocol.arithmetic == "float32":
             out = (out * np.float32(m_gt)) / np.float32(m_pred)
         else:
             out = out * np.float32(m_gt / m_pred)
+    elif fit is not None and protocol.scaling == "affine_disparity":
+        disp = fit.scale / out.astype(np.float64) + fit.shift
+        out = 1.0 / np.where(disp > 0, disp, 1.0 / protocol.clip[1])
+    elif fit is not None:
+        depth = fit.scale * out.astype(np.float64) + fit.shift
+        out = np.where(depth > 0, depth, protocol.clip[0])
     if protocol.clip is not None:
         out = np.clip(out, protocol.clip[0], protocol.clip[1])
     return out.astype(np.float32, copy=False)
@@ -246,13 +292,16 @@ def align(gt_full: np.ndarray | SparseGT, pred: np.ndarray, protocol: Protocol, 
         return None
     rows, cols = np.divmod(idx, crop[2])
     pred_v = sample_prediction(p, rows, cols, crop[2], crop[3], protocol, pred_type)
-    medians = None
+    fit = None
     if protocol.scaling == "median":
         on = slice(None) if protocol.median_pixels == "positive_gt" else valid
-        medians = (median(gt_v[on], protocol.median), median(pred_v[on], protocol.median))
-    pred_v = apply_scale(pred_v[valid], protocol, medians)
-    scale = 1.0 if medians is None else medians[0] / medians[1]
-    return Aligned(gt=gt_v[valid], pred=pred_v, scale=scale, crop=crop, pixels=idx[valid], medians=medians)
+        m = (median(gt_v[on], protocol.median), median(pred_v[on], protocol.median))
+        fit = Fit(scale=m[0] / m[1], medians=m)
+    elif protocol.scaling != "none":
+        fit = fit_alignment(gt_v[valid], pred_v[valid], protocol)
+    pred_v = apply_scale(pred_v[valid], protocol, fit)
+    return Aligned(gt=gt_v[valid], pred=pred_v, scale=1.0 if fit is None else fit.scale, crop=crop,
+                   pixels=idx[valid], fit=fit)
 
 
 def dense_prediction(pred: np.ndarray, aligned: Aligned, protocol: Protocol, pred_type: str = "depth") -> np.ndarray:
@@ -262,4 +311,4 @@ def dense_prediction(pred: np.ndarray, aligned: Aligned, protocol: Protocol, pre
     rows, cols = np.divmod(np.arange(w * h), w)
     p = np.asarray(pred, dtype=np.float32)
     return apply_scale(sample_prediction(p, rows, cols, w, h, protocol, pred_type), protocol,
-                       aligned.medians).reshape(h, w)
+                       aligned.fit).reshape(h, w)

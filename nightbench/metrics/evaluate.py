@@ -49,6 +49,7 @@ class ImageResult:
     pred_sha256: str | None = None
     gt_sha256: str = ""
     condition: str = ""
+    shift: float | None = None
 
 
 @dataclass
@@ -141,7 +142,7 @@ def _score(task: FrameTask, gt: SparseGT, pred: np.ndarray, protocol: Protocol, 
     metrics, per_bin, counts = image_metrics(aligned.gt, aligned.pred, labels, len(edges) - 1, protocol.arithmetic)
     bins = {k: [float(v) for v in per_bin[k]] for k in METRIC_NAMES}
     return ImageResult(task.id, metrics, int(aligned.gt.size), aligned.scale, lum, bins,
-                       [int(c) for c in counts], sha, gt_sha, task.condition)
+                       [int(c) for c in counts], sha, gt_sha, task.condition, aligned.shift)
 
 
 def check_protocol_fits(dataset: Dataset, protocol: Protocol) -> None:

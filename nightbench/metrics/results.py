@@ -35,10 +35,9 @@ RESULTS_NAME = "results.json"
 PER_IMAGE_NAME = "per_image.csv"
 FORMAT = "nightbench-results"
 FORMAT_VERSION = 1
-PER_IMAGE_COLUMNS = ["id", *METRIC_NAMES, "valid_pixels", "scale", "mean_luminance", "condition"]
-TEXT_COLUMNS = ("id", "condition")
-# Columns a per_image.csv must have (those of nightbench 0.1 files, which had no condition column).
-REQUIRED_PER_IMAGE = [c for c in PER_IMAGE_COLUMNS if c != "condition"]
+PER_IMAGE_COLUMNS = ["id", *METRIC_NAMES, "valid_pixels", "scale", "shift", "mean_luminance", "condition"]
+# Columns a per_image.csv must have (those of nightbench 0.1 files, which had no shift and condition columns).
+REQUIRED_PER_IMAGE = [c for c in PER_IMAGE_COLUMNS if c not in ("shift", "condition")]
 
 
 def results_path(path: str | Path) -> Path:
@@ -57,6 +56,7 @@ class PerImageRow:
     scale: float | None
     mean_luminance: float | None
     condition: str = ""
+    shift: float | None = None
 
 
 @dataclass(frozen=True)
@@ -190,7 +190,7 @@ def per_image_csv(ev: Evaluation) -> str:
     w.writerow(PER_IMAGE_COLUMNS)
     for r in ev.images:
         m = r.metrics or {}
-        w.writerow([r.id, *(_fmt(m.get(k)) for k in METRIC_NAMES), r.valid_pixels, _fmt(r.scale),
+        w.writerow([r.id, *(_fmt(m.get(k)) for k in METRIC_NAMES), r.valid_pixels, _fmt(r.scale), _fmt(r.shift),
                     _fmt(r.mean_luminance), r.condition])
     return buf.getvalue()
 
@@ -263,7 +263,7 @@ def _row(row: dict[str, str], line: int, p: Path) -> PerImageRow:
     values = {k: num(k) for k in METRIC_NAMES}
     metrics = None if all(v is None for v in values.values()) else values
     return PerImageRow(row["id"], metrics, int(num("valid_pixels") or 0), num("scale"), num("mean_luminance"),
-                       row.get("condition") or "")
+                       row.get("condition") or "", num("shift"))
 
 
 def read_per_image(path: str | Path) -> PerImage:
