@@ -53,11 +53,11 @@ def _results(tmp_path, ds_dir, name: str, *source: str) -> dict:
     return json.loads((out / "results.json").read_text())
 
 
-def _truth_warp_errors(raw, ds, flip: bool) -> tuple[float, float, float]:
+def _truth_warp_errors(raw, ds, flip: bool, rule: str = "pixel-centre") -> tuple[float, float, float]:
     """Reconstruct the target of a training triplet from its next frame through the synthetic world's exact depth
-    and poses, using the training pipeline's images and intrinsics (crop, resize, optional flip). Returns the mean
-    absolute error of the reconstruction, of the unwarped next frame and of a warp with the inverse motion, over
-    pixels with a surface."""
+    and poses, using the training pipeline's images and intrinsics (crop, resize, optional flip; principal point by
+    the recipe's ``intrinsics`` rule). Returns the mean absolute error of the reconstruction, of the unwarped next
+    frame and of a warp with the inverse motion, over pixels with a surface."""
     import cv2
     import torch.nn.functional as nnf
 
@@ -67,7 +67,7 @@ def _truth_warp_errors(raw, ds, flip: bool) -> tuple[float, float, float]:
     from nightbench.train.data import TripletDataset, flip_intrinsics
 
     truth = load_truth(raw)
-    data = TripletDataset(ds, "train", SYN_W, SYN_H, flip=False)
+    data = TripletDataset(ds, "train", SYN_W, SYN_H, flip=False, intrinsics=rule)
     prev, cur, nxt = data.items[len(data) // 2]
     item = data[len(data) // 2]
     key = cur.sequence
@@ -81,7 +81,7 @@ def _truth_warp_errors(raw, ds, flip: bool) -> tuple[float, float, float]:
     depth[~valid] = 1e3
     images, K = item["images"], item["K"].numpy().astype(np.float64)
     if flip:  # mirror everything: images, intrinsics, depth, and the motion conjugated by diag(-1, 1, 1)
-        images, K = images.flip(-1), flip_intrinsics(K, SYN_W)
+        images, K = images.flip(-1), flip_intrinsics(K, SYN_W, rule)
         depth, valid = depth[:, ::-1].copy(), valid[:, ::-1].copy()
         F = np.diag([-1.0, 1, 1, 1])
         T_next_cur = F @ T_next_cur @ F
@@ -117,15 +117,20 @@ def synthetic_day(tmp_path_factory):
 
 def test_training_inputs_agree_with_the_analytic_world(synthetic_day):
     """The training pipeline's images and intrinsics (crop, resize, flip) reconstruct a frame from its neighbour
-    through the world's exact depth and motion, better than no warp and than the inverse motion."""
+    through the world's exact depth and motion, better than no warp and than the inverse motion: exactly alike
+    with and without flipping under the pixel-centre rule; the released rule (principal point c s on resize,
+    W - c on flip: 0.375 px and 0.625 px off at this 1/4 scale) still reconstructs, a little worse."""
     raw, day = synthetic_day
     ds = open_dataset(day)
     assert ds.train_crop == {"x": 64, "y": 160, "width": 1152, "height": 640}
     assert len(ds.train_segments("train")[0]) >= 10 and ds.split_ids("test")
     errors = [_truth_warp_errors(raw, ds, flip) for flip in (False, True)]
-    for err, err_identity, err_inverse in errors:
-        assert err < 0.7 * err_identity and err < 0.5 * err_inverse, errors
+    released = [_truth_warp_errors(raw, ds, flip, "release") for flip in (False, True)]
+    for err, err_identity, err_inverse in errors + released:
+        assert err < 0.7 * err_identity and err < 0.5 * err_inverse, (errors, released)
     assert errors[0][0] == pytest.approx(errors[1][0], rel=1e-3)  # flipping changes nothing
+    assert released[0][0] > errors[0][0] and released[1][0] > errors[1][0], (errors, released)
+    print("truth warp errors (pixel-centre, release):", errors, released)
 
 
 # Learning on CPU within a CI budget: 128x64 (a 1152x640 crop squeezed to aspect 2), ResNet-18, a constant
