@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml Makefile scripts/install_system_packages.sh
 	bash scripts/install_system_packages.sh
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip >/dev/null 2>&1 || true
-	$(BIN)/python -m pip install -q "$(TORCH_SPEC)" -e ".[train,dist,dev]"
+	$(BIN)/python -m pip install -q "$(TORCH_SPEC)" -e ".[train,dist,zoo,dev]"
 	touch $(STAMP)
 
 install: $(STAMP)
