@@ -184,12 +184,16 @@ def _tasks(dataset: Dataset, frames: list, pset: PredictionSet, pack: GtPack | N
                       dataset.condition_of(f.id)) for f, e in zip(frames, pset.entries)]
 
 
-def _run(fn, tasks: list, workers: int, bar) -> list:
+def _run(fn, tasks: list, workers: int, bar, stacked: Path | None) -> tuple[list, str | None]:
+    """(fn over tasks in order, the SHA-256 of the stacked predictions file when ``stacked``). With workers the
+    stacked file is hashed by a pool task queued first, beside the frames, so no serial hashing follows the pool."""
     if workers <= 1:
-        return list(bar(map(fn, tasks)))
+        return list(bar(map(fn, tasks))), None if stacked is None else sha256_file(stacked)
     with ProcessPoolExecutor(max_workers=workers) as pool:
         try:
-            return list(bar(pool.map(fn, tasks, chunksize=max(1, min(16, len(tasks) // (4 * workers))))))
+            digest = None if stacked is None else pool.submit(sha256_file, stacked)
+            done = list(bar(pool.map(fn, tasks, chunksize=max(1, min(16, len(tasks) // (4 * workers))))))
+            return done, None if digest is None else digest.result()
         except BaseException:
             pool.shutdown(wait=True, cancel_futures=True)
             raise
@@ -231,14 +235,15 @@ def evaluate(dataset: Dataset, split: str, pred_path: str | Path, protocol: Prot
         _PACKS[str(found.path)] = found  # forked workers inherit it
     desc = f"eval {protocols[0].id}" + (f" (+{len(protocols) - 1})" if len(protocols) > 1 else "")
     bar = functools.partial(tqdm, total=len(frames), desc=desc, unit="img", disable=not progress)
-    per_frame = _run(functools.partial(score_frame, scoring=scoring), _tasks(dataset, frames, pset, found), workers,
-                     bar)
+    stacked = pset.entries[0].path if pset.kind == "stacked" else None
+    per_frame, stacked_sha = _run(functools.partial(score_frame, scoring=scoring),
+                                  _tasks(dataset, frames, pset, found), workers, bar, stacked)
     results = [[r[k] for r in per_frame] for k in range(len(protocols))]
     file_hashes = {r.id: r.pred_sha256 for r in results[0] if r.pred_sha256 is not None}
     integrity, identity = check_integrity(dataset, frames, results[0], allow_modified, found)
     source = {"kind": "files"} if found is None else {"kind": "pack", "path": str(found.path),
                                                        "sha256": found.sha256}
-    sha = predictions_hash(pset, file_hashes)
+    sha = stacked_sha or predictions_hash(pset, file_hashes)
     out = [Evaluation(r, pset, sha, integrity, identity, source) for r in results]
     return out if isinstance(protocol, list | tuple) else out[0]
 
