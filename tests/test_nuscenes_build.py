@@ -174,8 +174,10 @@ def test_byte_identical_rebuild_resume_and_no_overwrite(built, tmp_path, monkeyp
         _build(again, train_scenes=built["train"])
     _build(again, train_scenes=built["train"], resume=True)
     assert _tree(again) == _tree(built["nb"])
-    with pytest.raises(NightbenchError, match="finished dataset is already here"):
-        _build(again, train_scenes=built["train"], resume=True)
+    assert _build(again, train_scenes=built["train"], resume=True)["already_complete"]  # a re-run job: a no-op
+    assert _tree(again) == _tree(built["nb"])
+    with pytest.raises(NightbenchError, match="already here.*other parameters"):
+        _build(again, train_scenes=built["train"], resume=True, min_dist=2.0)
     _build(again, train_scenes=built["train"], force=True)
     assert _tree(again) == _tree(built["nb"])
 
