@@ -264,3 +264,26 @@ def test_train_refuses_a_robotcar_test_only_dataset(rc, tmp_path):
                                      "--pretrained", "none"])
         assert r.exit_code == 2 and "this dataset has no training part" in r.output, r.output
         assert r.output.count("\n") == 1 and not (tmp_path / layout).exists()
+
+
+@pytest.mark.parametrize("layout", ["nightbench", "rnw"])
+def test_every_build_writes_its_gt_pack_and_eval_scores_it_as_the_maps(rc, layout, tmp_path):
+    """Issue 23: a build writes gt_pack_test.npz (listed in its manifest); eval reads it, and scores the same as
+    from the per-frame maps."""
+    from nightbench.datasets.gtpack import pack_name, read_pack
+    from nightbench.metrics.run import run_eval
+
+    full, _ = rc[layout]
+    ds = open_dataset(full)
+    pack = read_pack(full / pack_name("test"))
+    assert pack.ids == ds.split_ids("test") and pack_name("test") in ds.meta["manifest"]
+    assert pack.file_hashes() == {rel: h for rel, h in ds.meta["manifest"].items() if rel in pack.file_hashes()}
+    pred = tmp_path / "pred"
+    pred.mkdir()
+    for i in ds.split_ids("test"):
+        np.save(pred / f"{i}.npy", np.full((320, 576), 12.0, np.float32))
+    packed = run_eval(full, "rnw-robotcar", pred=pred, out_dir=tmp_path / "a", progress=False)
+    maps = run_eval(full, "rnw-robotcar", pred=pred, out_dir=tmp_path / "b", progress=False, pack=False)
+    assert packed.data["gt_source"]["kind"] == "pack" and maps.data["gt_source"] == {"kind": "files"}
+    assert packed.metrics == maps.metrics and packed.data["integrity"]["verified"]
+    assert packed.per_image().path.read_bytes() == maps.per_image().path.read_bytes()

@@ -189,6 +189,26 @@ def check_current(pack: GtPack, root: Path) -> None:
                                   "--no-pack to read the per-frame files", p)
 
 
+def sidecar_bytes(sparse: SparseGT, size: int, sha256: str) -> bytes:
+    """What a builder's frame worker keeps of a GT map it wrote (in the build state, deleted with it), so that
+    finishing packs the split without reading every map back: its non-zero pixels, shape, file size and hash."""
+    buf = io.BytesIO()
+    np.savez(buf, shape=np.array(sparse.shape, np.int64), pixels=sparse.pixels.astype(np.int32),
+             depths=sparse.depths.astype(np.float32), size=np.array([size], np.int64), sha256=np.array([sha256]))
+    return buf.getvalue()
+
+
+def read_sidecar(path: Path) -> tuple[SparseGT, int, str] | None:
+    """A sidecar of :func:`sidecar_bytes`, or None when it is absent or unreadable (the map is then read)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            shape = tuple(int(v) for v in z["shape"])
+            return (SparseGT((shape[0], shape[1]), z["pixels"].astype(np.int64), z["depths"]), int(z["size"][0]),
+                    str(z["sha256"][0]))
+    except (OSError, ValueError, KeyError, IndexError):
+        return None
+
+
 def frames_of_files(root: Path, items: list[tuple[str, Path]]) -> list[tuple[str, str, SparseGT, int, str]]:
     """(id, relative path, sparse GT, size, SHA-256) of each (id, GT file) read from disk once."""
     out = []

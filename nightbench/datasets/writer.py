@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from nightbench.datasets import layouts
+from nightbench.datasets import gtpack, layouts
 from nightbench.datasets.layouts import Layout
 from nightbench.io import atomic
 from nightbench.io.hashing import manifest_hash, sha256_bytes, sha256_file
@@ -59,6 +59,34 @@ class DatasetWriter:
         buf = io.BytesIO()
         np.save(buf, np.ascontiguousarray(array), allow_pickle=False)
         self.write_bytes(rel, buf.getvalue())
+
+    def write_gt(self, rel: str, gt: np.ndarray) -> None:
+        """A GT map (H, W) float32 as ``.npy``, and its sparse sidecar in the build state (the split's GT pack is
+        made from those at finishing, :meth:`write_gt_pack`)."""
+        buf = io.BytesIO()
+        np.save(buf, np.ascontiguousarray(gt), allow_pickle=False)
+        data = buf.getvalue()
+        self.write_bytes(rel, data)
+        side = gtpack.sidecar_bytes(gtpack.SparseGT.from_dense(gt), len(data), self.hashes[rel])
+        atomic.write_bytes(self._sidecar(rel), side, False)  # a lost sidecar only costs reading the map back
+
+    def _sidecar(self, rel: str) -> Path:
+        return self.root / layouts.STATE_DIR / "gt_sparse" / (rel.replace("/", "__") + ".npz")
+
+    def write_gt_pack(self, split: str, frames: list[tuple[str, str]], luminance: dict[str, dict[str, float]]
+                      ) -> None:
+        """The split's GT pack (``gt_pack_<split>.npz``, :mod:`nightbench.datasets.gtpack`) of ``frames`` = (id, GT
+        path relative to the root), in split order, from the sidecars of :meth:`write_gt` (the map itself where a
+        sidecar is missing), with the builder's stored luminance; written before the record, so the manifest lists
+        it."""
+        entries = []
+        for frame_id, rel in frames:
+            side = gtpack.read_sidecar(self._sidecar(rel))
+            if side is None:
+                entries += gtpack.frames_of_files(self.root, [(frame_id, self.root / rel)])
+            else:
+                entries.append((frame_id, rel, side[0], side[1], side[2]))
+        self.write_bytes(gtpack.pack_name(split), gtpack.pack_bytes(entries, luminance))
 
     def write_text(self, rel: str, text: str) -> None:
         self.write_bytes(rel, text.encode("utf-8"))

@@ -147,7 +147,7 @@ def _frame_work(root: str, job: FrameJob) -> tuple[dict | None, dict[str, str]]:
         stats["status"] = "ok" if ok or job.explicit_test else "rejected"
         if stats["status"] != "ok":
             return stats, writer.hashes
-        writer.write_npy(job.gt_rel, depth)
+        writer.write_gt(job.gt_rel, depth)
     img = load_cropped_image(job.frame.image, (job.frame.width, job.frame.height), job.crop, job.scale)
     jpg = writer.write_image(job.image_rel, img, channels="bgr")
     if stats is not None:
@@ -338,6 +338,8 @@ def _finish(writer: DatasetWriter, nusc, plan: BuildPlan, layout: str, train_job
                       "condition_counts": condition_counts(j.frame.condition for j in test_jobs)})
     if frames.errors:
         writer.write_csv(skipped, [{"id": k, "error": v} for k, v in sorted(frames.errors.items())], ["id", "error"])
+    writer.write_gt_pack("test" if layout == "nightbench" else f"{plan.condition}_test",
+                         [(j.frame.id, j.gt_rel) for j in test_jobs], luminance)
     if layout == "nightbench":
         return _finish_nightbench(writer, plan, train_jobs, test_jobs, parameters, extra)
     return _finish_rnw(writer, plan, train_jobs, test_jobs, parameters, extra, others)

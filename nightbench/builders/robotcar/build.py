@@ -186,7 +186,7 @@ def _frame_work(ctx: _FrameContext, task: tuple[str, str, int]) -> tuple[dict[st
         else:
             image = read_image(seq.image_path(t), seq.camera)
             writer.write_image(image_rel, image)
-            writer.write_npy(gt_rel, gt)
+            writer.write_gt(gt_rel, gt)
             record["luminance"] = luminance_of_png_image(image, gt.shape, [(0, 0, gt.shape[1], gt.shape[0]),
                                                                            ctx.crop])
     else:
@@ -564,6 +564,8 @@ def _finish(parts: list[_Part], opts: BuildOptions, out: Path, gt_params: GtPara
              "gt_summary": summary_text, "luminance": luminance, **({"build_key": build_key} if build_key else {})}
     name = opts.preset if opts.sequence is None or opts.sequence == PRESETS[opts.preset].get("sequence") \
         else f"{opts.preset}-{opts.sequence}"
+    writer.write_gt_pack("test", [(i, _paths(opts.layout, seq, int(i))[1]) for p, a in zip(parts, done)
+                                  for seq in [p.seq.name] for i in a["test_ids"]], luminance)
     if opts.layout == "rnw":
         _write_rnw_tables(writer, parts[0].seq, done[0]["seg"], done[0]["train_idx"], test_ids, opts.only is None)
         meta = writer.finish(layouts.RNW_ROBOTCAR, name=name, kind="robotcar", tool=TOOL, parameters=parameters,
