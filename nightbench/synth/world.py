@@ -16,8 +16,6 @@ import numpy as np
 
 # Box materials (the shading and LiDAR reflectance depend on them).
 FACADE, POLE, CAR, CABIN, LAMP, SIDEWALK, WALL, HEADLIGHT = range(1, 9)
-MATERIAL_NAMES = {FACADE: "facade", POLE: "pole", CAR: "car", CABIN: "cabin", LAMP: "lamp",
-                  SIDEWALK: "sidewalk", WALL: "wall", HEADLIGHT: "headlight"}
 
 ROAD_HALF_WIDTH = 5.5  # kerb to road centre line, metres
 SIDEWALK_WIDTH = 2.5
