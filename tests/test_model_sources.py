@@ -348,9 +348,14 @@ def test_monodepth2_refuses_pickled_objects_and_missing_files(module_dir, md2_di
     with pytest.raises(NightbenchError, match=r"depth.pth: refused: not loadable as weights only .*it needs the "
                                               r"class argparse.Namespace"):
         md2_predictor_for(f"monodepth2:{folder}", "cpu")
+    (folder / "depth.pth").write_bytes(b"not a zip")
+    with pytest.raises(NightbenchError, match=r"depth.pth: cannot read it as a PyTorch weights file \(truncated"):
+        md2_predictor_for(f"monodepth2:{folder}", "cpu")
     (folder / "depth.pth").unlink()
     with pytest.raises(NightbenchError, match=r"depth.pth: monodepth2 model file depth.pth is missing"):
         md2_predictor_for(f"monodepth2:{folder}", "cpu")
+    with pytest.raises(NightbenchError, match=r"predicts depth \(relative-depth\), not disparity"):
+        md2_predictor_for(f"monodepth2:{md2_dir}", "cpu", pred_type="disparity")
     with pytest.raises(NightbenchError, match="need 0 < min_depth < max_depth"):
         md2_predictor_for(f"monodepth2:{md2_dir}?min_depth=5&max_depth=1", "cpu")
     with pytest.raises(NightbenchError, match="model directory does not exist"):

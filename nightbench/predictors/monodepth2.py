@@ -52,11 +52,13 @@ def parse_spec(spec: str) -> tuple[Path, float, float]:
     return Path(target).expanduser(), lo, hi
 
 
-def spec_identity(spec: str) -> dict:
+def spec_identity(spec: str, pred_type: str | None = None) -> dict:
     """Provenance of a monodepth2 model: its folder, the SHA-256 of both files, the ResNet depth, the stored input
     size [width, height], ``use_stereo``, the depth range and the output type. Reads encoder.pth (weights only) but
-    builds no network."""
+    builds no network. ``pred_type`` (the CLI's --pred-type, optional) may only say depth."""
     folder, lo, hi = parse_spec(spec)
+    if pred_type not in (None, "depth", OUTPUT):
+        raise NightbenchError(f"a monodepth2 model predicts depth ({OUTPUT}), not {pred_type}", spec)
     if not folder.is_dir():
         raise NightbenchError("monodepth2 model directory does not exist (it holds encoder.pth and depth.pth)",
                               folder)
@@ -108,8 +110,8 @@ class Monodepth2Predictor:
         return depth[0, 0].float().cpu().numpy().astype(np.float32)
 
 
-def predictor_for(spec: str, device: str = "cpu") -> tuple[Monodepth2Predictor, dict]:
+def predictor_for(spec: str, device: str = "cpu", pred_type: str | None = None) -> tuple[Monodepth2Predictor, dict]:
     """``monodepth2:DIR[?min_depth=A&max_depth=B]`` -> (predictor, identity (:func:`spec_identity`))."""
-    identity = spec_identity(spec)
+    identity = spec_identity(spec, pred_type)
     folder, lo, hi = parse_spec(spec)
     return Monodepth2Predictor(folder, device, lo, hi), identity

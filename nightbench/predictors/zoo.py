@@ -193,11 +193,15 @@ class HFDepthPredictor:
 
         transformers = _transformers()
         self.folder, self.output, self.device = folder, output, torch.device(device)
+        # weights_only=True wherever from_pretrained takes it (4.57 does; its default is True too): a .bin is never
+        # unpickled beyond tensors; safetensors files, preferred when present, hold tensors only
+        safe = ({"weights_only": True} if "weights_only" in
+                inspect.signature(transformers.PreTrainedModel.from_pretrained).parameters else {})
         try:
             self.processor = transformers.AutoImageProcessor.from_pretrained(folder, local_files_only=True,
                                                                              use_fast=False)
             model = transformers.AutoModelForDepthEstimation.from_pretrained(
-                folder, local_files_only=True, trust_remote_code=False, use_safetensors=None, weights_only=True)
+                folder, local_files_only=True, trust_remote_code=False, use_safetensors=None, **safe)
         except Exception as exc:
             raise NightbenchError(f"cannot load the model ({type(exc).__name__}: "
                                   f"{str(exc).splitlines()[0][:200] if str(exc) else ''})", folder) from None
