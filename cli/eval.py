@@ -21,8 +21,9 @@ from cli.predict import flip_average_option, resize_to_option
 @click.option("--out", "out_dir", default=None, type=click.Path(path_type=str),
               help="Output directory [default: results/<dataset>/<protocol>/<split>].")
 @click.option("--workers", default=1, show_default=True, type=int, help="Processes scoring images in parallel.")
-@click.option("--pred-type", default="depth", show_default=True, type=click.Choice(["depth", "disparity"]),
-              help="What the prediction files hold.")
+@click.option("--pred-type", default=None, type=click.Choice(["depth", "disparity"]),
+              help="What the prediction files hold [default: depth]; with --model hf:..., what a model whose config "
+                   "does not say it outputs.")
 @click.option("--pred-scale", type=float, default=None, metavar="S",
               help="Divide .npy/.npz predictions by S to get metres (required for integer arrays, e.g. 256 for "
                    "KITTI-style 16-bit values; 16-bit PNGs always hold depth x 256).")

@@ -12,6 +12,7 @@ affine protocol.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import shutil
 import sys
@@ -360,3 +361,31 @@ def test_monodepth2_refuses_pickled_objects_and_missing_files(module_dir, md2_di
         md2_predictor_for(f"monodepth2:{md2_dir}?min_depth=5&max_depth=1", "cpu")
     with pytest.raises(NightbenchError, match="model directory does not exist"):
         md2_predictor_for(f"monodepth2:{module_dir / 'nothing'}", "cpu")
+
+
+# --- the CLI: eval --model and predict --model take every source ---------------------------------------------------
+def test_cli_eval_and_predict_take_the_model_sources(depth_anything, md2_dir, dataset, module_dir):
+    from click.testing import CliRunner
+
+    from cli.main import cli
+
+    run = CliRunner()
+    out = run.invoke(cli, ["eval", "--dataset", str(dataset), "--model", f"hf:{depth_anything}", "--protocol",
+                           "rnw-nuscenes", "--protocol", "rnw-nuscenes-affine", "--flip-average", "--quiet",
+                           "--out", str(module_dir / "cli_hf")])
+    assert out.exit_code == 0, out.output
+    marker = json.loads((module_dir / "cli_hf" / "pred" / MARKER).read_text())
+    assert marker["output"] == "relative-disparity" and marker["flip_average"] is True
+    res = json.loads((module_dir / "cli_hf" / "rnw-nuscenes-affine_v1" / "results.json").read_text())
+    assert res["predictions"]["provenance"]["model"] == marker["model"]
+    silent = tiny_dpt(module_dir / "cli_dpt")
+    refused = run.invoke(cli, ["eval", "--dataset", str(dataset), "--model", f"hf:{silent}", "--protocol",
+                               "rnw-nuscenes", "--quiet", "--out", str(module_dir / "cli_dpt_out")])
+    assert refused.exit_code == 2 and refused.output.startswith("error: ")
+    told = run.invoke(cli, ["eval", "--dataset", str(dataset), "--model", f"hf:{silent}", "--pred-type", "disparity",
+                            "--protocol", "rnw-nuscenes-affine", "--quiet", "--out", str(module_dir / "cli_dpt2")])
+    assert told.exit_code == 0, told.output
+    pred = run.invoke(cli, ["predict", "--model", f"monodepth2:{md2_dir}", "--dataset", str(dataset), "--out",
+                            str(module_dir / "cli_md2"), "--flip-average"])
+    assert pred.exit_code == 0, pred.output
+    assert json.loads((module_dir / "cli_md2" / MARKER).read_text())["output"] == "relative-depth"

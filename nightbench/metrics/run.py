@@ -22,7 +22,7 @@ def default_out_dir(dataset_name: str, protocol_id: str, split: str) -> Path:
 
 
 def run_eval(dataset_dir: str | Path, protocol: str, pred: str | Path | None = None, model: str | None = None,
-             split: str = "test", out_dir: str | Path | None = None, workers: int = 1, pred_type: str = "depth",
+             split: str = "test", out_dir: str | Path | None = None, workers: int = 1, pred_type: str | None = None,
              force: bool = False, device: str = "cpu", progress: bool = True,
              pred_scale: float | None = None, allow_modified: bool = False,
              resize_to: tuple[int, int] | None = None, pred_order: str | None = None,
@@ -37,13 +37,14 @@ def run_eval(dataset_dir: str | Path, protocol: str, pred: str | Path | None = N
 
 def run_eval_many(dataset_dir: str | Path, protocols: list[str], pred: str | Path | None = None,
                   model: str | None = None, split: str = "test", out_dir: str | Path | None = None,
-                  workers: int = 1, pred_type: str = "depth", force: bool = False, device: str = "cpu",
+                  workers: int = 1, pred_type: str | None = None, force: bool = False, device: str = "cpu",
                   progress: bool = True, pred_scale: float | None = None, allow_modified: bool = False,
                   resize_to: tuple[int, int] | None = None, pred_order: str | None = None,
                   flip_average: bool = False, pack: str | Path | bool | None = None) -> list[Results]:
     """:func:`run_eval` under several protocols in one pass over the data (each GT map and prediction read once):
     one results folder per protocol, OUT/<protocol> when ``out_dir`` is given (OUT itself for a single protocol),
-    else the default folder of each."""
+    else the default folder of each. ``pred_type``: what the prediction files hold (default depth), or with
+    ``model`` what a model source outputs when its config does not say (the files it writes hold depth)."""
     if (pred is None) == (model is None):
         raise NightbenchError("give exactly one of --pred (prediction files) or --model (a predictor to run)")
     if (resize_to is not None or flip_average) and model is None:
@@ -59,12 +60,14 @@ def run_eval_many(dataset_dir: str | Path, protocols: list[str], pred: str | Pat
         check_protocol_fits(dataset, proto)
     dataset.split_ids(split)  # unknown split -> error before anything else
     outs = [check_out_dir(_out_dir(out_dir, dataset.name, proto.id, split, len(protos)), force) for proto in protos]
+    model_pred_type, pred_type = pred_type, pred_type or "depth"
     if model is not None:
         from nightbench.predictors.run import predict_split
 
         pred = predict_split(model, dataset, split, (Path(out_dir) if out_dir is not None and len(protos) > 1
                                                      else outs[0]) / "pred", device=device, force=force,
-                             progress=progress, resize_to=resize_to, flip_average=flip_average)
+                             progress=progress, resize_to=resize_to, flip_average=flip_average,
+                             pred_type=model_pred_type)
         pred_type = "depth"
     evs = evaluate(dataset, split, pred, protos, pred_type=pred_type, workers=workers, progress=progress,
                    pred_scale=pred_scale, allow_modified=allow_modified, pred_order=pred_order, pack=pack)

@@ -27,13 +27,31 @@ from nightbench.provenance import provenance
 
 Predictor = Callable[[np.ndarray], np.ndarray]
 RNW_CHECKPOINT = "rnw-checkpoint"  # spec scheme of released RNW checkpoints (nightbench.models.rnw_release.SCHEME)
+# Model sources by spec scheme: each module has predictor_for(spec, device, pred_type) -> (predictor, identity) and
+# spec_identity(spec, pred_type) (docs/evaluation.md, "Model sources").
+MODEL_SOURCES = {"hf": "nightbench.predictors.zoo", "monodepth2": "nightbench.predictors.monodepth2"}
 
 
-def load_predictor(spec: str, device: str = "cpu") -> Predictor:
-    """Resolve ``spec`` (``module:function``, a checkpoint path or ``rnw-checkpoint:PATH``) to a callable
-    rgb -> depth."""
+def _model_source(spec: str):
+    """The module serving a model-source spec (``hf:...``, ``monodepth2:...``), or None for any other spec."""
+    scheme, sep, _ = spec.partition(":")
+    if not sep or scheme not in MODEL_SOURCES:
+        return None
+    try:
+        return importlib.import_module(MODEL_SOURCES[scheme])
+    except ImportError as exc:
+        raise NightbenchError(f"cannot load {scheme}: models: torch is unavailable ({exc})", spec) from None
+
+
+def load_predictor(spec: str, device: str = "cpu", pred_type: str | None = None) -> Predictor:
+    """Resolve ``spec`` (``module:function``, a checkpoint path, ``rnw-checkpoint:PATH``, ``hf:MODEL`` or
+    ``monodepth2:DIR``) to a callable rgb -> depth; ``pred_type`` tells a model source whose config does not say it
+    what its model outputs (``depth`` or ``disparity``)."""
     if spec.startswith(RNW_CHECKPOINT + ":"):
         return _released_predictor(spec, device)
+    source = _model_source(spec)
+    if source is not None:
+        return source.predictor_for(spec, device, pred_type)[0]
     path = Path(spec)
     if path.is_file() or path.suffix in (".pt", ".pth", ".ckpt"):
         if not path.is_file():
@@ -72,8 +90,12 @@ def _released_predictor(spec: str, device: str) -> Predictor:
     return predictor_from_spec(spec, device)
 
 
-def _spec_identity(spec: str) -> dict:
-    """What identifies the model in ``.predict.json``: the spec, and for a file its resolved path and SHA-256."""
+def _spec_identity(spec: str, pred_type: str | None = None) -> dict:
+    """What identifies the model in ``.predict.json``: the spec, and for a file its resolved path and SHA-256 (a model
+    source's name, revision or file hashes, and output type)."""
+    source = _model_source(spec)
+    if source is not None:
+        return source.spec_identity(spec, pred_type)
     if spec.startswith(RNW_CHECKPOINT + ":"):
         try:
             from nightbench.models.rnw_release import parse_spec
@@ -131,7 +153,7 @@ def flip_averaged(predictor: Predictor) -> Predictor:
 
 def predict_split(spec: str, dataset: Dataset, split: str, out_dir: str | Path, device: str = "cpu",
                   force: bool = False, progress: bool = True, resize_to: tuple[int, int] | None = None,
-                  flip_average: bool = False) -> Path:
+                  flip_average: bool = False, pred_type: str | None = None) -> Path:
     """Predict depth for every frame of ``split`` into ``out_dir/<id>.npy`` (float32 (h, w) metres), at the model's
     resolution or resized to ``resize_to`` = (width, height) (:func:`resize_depth`; e.g. to the GT crop for a network
     trained on the crop squeezed to another aspect, which the protocols' aspect check would refuse as it is).
@@ -145,7 +167,7 @@ def predict_split(spec: str, dataset: Dataset, split: str, out_dir: str | Path, 
     out = Path(out_dir)
     ids = dataset.split_ids(split)
     resize_to = None if resize_to is None else [int(v) for v in resize_to]
-    ident = {**_spec_identity(spec), "dataset": dataset.identity(), "split": split, "resize_to": resize_to,
+    ident = {**_spec_identity(spec, pred_type), "dataset": dataset.identity(), "split": split, "resize_to": resize_to,
              **({"flip_average": True} if flip_average else {})}  # absent when off: earlier markers stay valid
     marker = out / MARKER
     if marker.is_file():
@@ -160,7 +182,7 @@ def predict_split(spec: str, dataset: Dataset, split: str, out_dir: str | Path, 
     elif out.is_dir() and any(out.glob("*.npy")) and not force:
         raise NightbenchError("prediction directory already holds .npy files of unknown origin; use --force to "
                               "replace them", out)
-    predictor = load_predictor(spec, device)
+    predictor = load_predictor(spec, device, pred_type)
     if flip_average:
         predictor = flip_averaged(predictor)
     out.mkdir(parents=True, exist_ok=True)
