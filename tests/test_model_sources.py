@@ -389,3 +389,16 @@ def test_cli_eval_and_predict_take_the_model_sources(depth_anything, md2_dir, da
                             str(module_dir / "cli_md2"), "--flip-average"])
     assert pred.exit_code == 0, pred.output
     assert json.loads((module_dir / "cli_md2" / MARKER).read_text())["output"] == "relative-depth"
+
+
+def test_a_model_source_predicts_on_the_robotcar_crop_it_is_scored_on(depth_anything, module_dir):
+    """A zero-shot model gets the dataset's train crop (RobotCar's protocol crop): its output covers the scored crop,
+    so the RobotCar protocols, which refuse a 4:3 full frame, score it."""
+    from nightbench.metrics.run import run_eval
+
+    crop = {"x": 64, "y": 160, "width": 1152, "height": 640}
+    make_nightbench(module_dir / "rc", n=2, h=960, w=1280, kind="robotcar", train_crop=crop)
+    res = run_eval(module_dir / "rc", "rnw-robotcar-affine", model=f"hf:{depth_anything}",
+                   out_dir=module_dir / "rc_res", progress=False)
+    assert res.counts["images_scored"] == 2 and res.predictions["provenance"]["input_crop"] == crop
+    assert np.load(next((module_dir / "rc_res" / "pred").glob("*.npy"))).shape == (640, 1152)

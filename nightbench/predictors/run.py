@@ -167,7 +167,12 @@ def predict_split(spec: str, dataset: Dataset, split: str, out_dir: str | Path, 
     out = Path(out_dir)
     ids = dataset.split_ids(split)
     resize_to = None if resize_to is None else [int(v) for v in resize_to]
+    # A model source (hf:, monodepth2:) predicts on what it is given: it gets the dataset's train crop (RobotCar's
+    # protocol crop), so that its output covers the scored GT crop; the bundled and released RNW models crop
+    # themselves, entry points get the stored image.
+    crop = dataset.train_crop if _model_source(spec) is not None else None
     ident = {**_spec_identity(spec, pred_type), "dataset": dataset.identity(), "split": split, "resize_to": resize_to,
+             **({"input_crop": crop} if crop else {}),
              **({"flip_average": True} if flip_average else {})}  # absent when off: earlier markers stay valid
     marker = out / MARKER
     if marker.is_file():
@@ -191,6 +196,8 @@ def predict_split(spec: str, dataset: Dataset, split: str, out_dir: str | Path, 
     todo = [i for i in ids if not (out / f"{i}.npy").is_file() or force]
     for fid in tqdm(todo, desc="predict", unit="img", disable=not progress, file=None):
         rgb = dataset.load_image(fid)
+        if crop:
+            rgb = np.ascontiguousarray(rgb[crop["y"]:crop["y"] + crop["height"], crop["x"]:crop["x"] + crop["width"]])
         try:
             depth = predictor(rgb)
         except NightbenchError:

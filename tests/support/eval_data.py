@@ -28,8 +28,9 @@ def grey(h: int, w: int, level: int) -> np.ndarray:
 
 def make_nightbench(root: Path, n: int = 4, h: int = 24, w: int = 32, kind: str = "nuscenes",
                     gts: list[np.ndarray] | None = None, levels: list[int] | None = None,
-                    name: str = "tiny") -> tuple[list[str], list[np.ndarray]]:
-    """A nightbench-layout dataset with ``n`` test frames; returns (ids, GT maps)."""
+                    name: str = "tiny", train_crop: dict | None = None) -> tuple[list[str], list[np.ndarray]]:
+    """A nightbench-layout dataset with ``n`` test frames (and ``train_crop`` in its record); returns (ids, GT
+    maps)."""
     root.mkdir(parents=True)
     wr = DatasetWriter(root)
     gts = gts if gts is not None else [sparse_gt(h, w, seed=k) for k in range(n)]
@@ -44,7 +45,7 @@ def make_nightbench(root: Path, n: int = 4, h: int = 24, w: int = 32, kind: str 
         frames.append(dict(id=fid, sequence="seq", timestamp=k, image=f"images/seq/{fid}.png", width=gw, height=gh,
                            fx=10.0, fy=10.0, cx=gw / 2, cy=gh / 2, segment=-1, split="test", gt=f"gt/{fid}.npy"))
     wr.finalize(name=name, kind=kind, tool="test", parameters={}, frames=frames, splits={"test": ids},
-                extra={"train_crop": None})
+                extra={"train_crop": train_crop})
     return ids, gts
 
 
