@@ -164,3 +164,23 @@ def test_flip_averaged_predictions_are_recorded_and_equal_the_blend(tmp_path):
     out = CliRunner().invoke(cli, ["eval", "--dataset", str(tmp_path / "ds"), "--pred", str(tmp_path / "o" / "pred"),
                                    "--protocol", "rnw-nuscenes", "--flip-average", "--out", str(tmp_path / "x")])
     assert out.exit_code == 2 and "--flip-average apply to the predictions of --model" in out.output
+
+
+def test_zero_shot_and_monodepth2_models_on_the_synthetic_world(ns_md4all, tmp_path):
+    """Issue 24 end to end on the synthetic street: a tiny Hugging Face Depth Anything and a tiny monodepth2-format
+    model predict ns-md4all's frames and are scored under md4all's median protocol and its zero-shot variant."""
+    pytest.importorskip("transformers")
+    from support.model_zoo import tiny_depth_anything, write_monodepth2
+
+    from nightbench.metrics.run import run_eval_many
+
+    models = {"hf": f"hf:{tiny_depth_anything(tmp_path / 'da')}",
+              "monodepth2": f"monodepth2:{write_monodepth2(tmp_path / 'md2', height=128, width=224)}"}  # 1.6 % off
+    for name, spec in models.items():
+        every = run_eval_many(ns_md4all, ["md4all-nuscenes", "md4all-nuscenes-affine"], model=spec,
+                              out_dir=tmp_path / name, progress=False)
+        for res in every:
+            assert res.counts["images_scored"] == 4 and np.isfinite(res.metrics["abs_rel"]) and res.groups
+            assert res.predictions["provenance"]["model"].startswith(spec.split(":")[0])
+        assert every[1].protocol.scaling == "affine_disparity"
+        assert all(r.shift is not None for r in every[1].per_image().rows)
