@@ -23,6 +23,7 @@ import numpy as np
 
 from nightbench.errors import NightbenchError
 from nightbench.io import atomic
+from nightbench.io.arrays import npy_view, read_gt_bytes
 from nightbench.io.hashing import sha256_bytes
 
 PACK_FORMAT = "nightbench-gt-pack"
@@ -59,24 +60,6 @@ class SparseGT:
         rows, cols = np.divmod(self.pixels, self.shape[1])
         inside = (rows >= y) & (rows < y + h) & (cols >= x) & (cols < x + w)
         return (rows[inside] - y) * w + (cols[inside] - x), self.depths[inside]
-
-
-def npy_view(data: bytes, path: Path) -> np.ndarray:
-    """The array of ``.npy`` file bytes as a read-only view of them (no copy: eval reads every GT map once); one-
-    line errors for a malformed or truncated file and for object arrays (never unpickled)."""
-    fmt = np.lib.format
-    try:
-        fp = io.BytesIO(data)
-        version = fmt.read_magic(fp)
-        shape, fortran, dtype = (fmt.read_array_header_1_0(fp) if version == (1, 0)
-                                 else fmt.read_array_header_2_0(fp))
-        if dtype.hasobject:
-            raise ValueError("object arrays are not read (they would need unpickling)")
-        count = int(np.prod(shape, dtype=np.int64))
-        arr = np.frombuffer(data, dtype=dtype, count=count, offset=fp.tell())
-    except Exception as exc:
-        raise NightbenchError(f"cannot read depth map ({type(exc).__name__}: {exc})", path) from None
-    return arr.reshape(shape, order="F" if fortran else "C")
 
 
 def sparse_from_npy_bytes(data: bytes, path: Path) -> SparseGT:
@@ -213,10 +196,7 @@ def frames_of_files(root: Path, items: list[tuple[str, Path]]) -> list[tuple[str
     """(id, relative path, sparse GT, size, SHA-256) of each (id, GT file) read from disk once."""
     out = []
     for frame_id, p in items:
-        try:
-            data = p.read_bytes()
-        except OSError as exc:
-            raise NightbenchError(f"cannot read ground-truth file ({exc.strerror})", p) from None
+        data = read_gt_bytes(p)
         out.append((frame_id, p.relative_to(root).as_posix(), sparse_from_npy_bytes(data, p), len(data),
                     sha256_bytes(data)))
     return out

@@ -21,7 +21,8 @@ import numpy as np
 from nightbench.datasets import layouts
 from nightbench.datasets.splits import read_id_lines, read_robotcar_split
 from nightbench.errors import NightbenchError
-from nightbench.io.hashing import manifest_hash, sha256_bytes, sha256_file
+from nightbench.io.arrays import npy_view, read_gt_bytes
+from nightbench.io.hashing import manifest_hash, sha256_file
 from nightbench.io.structured import read_json, read_text
 
 
@@ -159,26 +160,12 @@ def read_rgb(path: Path) -> np.ndarray:
 
 
 def load_depth_npy(path: Path) -> np.ndarray:
-    """Load a 2-D depth map from .npy as float32; one-line errors for missing, truncated or malformed files."""
-    return read_depth_hashed(path, hashed=False)[0]
-
-
-def read_depth_hashed(path: Path, hashed: bool = True) -> tuple[np.ndarray, str]:
-    """(2-D depth map float32, SHA-256 of the file's bytes, or "" unless ``hashed``): the file is read once and
-    decoded and hashed from the same bytes (eval verifies what it scores against the build manifest)."""
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise NightbenchError("ground-truth file is missing", path) from None
-    except OSError as exc:
-        raise NightbenchError(f"cannot read ground-truth file ({exc.strerror})", path) from None
-    try:
-        arr = np.load(io.BytesIO(data), allow_pickle=False)
-    except Exception as exc:  # numpy raises ValueError/EOFError/OSError for corrupt files
-        raise NightbenchError(f"cannot read depth map ({type(exc).__name__}: {exc})", path) from None
+    """Load a 2-D depth map from .npy as (a writable) float32; one-line errors for missing, truncated or malformed
+    files."""
+    arr = npy_view(read_gt_bytes(path), path)
     if arr.ndim != 2:
         raise NightbenchError(f"depth map must be 2-D (H, W), got shape {arr.shape}", path)
-    return arr.astype(np.float32, copy=False), sha256_bytes(data) if hashed else ""
+    return arr.astype(np.float32)
 
 
 # --- layout detection ---------------------------------------------------------------------------

@@ -22,7 +22,7 @@ from nightbench.datasets.gtpack import GtPack, SparseGT, check_current, pack_nam
 from nightbench.datasets.integrity import compare, recorded_manifest
 from nightbench.datasets.layouts import data_files
 from nightbench.datasets.luminance import crop_key, luminance_of_file
-from nightbench.datasets.reader import Dataset
+from nightbench.datasets.reader import Dataset, read_gt_bytes
 from nightbench.errors import NightbenchError
 from nightbench.io.hashing import manifest_hash, sha256_bytes, sha256_file
 from nightbench.metrics.align import align
@@ -108,12 +108,7 @@ def _gt_of(task: FrameTask, pack: str | None) -> tuple[SparseGT, str]:
         p = _PACKS[pack]
         return p.frame(task.id), str(p.arrays["file_sha256"][p.index[task.id]])
     path = Path(task.gt_path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise NightbenchError("ground-truth file is missing", path) from None
-    except OSError as exc:
-        raise NightbenchError(f"cannot read ground-truth file ({exc.strerror})", path) from None
+    data = read_gt_bytes(path)
     return sparse_from_npy_bytes(data, path), sha256_bytes(data)
 
 
