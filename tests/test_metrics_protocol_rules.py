@@ -5,22 +5,18 @@ import dataclasses
 
 import numpy as np
 import pytest
+from support.eval_data import custom_protocol
 
 from nightbench.errors import NightbenchError
 from nightbench.metrics.align import align
 from nightbench.metrics.core import compute_metrics
-from nightbench.protocols import load_protocol, protocol_from_dict
+from nightbench.protocols import load_protocol
 
 RNW_RC = load_protocol("rnw-robotcar@1")
 RNW_NS = load_protocol("rnw-nuscenes@1")
 
 
-def custom(**over):
-    base = dict(name="t", version=1, description="test", gt_crop=None, resize={"method": "nearest", "domain": "depth"},
-                min_depth=1e-3, max_depth=100.0, scaling="none", clip_after_scaling=False,
-                aggregation="per_image_mean")
-    base.update(over)
-    return protocol_from_dict(base)
+custom = custom_protocol
 
 
 def test_rnw_robotcar_crop_is_the_centre_1152x640_of_1280x960():

@@ -9,25 +9,21 @@ import dataclasses
 
 import numpy as np
 import pytest
+from support.eval_data import custom_protocol
 
 from nightbench.errors import NightbenchError
 from nightbench.metrics.align import align, apply_scale, dense_prediction, median, sample_prediction
 from nightbench.metrics.breakdown import by_condition
 from nightbench.metrics.core import compute_metrics
 from nightbench.metrics.evaluate import ImageResult
-from nightbench.protocols import available_protocols, load_protocol, protocol_from_definition, protocol_from_dict
+from nightbench.protocols import available_protocols, load_protocol, protocol_from_definition
 
 MD4ALL_RC = load_protocol("md4all-robotcar@2")
 MD4ALL_NS = load_protocol("md4all-nuscenes@2")
 ADDS = load_protocol("adds-robotcar@1")
 
 
-def custom(**over):
-    base = dict(name="t", version=1, description="test", gt_crop=None, resize={"method": "nearest", "domain": "depth"},
-                min_depth=1e-3, max_depth=100.0, scaling="none", clip_after_scaling=False,
-                aggregation="per_image_mean")
-    base.update(over)
-    return protocol_from_dict(base)
+custom = custom_protocol
 
 
 def all_pixels(w, h):

@@ -102,3 +102,15 @@ def squeezed_gradient_depth(rgb: np.ndarray) -> np.ndarray:
     h, w = rgb.shape[:2]
     rows, cols = np.mgrid[0:h // 2, 0:w // 4]
     return (2.0 + rows + 0.5 * cols + rgb.mean() / 50.0).astype(np.float32)
+
+
+def custom_protocol(**over):
+    """A minimal valid protocol (no crop, nearest on depth, (1e-3, 100) m, no scaling, no clip) with ``over``
+    replacing fields: the protocol-rule tests change one rule at a time."""
+    from nightbench.protocols import protocol_from_dict
+
+    base = dict(name="t", version=1, description="test", gt_crop=None, resize={"method": "nearest", "domain": "depth"},
+                min_depth=1e-3, max_depth=100.0, scaling="none", clip_after_scaling=False,
+                aggregation="per_image_mean")
+    base.update(over)
+    return protocol_from_dict(base)
