@@ -329,7 +329,7 @@ def test_zero_shot_protocols_fit_on_disparity_and_store_the_fit_per_image(tmp_pa
     from nightbench.metrics.run import run_eval
 
     ids, gts = make_nightbench(tmp_path / "ds", n=3, h=48, w=96)
-    rel = [np.where(g > 0, 3.0 / g + 0.2, 1.0).astype(np.float32) for g in gts]  # relative disparity, affine in 1/gt
+    rel = [(3.0 / np.where(g > 0, g, 1.0) + 0.2).astype(np.float32) for g in gts]  # relative disparity: affine in 1/gt
     write_preds(tmp_path / "pred", ids, rel)
     zero = run_eval(tmp_path / "ds", "rnw-nuscenes-affine", pred=tmp_path / "pred", pred_type="disparity",
                     out_dir=tmp_path / "z", progress=False)
