@@ -28,7 +28,8 @@ flip_average_option = click.option(
 
 
 @click.command("predict")
-@click.option("--model", required=True, help="Checkpoint (RUN_DIR/best.pt) or entry point 'package.module:function'.")
+@click.option("--model", required=True, help="Checkpoint (RUN_DIR/best.pt), entry point 'package.module:function', "
+              "or rnw-checkpoint:PATH.ckpt (the RNW authors' released Lightning checkpoint).")
 @click.option("--dataset", required=True, type=click.Path(file_okay=False), help="Dataset directory.")
 @click.option("--split", default="test", show_default=True)
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Prediction directory.")

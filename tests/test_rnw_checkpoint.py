@@ -251,6 +251,8 @@ def test_mismatching_and_unsafe_checkpoints_are_refused(released, tmp_path):
     msg = _refusal(tmp_path, {"state_dict": good, "extra": Payload()})
     assert msg.startswith("refused: not loadable as weights only") and "_mark" in msg and RAN == []
     assert _refusal(tmp_path, [1, 2]).startswith("not a Lightning checkpoint")
+    assert _refusal(tmp_path, {"format": "nightbench-checkpoint", "models": {}}).startswith(
+        "this is a nightbench checkpoint, not a released RNW one")
     with pytest.raises(NightbenchError, match="checkpoint file does not exist"):
         load_predictor(f"rnw-checkpoint:{tmp_path / 'nope.ckpt'}")
 

@@ -80,3 +80,10 @@ def test_resume_refusals(data, tmp_path):
         load_checkpoint(tmp_path / "last.pt")
     with pytest.raises(NightbenchError, match="day-model"):
         train("rnw", data["night"], tmp_path / "x", recipe, progress=False)
+    old = torch.load(data["root"] / "full" / "last.pt", weights_only=True)  # a run from before issue 22: the pose
+    old["models"]["pose"] = {k: v for k, v in old["models"]["pose"].items()  # trunk had no layer1 shortcut
+                             if not k.startswith("encoder.layer1.0.downsample.")}
+    (tmp_path / "old").mkdir()
+    torch.save(old, tmp_path / "old" / "last.pt")
+    with pytest.raises(NightbenchError, match="pose network is of an earlier definition .* start a new run"):
+        train("rnw", None, tmp_path / "old", resume=True, progress=False)

@@ -17,7 +17,12 @@ integer mapping; ``tests/test_models_mcie.py`` checks both against hand-computed
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:
+    import torch
 
 LEVELS = 256
 
@@ -69,14 +74,14 @@ def enhance_image(rgb: np.ndarray, sigma: float, reference: np.ndarray | None = 
 
 
 # --- torch (training) ------------------------------------------------------------------------------
-def to_levels(images):
+def to_levels(images: torch.Tensor) -> torch.Tensor:
     """Images (B, C, H, W) in [0, 1] (from uint8) -> integer levels 0..255 (long)."""
     import torch
 
     return torch.round(images.detach() * (LEVELS - 1)).clamp(0, LEVELS - 1).long()
 
 
-def mapping_levels(target, sigma: float):
+def mapping_levels(target: torch.Tensor, sigma: float) -> torch.Tensor:
     """Target frames (B, C, H, W) in [0, 1] (from uint8) -> integer mappings (B, C, 256) long in 0..255."""
     import torch
 
@@ -96,13 +101,13 @@ def mapping_levels(target, sigma: float):
     return torch.where(ok, torch.trunc(value).long(), 0)
 
 
-def mcie_mapping(target, sigma: float):
+def mcie_mapping(target: torch.Tensor, sigma: float) -> torch.Tensor:
     """Target frames (B, C, H, W) in [0, 1] (from uint8) -> mappings (B, C, 256) in [0, 1] (gamma / 255, as
     ``ToTensor`` of the released uint8 result)."""
     return mapping_levels(target, sigma).to(target.dtype) / (LEVELS - 1)
 
 
-def apply_mapping(images, mapping):
+def apply_mapping(images: torch.Tensor, mapping: torch.Tensor) -> torch.Tensor:
     """Apply per-image, per-channel mappings (B, C, 256) to images (B, C, H, W) in [0, 1] -> [0, 1]."""
     import torch
 

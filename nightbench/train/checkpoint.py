@@ -3,8 +3,10 @@ them without nightbench), and the predictor that turns a checkpoint into an RGB 
 
 Keys: format, nightbench_version, architecture, mode ('day'|'rnw'), recipe, input ({crop, width, height,
 source_size}), step, epoch, batch_in_epoch, models {depth, pose[, disc]}, optimizers {g[, d]}, scaler, sbm, pool,
-rng, day_model. ``architecture`` names the network definitions the weights belong to; checkpoints of an earlier
-definition are refused with a one-line error instead of a state_dict mismatch.
+day_bn (the day model's BatchNorm buffers, which ``day_model_bn: batch`` moves), rng, day_model. ``architecture``
+names the depth network's definition; checkpoints of an earlier definition are refused with a one-line error
+instead of a state_dict mismatch. (The pose network gained the released layout later under the same name: such a
+checkpoint still predicts and serves as a day model; resuming it is refused in one line.)
 """
 
 from __future__ import annotations
