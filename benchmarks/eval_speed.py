@@ -135,7 +135,7 @@ def timed(cmd: list[str]) -> tuple[float, float]:
 
 def methods(tmp: Path) -> dict[str, list[str]]:
     py = sys.executable
-    cli = [py, "-m", "cli.main", "eval", "--quiet", "--force", "--pred", str(tmp / "predictions.npy")]
+    cli = [py, "-m", "nightbench.cli.main", "eval", "--quiet", "--force", "--pred", str(tmp / "predictions.npy")]
     nb = [*cli, "--dataset", str(tmp / "nb"), "--protocol", PROTOCOLS[0]]
     rnw = [*cli, "--dataset", str(tmp / "rnw"), "--split", "night_test", "--protocol", PROTOCOLS[0]]
     four = [*cli, "--dataset", str(tmp / "nb"), *[a for p in PROTOCOLS for a in ("--protocol", p)]]

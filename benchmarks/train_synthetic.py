@@ -67,8 +67,7 @@ def common_arguments(doc: str, frames: int) -> argparse.ArgumentParser:
 def run_cli(cmd: list[str]) -> float:
     """Run one nightbench command in-process; exit with its output when it fails; returns its seconds."""
     from click.testing import CliRunner
-
-    from cli.main import cli
+    from nightbench.cli.main import cli
 
     t = time.perf_counter()
     res = CliRunner().invoke(cli, cmd)

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import click
-
-from cli.build_nuscenes import build_nuscenes
-from cli.build_robotcar import build_robotcar
+from nightbench.cli.build_nuscenes import build_nuscenes
+from nightbench.cli.build_robotcar import build_robotcar
 
 
 @click.group()

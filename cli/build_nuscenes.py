@@ -5,8 +5,7 @@ from __future__ import annotations
 import json
 
 import click
-
-from cli.build_options import build_execution_options, echo_already_complete, only_option
+from nightbench.cli.build_options import build_execution_options, echo_already_complete, only_option
 
 
 @click.command("nuscenes")

@@ -5,8 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
-
-from cli.build_options import build_execution_options, echo_already_complete, only_option
+from nightbench.cli.build_options import build_execution_options, echo_already_complete, only_option
 
 _GT_OPTIONS = [  # (option, GtParams field, click type, help); unset: the preset's value
     ("--pixel-rule", "pixel_rule", click.Choice(["central", "nearest"]),

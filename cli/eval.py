@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 import click
-
-from cli.predict import flip_average_option, resize_to_option
+from nightbench.cli.predict import flip_average_option, resize_to_option
 
 
 @click.command("eval")

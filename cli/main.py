@@ -12,21 +12,21 @@ from nightbench.errors import NightbenchError
 
 # name -> (module:attribute, one-line help). Each module holds one click command or group.
 COMMANDS: dict[str, tuple[str, str]] = {
-    "synth": ("cli.synth:synth", "Render the synthetic world into raw RobotCar / nuScenes logs."),
-    "build": ("cli.build:build", "Build RC-Night/RC-Day or NS-Night/NS-Day datasets from raw logs."),
-    "splits": ("cli.splits:splits", "Import and convert published split files."),
-    "eval": ("cli.eval:eval_cmd", "Score depth predictions under a named protocol."),
-    "pack": ("cli.pack:pack", "Write a dataset's sparse GT pack, which eval reads instead of every GT map."),
-    "compare": ("cli.compare:compare", "Paired bootstrap test between two results.json files."),
-    "verify": ("cli.verify:verify", "Check a dataset's files against its build manifest or a shared manifest."),
-    "manifest": ("cli.manifest:manifest", "Write a shareable manifest (paths, sizes, SHA-256; no data)."),
-    "leaderboard": ("cli.leaderboard:leaderboard", "Add, show and export leaderboard rows."),
-    "protocols": ("cli.protocols:protocols", "List and show the evaluation protocols."),
-    "train": ("cli.train:train", "Train the bundled RNW baseline (day model, then RNW)."),
-    "predict": ("cli.predict:predict", "Write depth predictions for a dataset split."),
-    "report": ("cli.report:report", "Write a self-contained HTML report for a result."),
-    "show": ("cli.show:show", "Draw ground truth over images, export point clouds."),
-    "demo": ("cli.demo:demo", "Run everything end to end on the synthetic world."),
+    "synth": ("nightbench.cli.synth:synth", "Render the synthetic world into raw RobotCar / nuScenes logs."),
+    "build": ("nightbench.cli.build:build", "Build RC-Night/RC-Day or NS-Night/NS-Day datasets from raw logs."),
+    "splits": ("nightbench.cli.splits:splits", "Import and convert published split files."),
+    "eval": ("nightbench.cli.eval:eval_cmd", "Score depth predictions under a named protocol."),
+    "pack": ("nightbench.cli.pack:pack", "Write a dataset's sparse GT pack, which eval reads instead of every GT map."),
+    "compare": ("nightbench.cli.compare:compare", "Paired bootstrap test between two results.json files."),
+    "verify": ("nightbench.cli.verify:verify", "Check a dataset's files against its build or a shared manifest."),
+    "manifest": ("nightbench.cli.manifest:manifest", "Write a shareable manifest (paths, sizes, SHA-256; no data)."),
+    "leaderboard": ("nightbench.cli.leaderboard:leaderboard", "Add, show and export leaderboard rows."),
+    "protocols": ("nightbench.cli.protocols:protocols", "List and show the evaluation protocols."),
+    "train": ("nightbench.cli.train:train", "Train the bundled RNW baseline (day model, then RNW)."),
+    "predict": ("nightbench.cli.predict:predict", "Write depth predictions for a dataset split."),
+    "report": ("nightbench.cli.report:report", "Write a self-contained HTML report for a result."),
+    "show": ("nightbench.cli.show:show", "Draw ground truth over images, export point clouds."),
+    "demo": ("nightbench.cli.demo:demo", "Run everything end to end on the synthetic world."),
 }
 
 
@@ -53,7 +53,7 @@ class LazyGroup(click.Group):
         try:
             module = importlib.import_module(module_name)
         except ModuleNotFoundError as exc:
-            if exc.name and exc.name.startswith("cli."):
+            if exc.name and exc.name.startswith("nightbench.cli."):
                 return None
             raise
         return getattr(module, attr)

@@ -53,14 +53,14 @@ DEFAULT_LUMINANCE_BINS = [0.0, 10.0, 20.0, 30.0, 40.0, 60.0, 80.0, 120.0, 256.0]
 
 
 def protocol_dir() -> Path:
-    """Directory of the shipped protocol files: ``$NIGHTBENCH_PROTOCOL_DIR``, else ``<source tree>/splits/protocols``,
-    else ``nightbench/data/protocols`` (where a wheel build can place them as package data)."""
+    """Directory of the shipped protocol files: ``$NIGHTBENCH_PROTOCOL_DIR``, else ``protocols/`` of the
+    ``nightbench.splits`` package (the source tree's ``splits/``, installed as package data)."""
     env = os.environ.get(PROTOCOL_DIR_ENV)
     if env:
         return Path(env)
-    here = Path(__file__).resolve().parent
-    candidates = [here.parent / "splits" / "protocols", here / "data" / "protocols"]
-    return next((c for c in candidates if c.is_dir()), candidates[0])
+    from importlib.resources import files
+
+    return Path(str(files("nightbench.splits") / "protocols"))
 
 
 def default_depth_bins(min_depth: float, max_depth: float) -> list[float]:

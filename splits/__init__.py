@@ -1,1 +1,1 @@
-"""Split and protocol definitions shipped as data (``splits/protocols/*.yaml``); installed beside ``nightbench``."""
+"""Split and protocol definitions shipped as data (``protocols/*.yaml``), installed as ``nightbench.splits``."""

@@ -303,8 +303,7 @@ def test_unreachable_scheduler_is_an_error_before_out_exists(synth_robotcar_root
 
 def test_both_build_commands_share_the_execution_options():
     from click.testing import CliRunner
-
-    from cli.main import cli
+    from nightbench.cli.main import cli
 
     for kind, required in (("robotcar", ["--raw", "r", "--calib", "c", "--preset", "rc-night", "--out", "o"]),
                            ("nuscenes", ["--dataroot", "d", "--out", "o"])):
@@ -318,8 +317,7 @@ def test_both_build_commands_share_the_execution_options():
 
 def test_file_system_errors_are_one_line(synth_robotcar_root, tmp_path):  # noqa: F811
     from click.testing import CliRunner
-
-    from cli.main import cli
+    from nightbench.cli.main import cli
 
     blocker = tmp_path / "a-file"
     blocker.write_text("not a folder")
@@ -338,8 +336,7 @@ def test_disk_full_during_a_build_and_a_read_only_eval_out(tmp_path, monkeypatch
 
     import numpy as np
     from click.testing import CliRunner
-
-    from cli.main import cli
+    from nightbench.cli.main import cli
 
     real_fsync, calls = os.fsync, {"n": 0}
 

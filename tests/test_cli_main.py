@@ -4,8 +4,8 @@ import subprocess
 import sys
 
 from click.testing import CliRunner
+from nightbench.cli.main import COMMANDS, cli
 
-from cli.main import COMMANDS, cli
 from nightbench import __version__
 
 
@@ -17,7 +17,8 @@ def test_help_lists_every_command():
 
 
 def test_version_subprocess():
-    out = subprocess.run([sys.executable, "-m", "cli.main", "--version"], capture_output=True, text=True, check=True)
+    out = subprocess.run([sys.executable, "-m", "nightbench.cli.main",
+                          "--version"], capture_output=True, text=True, check=True)
     assert __version__ in out.stdout
 
 

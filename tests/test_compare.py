@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import yaml
 from click.testing import CliRunner
+from nightbench.cli.main import cli
 from support.eval_data import make_nightbench, write_preds
 
-from cli.main import cli
 from nightbench.errors import NightbenchError
 from nightbench.metrics.compare import compare_results
 from nightbench.metrics.run import run_eval
@@ -94,6 +94,7 @@ def test_compare_cli(two):
     assert r.exit_code == 0, r.output
     assert "B significantly better" in r.output and "abs_rel" in r.output
     assert json.loads((two / "cmp.json").read_text())["metrics"]["abs_rel"]["b_significantly_better"]
-    p = subprocess.run([sys.executable, "-m", "cli.main", "compare", str(two / "r_good"), str(two / "nowhere")],
+    p = subprocess.run([sys.executable, "-m", "nightbench.cli.main",
+                        "compare", str(two / "r_good"), str(two / "nowhere")],
                        capture_output=True, text=True)
     assert p.returncode == 2 and p.stderr.startswith("error: ") and "Traceback" not in p.stderr

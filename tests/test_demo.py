@@ -14,7 +14,8 @@ pytestmark = pytest.mark.slow
 @pytest.fixture(scope="module")
 def demo_run(module_dir):
     out = module_dir / "run"
-    proc = subprocess.run([sys.executable, "-m", "cli.main", "demo", "--quick", "--no-progress", "--out", str(out)],
+    proc = subprocess.run([sys.executable, "-m", "nightbench.cli.main",
+                           "demo", "--quick", "--no-progress", "--out", str(out)],
                           capture_output=True, text=True, timeout=1200)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return out, proc.stdout, json.loads((out / "demo_summary.json").read_text())
@@ -65,8 +66,7 @@ def test_rerun_reuses_everything(demo_run):
     """A re-run (in-process: the subprocess above is the command's one) writes nothing but its summary; a deleted
     report is rendered again, and only that one."""
     from click.testing import CliRunner
-
-    from cli.main import cli
+    from nightbench.cli.main import cli
 
     out, _, summary = demo_run
     kept = ["datasets/rc-night/dataset.json", "runs/rc-rnw/best.pt", "results/ns-night/ns-rnw/results.json",
@@ -135,3 +135,40 @@ def test_demo_scoring_of_a_prepared_output_says_whether_it_learned(tmp_path):
     # a large mean gain from two images only: not significant over 12 images
     assert "-> no clear learning: the day model" in verdict(
         {**refs, "day": [0.0, 0.0] + [1.0] * 10, "rnw": [1.2] * 12})
+
+
+def test_a_built_wheel_installed_in_a_fresh_venv_runs_eval_on_the_demo_output(demo_run, tmp_path):
+    """Issue 25: ``pip wheel`` of the project, installed (without dependencies: they come from this environment,
+    added as a plain path) into a fresh venv, holds only the ``nightbench`` import package and scores the demo's
+    NS-Night constant-depth predictions to the demo's own numbers, from outside the source tree."""
+    import os
+    import sysconfig
+    import zipfile
+
+    out, _, summary = demo_run
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation", "-w",
+                    str(tmp_path / "dist"), str(Path(__file__).resolve().parents[1])], check=True,
+                   capture_output=True, timeout=300)
+    [wheel] = (tmp_path / "dist").glob("nightbench-*.whl")
+    assert {n.split("/")[0] for n in zipfile.ZipFile(wheel).namelist()} == {"nightbench",
+                                                                            wheel.name.split("-py3")[0] + ".dist-info"}
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, timeout=120)
+    py = venv / "bin" / "python"
+    site = Path(subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                               capture_output=True, text=True, check=True).stdout.strip())
+    (site / "deps.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")  # a path only: no .pth of it runs
+    subprocess.run([sys.executable, "-m", "pip", "--python", str(py), "install", "-q", "--no-deps", str(wheel)],
+                   check=True, capture_output=True, timeout=300)
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH",)}
+    where = subprocess.run([str(py), "-c", "import nightbench; print(nightbench.__file__)"], cwd=tmp_path,
+                           capture_output=True, text=True, env=env, check=True).stdout.strip()
+    assert where.startswith(str(site))
+    res_dir = tmp_path / "res"
+    p = subprocess.run([str(venv / "bin" / "nightbench"), "eval", "--dataset", summary["datasets"]["ns-night"],
+                        "--pred", str(out / "predictions" / "ns-night" / "constant"), "--protocol", "rnw-nuscenes",
+                        "--out", str(res_dir), "--quiet"], cwd=tmp_path, capture_output=True, text=True, env=env,
+                       timeout=300)
+    assert p.returncode == 0, p.stderr
+    ours = json.loads((res_dir / "results.json").read_text())["metrics"]
+    assert ours == json.loads(open(summary["results"]["ns-night/ns-constant"]).read())["metrics"]

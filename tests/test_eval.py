@@ -11,9 +11,9 @@ import cv2
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from nightbench.cli.main import cli
 from support.eval_data import dense_from, make_nightbench, sparse_gt, write_preds
 
-from cli.main import cli
 from nightbench.datasets import open_dataset
 from nightbench.metrics.core import METRIC_NAMES
 from nightbench.metrics.evaluate import evaluate
@@ -211,7 +211,8 @@ def test_cli_runner_prints_table_and_writes(tiny):
 
 def test_cli_subprocess_and_refusal_of_existing_results(tiny):
     tmp, *_ = tiny
-    cmd = [sys.executable, "-m", "cli.main", "eval", "--dataset", str(tmp / "ds"), "--pred", str(tmp / "pred"),
+    cmd = [sys.executable, "-m", "nightbench.cli.main",
+           "eval", "--dataset", str(tmp / "ds"), "--pred", str(tmp / "pred"),
            "--protocol", "rnw-nuscenes@1", "--out", str(tmp / "o"), "--workers", "2"]
     ok = subprocess.run(cmd, capture_output=True, text=True)
     assert ok.returncode == 0, ok.stderr

@@ -10,9 +10,9 @@ import cv2
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from nightbench.cli.main import cli
 from support.eval_data import make_nightbench, sparse_gt, write_preds
 
-from cli.main import cli
 from nightbench.errors import NightbenchError
 from nightbench.metrics.run import run_eval
 

@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from nightbench.cli.main import cli
 from support.nuscenes import VERSION, mini_night_dataroot, synthetic_dataroot, synthetic_nusc
 from support.synth import synth_robotcar_root  # noqa: F401  (session fixture)
 
-from cli.main import cli
 from nightbench.builders.nuscenes import build_nuscenes
 from nightbench.builders.nuscenes.plan import planned_counts as ns_counts
 from nightbench.builders.robotcar import BuildOptions, build_robotcar

@@ -6,9 +6,9 @@ import json
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from nightbench.cli.main import cli
 from support.eval_data import make_rnw_nuscenes, make_rnw_robotcar
 
-from cli.main import cli
 from nightbench.errors import NightbenchError
 from nightbench.metrics.core import METRIC_NAMES
 from nightbench.metrics.run import run_eval

@@ -7,9 +7,8 @@ import json
 
 import numpy as np
 from click.testing import CliRunner
+from nightbench.cli.main import cli
 from support.eval_data import make_nightbench, write_preds
-
-from cli.main import cli
 
 
 def _eval(t, pred, out, *extra):

@@ -13,9 +13,9 @@ import sys
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from nightbench.cli.main import cli
 from support.eval_data import make_nightbench, make_rnw_nuscenes, sparse_gt, write_preds
 
-from cli.main import cli
 from nightbench.datasets.gtpack import SparseGT, pack_name, read_pack
 from nightbench.errors import NightbenchError
 from nightbench.metrics.pack import pack_dataset
@@ -138,7 +138,7 @@ def test_cli_scores_several_protocols_and_refuses_pack_with_no_pack(packed):
 def test_eval_imports_no_pandas_matplotlib_torch_or_devkit(packed):
     tmp, *_ = packed
     pack_dataset(tmp / "ds", progress=False)
-    code = ("import sys; from cli.main import main\n"
+    code = ("import sys; from nightbench.cli.main import main\n"
             "try:\n    main(['eval', '--dataset', sys.argv[1], '--pred', sys.argv[2], '--protocol', 'rnw-nuscenes',"
             " '--out', sys.argv[3], '--quiet'])\nexcept SystemExit as e:\n    assert e.code in (0, None), e.code\n"
             "print(sorted(m for m in ('pandas', 'matplotlib', 'torch', 'nuscenes', 'cv2') if m in sys.modules))")

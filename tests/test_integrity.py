@@ -9,9 +9,9 @@ import json
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from nightbench.cli.main import cli
 from support.eval_data import make_nightbench, make_rnw_robotcar, sparse_gt, write_preds
 
-from cli.main import cli
 from nightbench.datasets.reader import open_dataset
 
 

@@ -13,8 +13,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 from click.testing import CliRunner
+from nightbench.cli.main import cli
 
-from cli.main import cli
 from nightbench.errors import NightbenchError
 from nightbench.leaderboard.board import add_result, all_rows, boards, load_board, rank, select
 from nightbench.leaderboard.published import published_rows
@@ -228,7 +228,7 @@ def test_cli_add_show_export_and_refusal(tmp_path, board):
 def test_cli_subprocess_uses_board_from_environment(tmp_path, monkeypatch):
     res_path = make_results(tmp_path / "r", 0.2)
     env = dict(os.environ, NIGHTBENCH_BOARD=str(tmp_path / "env_board.csv"))
-    cmd = [sys.executable, "-m", "cli.main", "leaderboard"]
+    cmd = [sys.executable, "-m", "nightbench.cli.main", "leaderboard"]
     p = subprocess.run(cmd + ["add", str(res_path), "--method", "Sub"], cwd=REPO, env=env,
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr

@@ -10,11 +10,11 @@ import cv2
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from nightbench.cli.main import cli
 from support.nuscenes import VERSION, md4all_mini_dataroot, md4all_mini_nusc, md4all_mini_truth
 from support.shared import made_once
 from support.synth import md4all_robotcar_root, synth_robotcar_root  # noqa: F401  (fixtures)
 
-from cli.main import cli
 from nightbench.datasets.reader import open_dataset
 from nightbench.metrics.run import run_eval
 from nightbench.protocols import load_protocol

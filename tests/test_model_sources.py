@@ -273,8 +273,7 @@ def test_monodepth2_refuses_pickled_objects_and_missing_files(module_dir, md2_di
 # --- the CLI: eval --model and predict --model take every source ---------------------------------------------------
 def test_cli_eval_and_predict_take_the_model_sources(depth_anything, md2_dir, dataset, module_dir):
     from click.testing import CliRunner
-
-    from cli.main import cli
+    from nightbench.cli.main import cli
 
     run = CliRunner()
     out = run.invoke(cli, ["eval", "--dataset", str(dataset), "--model", f"hf:{depth_anything}", "--protocol",

@@ -226,8 +226,7 @@ def test_clear_errors_for_broken_inputs(built, tmp_path):
 
 def test_cli_build_and_errors(built, tmp_path):
     from click.testing import CliRunner
-
-    from cli.main import cli
+    from nightbench.cli.main import cli
 
     runner = CliRunner()
     out = tmp_path / "cli"
@@ -251,7 +250,7 @@ def test_cli_build_and_errors(built, tmp_path):
 
 
 def test_cli_subprocess_version_error(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "cli.main", "build", "nuscenes", "--dataroot",
+    proc = subprocess.run([sys.executable, "-m", "nightbench.cli.main", "build", "nuscenes", "--dataroot",
                            str(synthetic_dataroot()), "--version", "v1.0-trainval", "--out", str(tmp_path / "o")],
                           capture_output=True, text=True, cwd=REPO, timeout=120)
     assert proc.returncode == 2
@@ -372,8 +371,7 @@ def test_malformed_devkit_tables_are_one_line_errors(tmp_path, table, mutate, me
     path.unlink()
     path.write_text(json.dumps(mutate(rows)))
     from click.testing import CliRunner
-
-    from cli.main import cli
+    from nightbench.cli.main import cli
 
     r = CliRunner().invoke(cli, ["build", "nuscenes", "--dataroot", str(root), "--version", VERSION, "--out",
                                  str(tmp_path / "o"), "--quiet"])

@@ -241,8 +241,7 @@ def test_trainval_tables_use_the_devkits_val_split(tmp_path):
 
 def _cli(*args: str):
     from click.testing import CliRunner
-
-    from cli.main import cli
+    from nightbench.cli.main import cli
 
     return CliRunner().invoke(cli, ["build", "nuscenes", "--dataroot", str(md4all_mini_dataroot()), "--version",
                                     VERSION, "--preset", "ns-md4all", "--quiet", *args])

@@ -8,9 +8,9 @@ import types
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from nightbench.cli.main import cli
 from support.eval_data import half_res_brightness_depth, make_nightbench, squeezed_gradient_depth
 
-from cli.main import cli
 from nightbench.datasets import open_dataset
 from nightbench.errors import NightbenchError
 from nightbench.metrics.run import run_eval

@@ -4,8 +4,8 @@ and the `nightbench protocols` command."""
 import pytest
 import yaml
 from click.testing import CliRunner
+from nightbench.cli.main import cli
 
-from cli.main import cli
 from nightbench.errors import NightbenchError
 from nightbench.protocols import available_protocols, default_depth_bins, load_protocol, protocol_dir
 

@@ -12,9 +12,9 @@ import numpy as np
 import pandas as pd
 import pytest
 from click.testing import CliRunner
+from nightbench.cli.main import cli
 from support.street_scene import scored_scene, write_predictions
 
-from cli.main import cli
 from nightbench.errors import NightbenchError
 from nightbench.leaderboard.board import add_result
 from nightbench.report.frames import select_samples
@@ -169,7 +169,7 @@ def test_report_cli_and_subprocess(scored, tmp_path):
     r = CliRunner().invoke(cli, ["report", str(tmp_path / "nothing"), "--out", str(out)])
     assert r.exit_code == 2 and r.output.startswith("error: ") and "Traceback" not in r.output
     out2 = tmp_path / "sub.html"
-    p = subprocess.run([sys.executable, "-m", "cli.main", "report", str(scored["results"]), "--dataset",
+    p = subprocess.run([sys.executable, "-m", "nightbench.cli.main", "report", str(scored["results"]), "--dataset",
                         str(scored["dataset"]), "--pred", str(scored["pred"]), "--out", str(out2), "--board",
                         str(tmp_path / "none.csv")], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr

@@ -18,9 +18,9 @@ import pytest
 import torch
 import torch.nn.functional as F
 from click.testing import CliRunner
+from nightbench.cli.main import cli
 from torch import nn
 
-from cli.main import cli
 from nightbench.errors import NightbenchError
 from nightbench.io.hashing import sha256_file
 from nightbench.models.resnet import ResNetEncoder

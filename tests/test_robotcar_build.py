@@ -20,8 +20,8 @@ import cv2
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from nightbench.cli.main import cli
 
-from cli.main import cli
 from nightbench.builders.robotcar import BuildOptions, build_robotcar
 from nightbench.builders.robotcar.frames import SelectionParams
 from nightbench.builders.runner import Execution
@@ -395,7 +395,8 @@ def test_cli_runner_and_subprocess(tiny, tmp_path):
     assert "selection: 64 images, 10 static (< 0.5 m/s); test region (last 35% by time)" in r.output
     r = CliRunner().invoke(cli, [*args, "--out", str(tmp_path / "c1")])
     assert r.exit_code == 2 and "use --force" in r.output
-    p = subprocess.run([sys.executable, "-m", "cli.main", *args, "--layout", "rnw", "--workers", "2", "--out",
+    p = subprocess.run([sys.executable, "-m", "nightbench.cli.main",
+                        *args, "--layout", "rnw", "--workers", "2", "--out",
                         str(tmp_path / "c3")], cwd=REPO, capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     assert open_dataset(tmp_path / "c3" / SEQ).split_ids("test") == open_dataset(tmp_path / "c1").split_ids("test")

@@ -16,6 +16,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from nightbench.cli.main import cli
 from support.synth import (  # noqa: F401  (session fixtures)
     MD4ALL_SPLITS,
     MD4ALL_TEST_FRAMES,
@@ -23,7 +24,6 @@ from support.synth import (  # noqa: F401  (session fixtures)
     synth_robotcar_root,
 )
 
-from cli.main import cli
 from nightbench.builders.robotcar import BuildOptions, build_robotcar, resolve_options
 from nightbench.builders.robotcar.gt import (
     MD4ALL_GT,

@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from nightbench.cli.main import cli
 from support.synth import synth_robotcar_root  # noqa: F401  (session fixture)
 
-from cli.main import cli
 from nightbench.builders.robotcar import PRESETS, BuildOptions, build_robotcar
 from nightbench.builders.robotcar.frames import SelectionParams
 from nightbench.builders.robotcar.gt import GtParams

@@ -11,9 +11,9 @@ import cv2
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from nightbench.cli.main import cli
 from support.street_scene import BOX_Z, CAM_HEIGHT, WALL_Z, make_scene_dataset
 
-from cli.main import cli
 from nightbench.errors import NightbenchError
 from nightbench.report.colorize import DEPTH_CMAP, colorize_depth, depth_levels, error_levels, lut
 from nightbench.report.overlay import splat
@@ -125,7 +125,7 @@ def test_cli_runner_and_subprocess(scene, tmp_path):
     assert "GT points" in r.output and (tmp_path / "a.ply").stat().st_size > 0
     r = CliRunner().invoke(cli, ["show", "gt", str(scene["root"]), "missing", "--out", str(tmp_path / "b.png")])
     assert r.exit_code == 2 and r.output.startswith("error: ") and "no frame with id 'missing'" in r.output
-    p = subprocess.run([sys.executable, "-m", "cli.main", "show", "gt", str(scene["root"]), fid, "--out",
+    p = subprocess.run([sys.executable, "-m", "nightbench.cli.main", "show", "gt", str(scene["root"]), fid, "--out",
                         str(tmp_path / "c.png")], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     assert np.array_equal(_read_rgb(tmp_path / "c.png"), _read_rgb(tmp_path / "a.png"))

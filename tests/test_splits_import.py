@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
+from nightbench.cli.main import cli
 
-from cli.main import cli
 from nightbench.datasets.splits import format_rnw_train_split, import_rnw, read_robotcar_split
 from nightbench.errors import NightbenchError
 
@@ -66,7 +66,7 @@ def test_import_published_rnw_splits(tmp_path):
     # The converted test file is itself a valid split file for the builder.
     assert len(read_robotcar_split(tmp_path / "s/robotcar/2014-12-16-18-44-24/test.txt").timestamps) == 411
     # No overwrite without --force; a real subprocess reports it in one line.
-    p = subprocess.run([sys.executable, "-m", "cli.main", "splits", "import-rnw", str(SHARED), "--out",
+    p = subprocess.run([sys.executable, "-m", "nightbench.cli.main", "splits", "import-rnw", str(SHARED), "--out",
                         str(tmp_path / "s")], cwd=REPO, capture_output=True, text=True)
     assert p.returncode == 2 and "use --force" in p.stderr and "Traceback" not in p.stderr
     r = CliRunner().invoke(cli, ["splits", "import-rnw", str(SHARED), "--out", str(tmp_path / "s"), "--force"])

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import pytest
 from click.testing import CliRunner
+from nightbench.cli.main import cli
 
-from cli.main import cli
 from nightbench.errors import NightbenchError
 from nightbench.io.structured import read_json, read_text, read_yaml
 

@@ -8,8 +8,8 @@ import sys
 from pathlib import Path
 
 from click.testing import CliRunner
+from nightbench.cli.main import cli
 
-from cli.main import cli
 from nightbench.synth import load_truth
 
 REPO = Path(__file__).resolve().parents[1]
@@ -43,7 +43,8 @@ def test_cli_nuscenes_night_only(tmp_path):
 
 def test_cli_subprocess(tmp_path):
     out = tmp_path / "rc"
-    proc = subprocess.run([sys.executable, "-m", "cli.main", "synth", "robotcar", "--out", str(out), "--frames", "2"],
+    proc = subprocess.run([sys.executable, "-m", "nightbench.cli.main",
+                           "synth", "robotcar", "--out", str(out), "--frames", "2"],
                           cwd=REPO, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == str(out)

@@ -242,8 +242,7 @@ def test_chosen_scenes_are_checked_before_anything_is_written(tmp_path, scenes, 
 
 def test_cli_scene_option(tmp_path):
     from click.testing import CliRunner
-
-    from cli.main import cli
+    from nightbench.cli.main import cli
 
     out = tmp_path / "d"
     res = CliRunner().invoke(cli, ["synth", "nuscenes", "--out", str(out), "--frames", "2", "--render-scale", "0.25",

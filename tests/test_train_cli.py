@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from nightbench.cli.main import cli
 
-from cli.main import cli
 from nightbench.datasets.reader import open_dataset
 from nightbench.train.checkpoint import load_checkpoint, predictor_from_checkpoint
 from nightbench.train.toy import write_toy_dataset
@@ -100,7 +100,8 @@ def test_cli_errors_are_one_line(runs, tmp_path):
     res = CliRunner().invoke(cli, ["train", "day", "--dataset", str(runs["day"]), "--out", str(tmp_path / "r"),
                                    "--set", "nokey=1"])
     assert res.exit_code == 2 and "unknown recipe key 'nokey'" in res.output
-    proc = subprocess.run([sys.executable, "-m", "cli.main", "train", "day", "--dataset", str(tmp_path / "none"),
+    proc = subprocess.run([sys.executable, "-m", "nightbench.cli.main",
+                           "train", "day", "--dataset", str(tmp_path / "none"),
                            "--out", str(tmp_path / "r2")], capture_output=True, text=True, cwd=REPO, timeout=120)
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [f"error: {tmp_path / 'none'}: dataset directory does not exist"]

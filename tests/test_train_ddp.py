@@ -30,7 +30,8 @@ def test_two_process_gloo_run(tmp_path):
     out = tmp_path / "run"
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO)}
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nnodes", "1", "--nproc_per_node", "2",
-           "-m", "cli.main", "train", "rnw", "--dataset", str(night), "--out", str(out), "--day-dataset", str(day),
+           "-m", "nightbench.cli.main",
+"train", "rnw", "--dataset", str(night), "--out", str(out), "--day-dataset", str(day),
            "--day-model", str(day_model),
            "--device", "cpu", "--no-progress",
            "--set", "width=64", "--set", "height=64", "--set", "batch_size=1", "--set", "encoder_layers=18",

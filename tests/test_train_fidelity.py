@@ -9,8 +9,8 @@ import pytest
 import torch
 import torch.nn.functional as F
 from click.testing import CliRunner
+from nightbench.cli.main import cli
 
-from cli.main import cli
 from nightbench.datasets.reader import open_dataset
 from nightbench.models.losses import smoothness
 from nightbench.models.mcie import apply_mapping, mcie_mapping

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 import torch
 from click.testing import CliRunner
+from nightbench.cli.main import cli
 
-from cli.main import cli
 from nightbench.datasets.reader import open_dataset
 from nightbench.train.checkpoint import predictor_from_checkpoint
 

@@ -1,6 +1,6 @@
 """Distributed data parallel set-up for ``torchrun``: NCCL on CUDA, gloo on CPU, a no-op for one process.
 
-``torchrun --nproc_per_node N -m cli.main train ...`` sets RANK / WORLD_SIZE / LOCAL_RANK / MASTER_ADDR;
+``torchrun --nproc_per_node N -m nightbench.cli.main train ...`` sets RANK / WORLD_SIZE / LOCAL_RANK / MASTER_ADDR;
 without them training runs in one process. Only rank 0 writes files.
 """
 
