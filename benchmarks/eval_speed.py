@@ -168,6 +168,7 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=120)
     ap.add_argument("--points", type=int, default=4700, help="GT points per map (0.4 %% of 1536x768)")
     ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--record", action="store_true", help="write the results into docs/timings.md")
     args = ap.parse_args()
     load0 = os.getloadavg()[0]
     tmp = Path(tempfile.mkdtemp(prefix="nightbench-evalbench-"))
@@ -191,8 +192,24 @@ def main() -> None:
                 if name not in best or t < best[name][0]:
                     best[name] = (t, max(rss, best.get(name, (0, 0))[1]))
         report(best, args.rounds, check_agreement(tmp), load0)
+        if args.record:
+            record_rows(best, load0)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def record_rows(best: dict[str, tuple[float, float]], load0: float) -> None:
+    """The headline numbers into docs/timings.md (benchmarks/timings_table.py)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from timings_table import record
+
+    naive_nb = best["naive loop, nightbench layout's files"][0]
+    naive_rnw = best["naive loop, RNW layout's files"][0]
+    for name, (t, rss) in best.items():
+        if name.startswith("eval"):
+            base = naive_rnw if "RNW" in name else naive_nb
+            record(f"`nightbench eval` on 120 nuScenes-sized frames: {name.removeprefix('eval, ')}",
+                   f"{t:.2f} s, {base / t:.2f}x the naive loop ({base:.2f} s), peak RSS {rss:.0f} MB", load0)
 
 
 def report(best: dict[str, tuple[float, float]], rounds: int, agreement: float, load0: float) -> None:
