@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from nightbench import facts
 from nightbench.datasets.layouts import NIGHTBENCH
 from nightbench.io.atomic import write_json, write_text
 from nightbench.metrics.results import Results, read_results, results_path
@@ -53,7 +54,7 @@ QUICK = DemoScale(robotcar_frames=32, nuscenes_seconds=0.5, day_steps=2, rnw_ste
 # then the two references a trained model has to beat to show that it learned anything.
 REFERENCE_ROWS = (("rnw", "RNW"), ("day", "day model on night"), ("constant", "constant depth (reference)"),
                   ("untrained", "untrained network (reference)"))
-RC_SEQUENCES = {"rc-day": ("2014-12-09-13-21-02", False), "rc-night": ("2014-12-16-18-44-24", True)}
+RC_SEQUENCES = {"rc-day": (facts.ROBOTCAR_DAY_SEQUENCE, False), "rc-night": (facts.ROBOTCAR_NIGHT_SEQUENCE, True)}
 DEMO_NUSCENES_SCENES = {"day_scenes": 2, "night_scenes": 2, "rain_scenes": 0}  # scene-0001.. day, then night
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from nightbench import facts
 from nightbench.errors import NightbenchError
 from nightbench.geometry.transforms import se3_from_xyzrpy
 from nightbench.io.structured import read_text
@@ -26,7 +27,7 @@ INS_COLUMNS = ["timestamp", "ins_status", "latitude", "longitude", "altitude", "
                "utm_zone", "velocity_north", "velocity_east", "velocity_down", "roll", "pitch", "yaw"]
 VO_COLUMNS = ["source_timestamp", "destination_timestamp", "x", "y", "z", "roll", "pitch", "yaw"]
 LMS_RECORD_BYTES = 24  # three float64 per return
-IMAGE_WIDTH, IMAGE_HEIGHT = 1280, 960
+IMAGE_WIDTH, IMAGE_HEIGHT = facts.ROBOTCAR_IMAGE_SIZE
 
 
 def _require_file(path: Path, what: str) -> Path:

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from nightbench import facts
 from nightbench.datasets.reader import Dataset
 from nightbench.errors import NightbenchError
 from nightbench.metrics.align import align, crop_gt, dense_prediction
@@ -21,9 +22,8 @@ from nightbench.protocols import Protocol
 from nightbench.report.colorize import colorize_depth
 from nightbench.report.overlay import error_overlay, gt_overlay
 
-# MCIE's sigma per dataset kind, as the paper sets it (RobotCar-Night 0.008, nuScenes-Night 0.004).
-MCIE_SIGMA = {"robotcar": 0.008, "nuscenes": 0.004}
-DEFAULT_SIGMA = 0.008
+MCIE_SIGMA = dict(facts.MCIE_SIGMA)  # per dataset kind, as RNW sets it
+DEFAULT_SIGMA = facts.MCIE_SIGMA["robotcar"]
 DISPLAY_WIDTH = 480
 ABS_REL_TOLERANCE = 1e-4  # relative; the report's float64 mean of the same pixels vs eval's
 

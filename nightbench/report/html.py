@@ -26,7 +26,7 @@ from nightbench.leaderboard.render import LEADERBOARD_CSS, html_tables
 from nightbench.metrics.core import HIGHER_IS_BETTER, METRIC_LABELS, METRIC_NAMES, PAPER_METRICS
 from nightbench.metrics.results import Results, read_results
 from nightbench.report.colorize import DEPTH_CMAP, ERROR_CMAP, ERROR_RANGE, colorbar, depth_range
-from nightbench.report.frames import MCIE_SIGMA, FramePanels, frame_panels, select_samples
+from nightbench.report.frames import DEFAULT_SIGMA, MCIE_SIGMA, FramePanels, frame_panels, select_samples
 from nightbench.report.plots import plot_abs_rel_distribution, plot_bins
 
 REPORT_NAME = "report.html"
@@ -117,7 +117,7 @@ def _breakdown_table(bins: list[dict], first: str) -> str:
 
 def _frame_html(p: FramePanels, kind: str, scaling: str) -> str:
     near, far = depth_range(kind)
-    sigma = MCIE_SIGMA.get(kind, 0.008)
+    sigma = MCIE_SIGMA.get(kind, DEFAULT_SIGMA)
     figs = [
         (p.image, "input image (protocol crop)", ".jpg"),
         (p.enhanced, f"MCIE-enhanced (sigma={sigma:g})", ".jpg"),

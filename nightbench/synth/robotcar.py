@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from nightbench import facts
 from nightbench.errors import NightbenchError
 from nightbench.geometry.transforms import se3_from_xyzrpy, xyzrpy_from_se3
 from nightbench.io import atomic
@@ -44,10 +45,10 @@ from nightbench.synth.trajectory import Trajectory, random_profile
 from nightbench.synth.truth import METADATA_FORMAT, ROBOTCAR_METADATA, WorldRecord
 from nightbench.synth.world import MovingCar, Path2D, car_parts, generate_world
 
-DAY_SEQUENCE = "2014-12-09-13-21-02"
-NIGHT_SEQUENCE = "2014-12-16-18-44-24"
+DAY_SEQUENCE = facts.ROBOTCAR_DAY_SEQUENCE
+NIGHT_SEQUENCE = facts.ROBOTCAR_NIGHT_SEQUENCE
 
-WIDTH, HEIGHT = 1280, 960
+WIDTH, HEIGHT = facts.ROBOTCAR_IMAGE_SIZE
 FX = FY = 977.3
 CX, CY = 638.4, 484.7
 DISTORTION = (-0.118, 0.021)  # radial k1, k2 of the raw image (invented)

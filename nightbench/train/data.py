@@ -20,6 +20,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset as TorchDataset
 
+from nightbench import facts
 from nightbench.datasets.reader import Dataset, Frame, read_rgb
 from nightbench.errors import NightbenchError
 
@@ -73,7 +74,7 @@ def flip_intrinsics(K: np.ndarray, width: int, rule: str = RELEASE) -> np.ndarra
     return K
 
 
-ROBOTCAR_CROP = {"x": 64, "y": 160, "width": 1152, "height": 640}
+ROBOTCAR_CROP = dict(facts.RNW_ROBOTCAR_CROP)
 
 
 def training_crop(dataset: Dataset) -> dict | None:
@@ -84,7 +85,7 @@ def training_crop(dataset: Dataset) -> dict | None:
     frames = dataset.frames()
     if frames and frames[0].image_path.is_file():
         h, w = read_rgb(frames[0].image_path).shape[:2]
-        if (w, h) == (1280, 960):
+        if (w, h) == facts.ROBOTCAR_IMAGE_SIZE:
             return dict(ROBOTCAR_CROP)
     return None
 

@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from nightbench import facts
 from nightbench.geometry.projection import nearest_depths, pixel_image, project_xyz
 
 
@@ -32,7 +33,7 @@ class Crop:
 # 1600x900 -> 1536x768: centred horizontally (32 px off each side); vertically the bottom 768 rows are kept, i.e.
 # the top 132 rows (sky, above the LIDAR_TOP's +10 degree field of view, so never any GT) are dropped and the
 # near road, where the LiDAR is densest, is kept. docs/builder_nuscenes.md gives the numbers.
-RNW_CROP = Crop(x=32, y=132, width=1536, height=768)
+RNW_CROP = Crop(**facts.RNW_NUSCENES_CROP)
 
 
 def crop_intrinsics(K: np.ndarray, crop: Crop) -> np.ndarray:

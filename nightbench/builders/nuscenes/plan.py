@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from nightbench import facts
 from nightbench.datasets.splits import numbered_ids
 from nightbench.errors import NightbenchError
 from nightbench.readers import nuscenes as nsr
@@ -25,7 +26,7 @@ ONLY = (None, "test")  # --only: every part (None), or the test frames and their
 MD4ALL = "ns-md4all"
 ALL_PRESETS = (*PRESETS, MD4ALL)
 MD4ALL_FRAME_LIST = "md4all val (devkit create_splits_scenes)"
-MD4ALL_SIZE = (1600, 900)  # md4all config/config.py:79-81 DATASET.ORIGINAL_SIZE, the size of its GT maps
+MD4ALL_SIZE = facts.NUSCENES_IMAGE_SIZE  # md4all config/config.py:79-81 DATASET.ORIGINAL_SIZE, its GT maps
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from nightbench import facts
 from nightbench.builders.gt_report import depth_stats, summarize_report
 from nightbench.builders.robotcar import md4all
 from nightbench.builders.robotcar.frames import (
@@ -46,7 +47,7 @@ from nightbench.io.hashing import sha256_file
 from nightbench.readers.robotcar import read_image
 
 TOOL = "nightbench build robotcar"
-TRAIN_CROP = {"x": 64, "y": 160, "width": 1152, "height": 640}
+TRAIN_CROP = dict(facts.RNW_ROBOTCAR_CROP)
 # A preset names its sequence (or, with ``sequences``, several sequences with the condition label of each frame)
 # and may change the defaults of _PRESET_DEFAULTS.
 PRESETS: dict[str, dict[str, Any]] = {

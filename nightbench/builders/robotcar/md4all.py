@@ -11,15 +11,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from nightbench import facts
 from nightbench.errors import NightbenchError
 from nightbench.io.structured import read_text
 
-DAY, NIGHT = "2014-12-09-13-21-02", "2014-12-16-18-44-24"
+DAY, NIGHT = facts.ROBOTCAR_DAY_SEQUENCE, facts.ROBOTCAR_NIGHT_SEQUENCE
 # robotcar_dataset.py:22 ``scenes_to_weather``: the order is md4all's (day first), the labels its weather labels.
 SEQUENCES: dict[str, str] = {DAY: "day-clear", NIGHT: "night-clear"}
-# md4all's crop of the 1280x960 images and GT (config/eval_md4allDDa_50m_robotcar_test.yaml:20-22, HEIGHT 768 and
-# WIDTH 1280; config/config.py:99-100, TOP 0 and LEFT 0): the top 1280x768, the car's hood removed.
-CROP = {"x": 0, "y": 0, "width": 1280, "height": 768}
+# md4all's crop of the 1280x960 images and GT: the top 1280x768, the car's hood removed (nightbench.facts).
+CROP = dict(facts.MD4ALL_ROBOTCAR_CROP)
 
 
 def split_file(splits_dir: str | Path, sequence: str) -> Path:
