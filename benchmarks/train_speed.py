@@ -91,7 +91,7 @@ def main() -> None:
         day = write_toy_dataset(tmp / "day", n + 2, w, h, n_test=2)
         night = write_toy_dataset(tmp / "night", n + 2, w, h, night=True, n_test=2)
         # a day model checkpoint for PBR's references (untrained weights: speed does not depend on them)
-        from nightbench.train.checkpoint import save_checkpoint
+        from nightbench.models.checkpoint import save_checkpoint
 
         t = Trainer(resolve(args.recipe, overrides, mode="day"), open_dataset(day), tmp / "d",
                     distributed.Context(0, 1, 0, torch.device("cpu")), progress=False)

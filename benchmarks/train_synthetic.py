@@ -36,7 +36,7 @@ def abs_rel(pred: np.ndarray, gt: np.ndarray, crop: dict) -> float:
 
 def score_runs(ds, runs: dict[str, Path], width: int, height: int) -> dict[str, float]:
     """Mean AbsRel over the test split of each run's best.pt, and of a constant depth ("constant")."""
-    from nightbench.train.checkpoint import predictor_from_checkpoint
+    from nightbench.models.inference import predictor_from_checkpoint
 
     ids = ds.split_ids("test")
     gts = [ds.load_gt(i) for i in ids]

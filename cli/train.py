@@ -61,7 +61,7 @@ def _run(mode: str, dataset, out, recipe, overrides, resume_dir, pretrained, pos
                        device=None if device == "auto" else device, progress=not no_progress)
     import os
 
-    from nightbench.train.checkpoint import BEST_NAME
+    from nightbench.models.checkpoint import BEST_NAME
 
     if os.environ.get("RANK", "0") == "0":  # under torchrun only the first process reports
         click.echo(f"trained {mode} model: {Path(run_dir) / BEST_NAME}")

@@ -63,7 +63,7 @@ def run_demo(out: str | Path = "nightbench-demo", quick: bool = False, seed: int
     """Run (or complete) the demo in ``out``; returns the summary written to ``out/demo_summary.json``."""
     from nightbench.leaderboard.board import DEFAULT_BOARD
     from nightbench.metrics.run import format_results
-    from nightbench.train.checkpoint import BEST_NAME
+    from nightbench.models.checkpoint import BEST_NAME
 
     out = Path(out).resolve()
     scale = QUICK if quick else FULL
@@ -235,7 +235,7 @@ def _build_nuscenes(dataroot: Path, out: Path, preset: str, progress: bool) -> P
 
 def _train(mode: str, recipe: str, dataset: str, run_dir: Path, overrides: list[str], progress: bool,
            day_dataset: str | None = None, day_model: Path | None = None) -> Path:
-    from nightbench.train.checkpoint import BEST_NAME, LAST_NAME
+    from nightbench.models.checkpoint import BEST_NAME, LAST_NAME
     from nightbench.train.loop import train
     from nightbench.train.recipes import resolve
 

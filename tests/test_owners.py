@@ -23,8 +23,8 @@ OWNERS = {
     ".predict.json": "nightbench/predictors/files.py",
     "predictions.npy": "nightbench/predictors/files.py",
     "leaderboard.csv": "nightbench/leaderboard/board.py",
-    "best.pt": "nightbench/train/checkpoint.py",
-    "last.pt": "nightbench/train/checkpoint.py",
+    "best.pt": "nightbench/models/checkpoint.py",
+    "last.pt": "nightbench/models/checkpoint.py",
     "report.html": "nightbench/report/html.py",
 }
 

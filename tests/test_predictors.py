@@ -42,9 +42,9 @@ def test_checkpoint_goes_through_predictor_from_checkpoint(tmp_path, monkeypatch
         calls.append((str(path), device))
         return half_res_brightness_depth
 
-    fake = types.ModuleType("nightbench.train.checkpoint")
+    fake = types.ModuleType("nightbench.models.inference")
     fake.predictor_from_checkpoint = predictor_from_checkpoint
-    monkeypatch.setitem(sys.modules, "nightbench.train.checkpoint", fake)
+    monkeypatch.setitem(sys.modules, "nightbench.models.inference", fake)
     ckpt = tmp_path / "best.pt"
     ckpt.write_bytes(b"weights")
     assert load_predictor(str(ckpt), device="cuda:1") is half_res_brightness_depth

@@ -14,7 +14,8 @@ from click.testing import CliRunner
 from nightbench.cli.main import cli
 
 from nightbench.datasets.reader import open_dataset
-from nightbench.train.checkpoint import load_checkpoint, predictor_from_checkpoint
+from nightbench.models.checkpoint import load_checkpoint
+from nightbench.models.inference import predictor_from_checkpoint
 from nightbench.train.toy import write_toy_dataset
 
 TINY = ["--set", "width=64", "--set", "height=64", "--set", "batch_size=2", "--set", "encoder_layers=18",
@@ -93,6 +94,22 @@ def test_predict_command_and_predictor(runs):
     assert pred(np.zeros((100, 130, 3), np.uint8)).shape == (64, 64)
 
 
+def test_scoring_a_checkpoint_imports_no_training_code(runs, tmp_path):
+    """eval --model RUN/best.pt predicts through nightbench.models (the checkpoint format and inference), never
+    importing nightbench.train."""
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom nightbench.cli.main import main\ntry:\n"
+            "    main(['predict', '--model', sys.argv[1], '--dataset', sys.argv[2], '--out', sys.argv[3]])\n"
+            "except SystemExit as e:\n    assert e.code in (0, None)\n"
+            "print(sorted(m for m in sys.modules if m.startswith('nightbench.train')))")
+    p = subprocess.run([sys.executable, "-c", code, str(runs["day_model"]), str(runs["day"]), str(tmp_path / "p")],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip().splitlines()[-1] == "[]"
+
+
 def test_cli_errors_are_one_line(runs, tmp_path):
     res = CliRunner().invoke(cli, ["train", "rnw", "--dataset", str(runs["night"]), "--out", str(tmp_path / "r"),
                                    *TINY])
@@ -117,7 +134,7 @@ def test_help_lists_stages_and_ablations():
 
 
 def test_predictor_applies_the_training_crop(runs, tmp_path):
-    from nightbench.train.checkpoint import save_checkpoint
+    from nightbench.models.checkpoint import save_checkpoint
 
     state = load_checkpoint(runs["day_model"])
     state["input"] = {**state["input"], "crop": {"x": 16, "y": 8, "width": 128, "height": 128},

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from nightbench.train.checkpoint import load_checkpoint
+from nightbench.models.checkpoint import load_checkpoint
 from nightbench.train.loop import train
 from nightbench.train.recipes import resolve
 from nightbench.train.toy import write_toy_dataset

@@ -12,12 +12,12 @@ from click.testing import CliRunner
 from nightbench.cli.main import cli
 
 from nightbench.datasets.reader import open_dataset
+from nightbench.models.checkpoint import load_checkpoint
 from nightbench.models.losses import smoothness
 from nightbench.models.mcie import apply_mapping, mcie_mapping
 from nightbench.models.resnet import ResNetEncoder
 from nightbench.models.sbm import StatisticsBasedMask, frame_difference
 from nightbench.train import distributed as dist_
-from nightbench.train.checkpoint import load_checkpoint
 from nightbench.train.data import collate
 from nightbench.train.loop import Trainer
 from nightbench.train.recipes import resolve

@@ -21,8 +21,8 @@ import torch.nn.functional as F
 
 from nightbench.datasets.reader import open_dataset
 from nightbench.errors import NightbenchError
+from nightbench.models.checkpoint import save_checkpoint
 from nightbench.train import distributed as dist_
-from nightbench.train.checkpoint import save_checkpoint
 from nightbench.train.data import collate, reference_batch
 from nightbench.train.loop import Trainer
 from nightbench.train.recipes import resolve

@@ -19,7 +19,7 @@ from click.testing import CliRunner
 from nightbench.cli.main import cli
 
 from nightbench.datasets.reader import open_dataset
-from nightbench.train.checkpoint import predictor_from_checkpoint
+from nightbench.models.inference import predictor_from_checkpoint
 
 pytestmark = [pytest.mark.slow, pytest.mark.usefixtures("one_torch_thread")]
 

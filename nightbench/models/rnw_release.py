@@ -89,7 +89,7 @@ def read_checkpoint(path: str | Path) -> dict[str, torch.Tensor]:
     except Exception as exc:
         raise NightbenchError(f"refused: not loadable as weights only (tensors and plain containers), so it is "
                               f"not unpickled ({_load_error(exc)})", path) from None
-    from nightbench.train.checkpoint import FORMAT
+    from nightbench.models.checkpoint import FORMAT
 
     if isinstance(raw, dict) and raw.get("format") == FORMAT:
         raise NightbenchError("this is a nightbench checkpoint, not a released RNW one: pass its path without "

@@ -2,7 +2,7 @@
 
 A predictor spec is either a Python entry point ``package.module:function`` (a callable taking an RGB uint8
 (H, W, 3) image and returning a depth (h, w) array in metres), or the path of a training checkpoint (``.pt``), loaded
-through ``nightbench.train.checkpoint.predictor_from_checkpoint(path, device)``, or ``rnw-checkpoint:PATH.ckpt``
+through ``nightbench.models.inference.predictor_from_checkpoint(path, device)``, or ``rnw-checkpoint:PATH.ckpt``
 (``rnw-checkpoint:robotcar:PATH`` / ``rnw-checkpoint:nuscenes:PATH`` to fix the test script): one of the RNW
 authors' released Lightning checkpoints, predicted with RNW's test-time path
 (``nightbench.models.rnw_release``).
@@ -57,9 +57,9 @@ def load_predictor(spec: str, device: str = "cpu", pred_type: str | None = None)
         if not path.is_file():
             raise NightbenchError("checkpoint file does not exist", path)
         try:
-            from nightbench.train.checkpoint import predictor_from_checkpoint
+            from nightbench.models.inference import predictor_from_checkpoint
         except ImportError as exc:
-            raise NightbenchError(f"cannot load checkpoints: nightbench.train.checkpoint is unavailable ({exc})",
+            raise NightbenchError(f"cannot load checkpoints: nightbench.models.inference is unavailable ({exc})",
                                   path) from None
         return predictor_from_checkpoint(path, device)
     if ":" not in spec:

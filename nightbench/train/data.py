@@ -23,6 +23,7 @@ from torch.utils.data import Dataset as TorchDataset
 from nightbench import facts
 from nightbench.datasets.reader import Dataset, Frame, read_rgb
 from nightbench.errors import NightbenchError
+from nightbench.models.inference import crop_and_resize
 
 RELEASE, PIXEL_CENTRE = "release", "pixel-centre"
 INTRINSICS_RULES = (RELEASE, PIXEL_CENTRE)
@@ -44,16 +45,11 @@ def prepare_image(rgb: np.ndarray, K: np.ndarray, crop: dict | None, width: int,
     check_intrinsics_rule(rule)
     K = np.array(K, dtype=np.float64, copy=True)
     if crop is not None:
-        x, y, cw, ch = int(crop["x"]), int(crop["y"]), int(crop["width"]), int(crop["height"])
-        if rgb.shape[0] < y + ch or rgb.shape[1] < x + cw:
-            raise NightbenchError(f"image is {rgb.shape[1]}x{rgb.shape[0]}, smaller than the training crop "
-                                  f"{cw}x{ch}+{x}+{y}", path)
-        rgb = rgb[y:y + ch, x:x + cw]
-        K[0, 2] -= x
-        K[1, 2] -= y
-    h0, w0 = rgb.shape[:2]
+        K[0, 2] -= int(crop["x"])
+        K[1, 2] -= int(crop["y"])
+    h0, w0 = (int(crop["height"]), int(crop["width"])) if crop is not None else rgb.shape[:2]
+    rgb = crop_and_resize(rgb, crop, width, height, interpolation, path)
     if (w0, h0) != (width, height):
-        rgb = cv2.resize(rgb, (width, height), interpolation=interpolation)
         sx, sy = width / w0, height / h0
         if rule == RELEASE:  # ResizeWithIntrinsic: K[0, :] *= sx, K[1, :] *= sy
             K[0] *= sx
@@ -63,7 +59,7 @@ def prepare_image(rgb: np.ndarray, K: np.ndarray, crop: dict | None, width: int,
             K[1, 1] *= sy
             K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
             K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
-    return np.ascontiguousarray(rgb), K
+    return rgb, K
 
 
 def flip_intrinsics(K: np.ndarray, width: int, rule: str = RELEASE) -> np.ndarray:

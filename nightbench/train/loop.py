@@ -31,6 +31,15 @@ from nightbench.datasets.reader import Dataset, open_dataset, read_rgb
 from nightbench.errors import NightbenchError
 from nightbench.io import atomic
 from nightbench.io.hashing import sha256_file
+from nightbench.models.checkpoint import (
+    BEST_NAME,
+    LAST_NAME,
+    build_depth_net,
+    build_pose_net,
+    load_checkpoint,
+    load_depth_net,
+    save_checkpoint,
+)
 from nightbench.models.depth_net import disp_to_depth
 from nightbench.models.discriminator import ImagePool, PatchDiscriminator
 from nightbench.models.imagenet import resolve_pretrained, warn_scratch
@@ -42,15 +51,6 @@ from nightbench.models.sbm import StatisticsBasedMask, frame_difference
 from nightbench.models.warping import warp_source
 from nightbench.provenance import provenance
 from nightbench.train import distributed as dist_
-from nightbench.train.checkpoint import (
-    BEST_NAME,
-    LAST_NAME,
-    build_depth_net,
-    build_pose_net,
-    load_checkpoint,
-    load_depth_net,
-    save_checkpoint,
-)
 from nightbench.train.data import (
     RELEASE,
     FrameDataset,

@@ -1,5 +1,8 @@
-"""Checkpoints: plain dicts of tensors, numbers and strings (``torch.load(path, weights_only=True)`` reads
-them without nightbench), and the predictor that turns a checkpoint into an RGB -> depth function.
+"""The one owner of nightbench's checkpoint files (``RUN_DIR/best.pt``, ``last.pt``, written by ``nightbench
+train``): plain dicts of tensors, numbers and strings (``torch.load(path, weights_only=True)`` reads them without
+nightbench), their names, writing, reading, and the networks they hold. It lives with the models, not with the
+training code, so that predicting with a checkpoint imports nothing of ``nightbench.train``
+(:mod:`nightbench.models.inference`).
 
 Keys: format, nightbench_version, architecture, mode ('day'|'rnw'), recipe, input ({crop, width, height,
 source_size}), step, epoch, batch_in_epoch, models {depth, pose[, disc]}, optimizers {g[, d]}, scaler, sbm, pool,
@@ -14,7 +17,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 
 from nightbench import __version__
@@ -78,49 +80,3 @@ def load_depth_net(state: dict[str, Any], path: str | Path):
         raise NightbenchError(f"depth weights do not fit the recipe's network ({str(exc).splitlines()[0]})",
                               path) from None
     return net.eval()
-
-
-class CheckpointPredictor:
-    """RGB uint8 (H, W, 3) -> depth (height, width) float32 metres at the recipe's resolution.
-
-    The image is prepared as RNW's test scripts do: the training crop is applied when the image has the size it
-    was taken from (``input.source_size``), then it is resized bilinearly to the recipe's width x height.
-    """
-
-    def __init__(self, path: str | Path, device: str = "cpu"):
-        state = load_checkpoint(path)
-        self.path = Path(path)
-        self.recipe = state["recipe"]
-        self.input = state["input"]
-        self.width, self.height = int(self.input["width"]), int(self.input["height"])
-        self.crop = self.input.get("crop")
-        self.source_size = self.input.get("source_size")
-        self.device = torch.device(device)
-        self.net = load_depth_net(state, path).to(self.device)
-
-    def prepare(self, rgb: np.ndarray) -> np.ndarray:
-        import cv2
-
-        from nightbench.train.data import prepare_image
-
-        if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
-            raise NightbenchError(f"predictor expects an RGB uint8 (H, W, 3) image, got {rgb.dtype} {rgb.shape}",
-                                  self.path)
-        crop = self.crop
-        if crop is not None and self.source_size is not None and \
-                [rgb.shape[1], rgb.shape[0]] != [int(v) for v in self.source_size]:
-            crop = None  # the image is not the stored full frame (e.g. already cropped): resize only
-        # bilinear, as RNW's test_robotcar_disp.py / test_nuscenes_disp.py resize the test images
-        image, _ = prepare_image(rgb, np.eye(3), crop, self.width, self.height, interpolation=cv2.INTER_LINEAR)
-        return image
-
-    @torch.no_grad()
-    def __call__(self, rgb: np.ndarray) -> np.ndarray:
-        image = torch.from_numpy(self.prepare(rgb)).permute(2, 0, 1).float().div(255.0)[None].to(self.device)
-        disp = self.net(image)[0]
-        return self.net.depth(disp)[0, 0].float().cpu().numpy().astype(np.float32)
-
-
-def predictor_from_checkpoint(path: str | Path, device: str = "cpu") -> CheckpointPredictor:
-    """Callable RGB uint8 (H, W, 3) -> depth (h, w) float32 metres, h x w = the recipe's resolution."""
-    return CheckpointPredictor(path, device)
