@@ -12,7 +12,9 @@ from nightbench.cli.predict import flip_average_option, resize_to_option
 @click.option("--pred", default=None, type=click.Path(path_type=str),
               help="Prediction directory (<id>.npy/.npz/16-bit .png) or stacked predictions.npy in split order.")
 @click.option("--model", default=None,
-              help="Instead of --pred: a checkpoint .pt or a 'package.module:function' to run (writes OUT/pred).")
+              help="Instead of --pred: a model to run (writes OUT/pred): a checkpoint RUN/best.pt, "
+                   "rnw-checkpoint:PATH.ckpt (RNW's released models), hf:ORG/NAME or hf:DIR (Hugging Face depth "
+                   "models), monodepth2:DIR, or a 'package.module:function'.")
 @click.option("--protocol", "protocols", required=True, multiple=True,
               help="Protocol name (rnw-robotcar, rnw-robotcar@1) or a .yaml file; repeat it to score several "
                    "protocols in one pass (one results folder each: OUT/<protocol>).")

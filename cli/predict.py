@@ -28,8 +28,11 @@ flip_average_option = click.option(
 
 
 @click.command("predict")
-@click.option("--model", required=True, help="Checkpoint (RUN_DIR/best.pt), entry point 'package.module:function', "
-              "or rnw-checkpoint:PATH.ckpt (the RNW authors' released Lightning checkpoint).")
+@click.option("--model", required=True, help="Checkpoint (RUN_DIR/best.pt), rnw-checkpoint:PATH.ckpt (the RNW "
+              "authors' released Lightning checkpoint), hf:ORG/NAME or hf:DIR (a Hugging Face depth model), "
+              "monodepth2:DIR, or an entry point 'package.module:function'.")
+@click.option("--pred-type", default=None, type=click.Choice(["depth", "disparity"]),
+              help="What a Hugging Face model whose config does not say it outputs (DPT / MiDaS: disparity).")
 @click.option("--dataset", required=True, type=click.Path(file_okay=False), help="Dataset directory.")
 @click.option("--split", default="test", show_default=True)
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Prediction directory.")
@@ -37,12 +40,12 @@ flip_average_option = click.option(
 @click.option("--force", is_flag=True, help="Replace predictions of another model in --out.")
 @resize_to_option
 @flip_average_option
-def predict(model, dataset, split, out, device, force, resize_to, flip_average) -> None:
+def predict(model, pred_type, dataset, split, out, device, force, resize_to, flip_average) -> None:
     """Predict depth (float32 metres, the model's resolution or --resize-to) for every frame of a split."""
     from nightbench.datasets.reader import open_dataset
     from nightbench.predictors.run import predict_split
 
     ds = open_dataset(dataset)
     out_dir = predict_split(model, ds, split, out, device=device, force=force, resize_to=resize_to,
-                            flip_average=flip_average)
+                            flip_average=flip_average, pred_type=pred_type)
     click.echo(f"wrote {len(ds.split_ids(split))} predictions to {out_dir}")

@@ -43,8 +43,8 @@ class DemoScale:
 # size at the protocol's aspect that the networks take (288x160) costs 4x the time per iteration. The RobotCar
 # predictions are resized to the protocol's GT crop (nightbench eval --resize-to), which scores them as the
 # protocol's nearest-neighbour rule would score the network's own output.
-# Iterations, measured on this world (AbsRel on the night test split; docs/getting_started.md): RNW on NS-Night is
-# still above a constant depth after 120 iterations and well below it from 160 on; on RC-Night 60 suffice.
+# Iterations, measured on this world (AbsRel on the night test split; the table in docs/getting_started.md): RNW
+# on NS-Night is below a constant depth from about 120 iterations on and clearly so at 160; on RC-Night 60 suffice.
 FULL = DemoScale(robotcar_frames=128, nuscenes_seconds=3.0, day_steps=60, rnw_steps={"rc": 60, "ns": 160},
                  train_size=(128, 64), encoder_layers=18, batch_size=4, lr=3e-4, render_scale=0.5, learns=True)
 QUICK = DemoScale(robotcar_frames=32, nuscenes_seconds=0.5, day_steps=2, rnw_steps={"rc": 2, "ns": 2},
