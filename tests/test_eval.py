@@ -175,8 +175,11 @@ def test_k_times_gt_scores_zero_end_to_end(tmp_path):
 
 
 def test_memory_is_bounded_by_a_few_images(tmp_path):
-    """Peak traced memory of a 24-image split is not more than that of a 4-image split (+ slack)."""
-    n_big = 24
+    """Peak traced memory of a 48-image split is not more than that of one chunk of images (16, scored together:
+    their sparse aligned pixels and the chunk's metric terms) plus slack: it does not grow with the split."""
+    from nightbench.metrics.evaluate import CHUNK
+
+    n_big = 3 * CHUNK
     gts = [sparse_gt(192, 384, seed=k, density=0.05) for k in range(n_big)]
     ids, _ = make_nightbench(tmp_path / "ds", gts=gts, levels=[40] * n_big)
     write_preds(tmp_path / "p", ids, [dense_from(g) for g in gts])
@@ -195,7 +198,7 @@ def test_memory_is_bounded_by_a_few_images(tmp_path):
         tracemalloc.stop()
         return top
 
-    small, big = peak(ids[:4]), peak(ids)
+    small, big = peak(ids[:CHUNK]), peak(ids)
     one_image = 192 * 384 * 4 * 3  # a GT, a prediction and an image
     assert big < small + 2 * one_image, (small, big)
 

@@ -254,16 +254,6 @@ def apply_scale(pred: np.ndarray, protocol: Protocol, fit: Fit | tuple[float, fl
     return out.astype(np.float32, copy=False)
 
 
-def prepare_prediction(pred: np.ndarray, gt_hw: tuple[int, int], protocol: Protocol, frame_id: str,
-                       pred_type: str = "depth", pred_path: str | Path | None = None,
-                       pred_scale: float | None = None) -> np.ndarray:
-    """Step 2: the checked float32 map (h, w) of a raw prediction (its own type, depth or disparity) for a cropped
-    GT of ``gt_hw`` = (height, width)."""
-    p = scored_values(as_2d_prediction(pred, frame_id, pred_path), frame_id, pred_path, pred_type, pred_scale)
-    check_aspect(p.shape, gt_hw, frame_id, pred_path, protocol)
-    return p
-
-
 def crop_gt(gt_full: np.ndarray, protocol: Protocol, gt_path: str | Path | None = None
             ) -> tuple[np.ndarray, tuple[int, int, int, int]]:
     """Step 1: the GT inside the protocol's crop (a view) and the crop box (x, y, w, h)."""
@@ -274,24 +264,35 @@ def crop_gt(gt_full: np.ndarray, protocol: Protocol, gt_path: str | Path | None 
 
 def align(gt_full: np.ndarray | SparseGT, pred: np.ndarray, protocol: Protocol, frame_id: str,
           pred_type: str = "depth", gt_path: str | Path | None = None,
-          pred_path: str | Path | None = None, pred_scale: float | None = None) -> Aligned | None:
+          pred_path: str | Path | None = None, pred_scale: float | None = None,
+          shared: dict | None = None) -> Aligned | None:
     """Run steps 1-6 above on a dense (H, W) GT map or its non-zero pixels (a :class:`SparseGT`, e.g. from the GT
     pack: the same pixels in the same order, so the same numbers); None when the GT has no valid pixel under the
-    protocol (the caller reports it)."""
+    protocol (the caller reports it). ``shared``: a dict the caller keeps for one frame's GT and prediction across
+    protocols, so that what they have in common (the checked prediction; the pixels sampled under one crop, lowest
+    depth and resize rule) is computed once."""
+    shared = {} if shared is None else shared
     sparse = gt_full if isinstance(gt_full, SparseGT) else SparseGT.from_dense(gt_full)
     H, W = sparse.shape
     crop = protocol.crop_box(W, H, gt_path)
-    p = prepare_prediction(pred, (crop[3], crop[2]), protocol, frame_id, pred_type, pred_path, pred_scale)
-    pixels, values = sparse.cropped(crop)
-    with np.errstate(invalid="ignore"):
-        lowest = 0.0 if protocol.median_pixels == "positive_gt" else protocol.min_depth
-        keep = values > lowest  # the pixels any step needs: scale pixels include the valid ones
-    idx, gt_v = pixels[keep], values[keep].astype(np.float32)
+    if "checked" not in shared:  # step 2's value checks do not depend on the protocol
+        shared["checked"] = scored_values(as_2d_prediction(pred, frame_id, pred_path), frame_id, pred_path,
+                                          pred_type, pred_scale)
+    p = shared["checked"]
+    check_aspect(p.shape, (crop[3], crop[2]), frame_id, pred_path, protocol)
+    lowest = 0.0 if protocol.median_pixels == "positive_gt" else protocol.min_depth
+    key = (crop, lowest, protocol.resize_method, protocol.resize_domain)
+    if key not in shared:
+        pixels, values = sparse.cropped(crop)
+        with np.errstate(invalid="ignore"):
+            keep = values > lowest  # the pixels any step needs: scale pixels include the valid ones
+        idx, gt_v = pixels[keep], values[keep].astype(np.float32)
+        rows, cols = np.divmod(idx, crop[2])
+        shared[key] = idx, gt_v, sample_prediction(p, rows, cols, crop[2], crop[3], protocol, pred_type)
+    idx, gt_v, pred_v = shared[key]
     valid = protocol.valid_gt(gt_v)
     if not valid.any():
         return None
-    rows, cols = np.divmod(idx, crop[2])
-    pred_v = sample_prediction(p, rows, cols, crop[2], crop[3], protocol, pred_type)
     fit = None
     if protocol.scaling == "median":
         on = slice(None) if protocol.median_pixels == "positive_gt" else valid
@@ -299,9 +300,8 @@ def align(gt_full: np.ndarray | SparseGT, pred: np.ndarray, protocol: Protocol, 
         fit = Fit(scale=m[0] / m[1], medians=m)
     elif protocol.scaling != "none":
         fit = fit_alignment(gt_v[valid], pred_v[valid], protocol)
-    pred_v = apply_scale(pred_v[valid], protocol, fit)
-    return Aligned(gt=gt_v[valid], pred=pred_v, scale=1.0 if fit is None else fit.scale, crop=crop,
-                   pixels=idx[valid], fit=fit)
+    return Aligned(gt=gt_v[valid], pred=apply_scale(pred_v[valid], protocol, fit),
+                   scale=1.0 if fit is None else fit.scale, crop=crop, pixels=idx[valid], fit=fit)
 
 
 def dense_prediction(pred: np.ndarray, aligned: Aligned, protocol: Protocol, pred_type: str = "depth") -> np.ndarray:

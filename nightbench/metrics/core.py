@@ -25,16 +25,16 @@ METRIC_LABELS: dict[str, str] = {"abs_rel": "AbsRel", "sq_rel": "SqRel", "rmse":
                                  "log10": "log10"}
 
 
-def _terms(gt: np.ndarray, pred: np.ndarray, arithmetic: str) -> tuple[list[str], np.ndarray]:
-    """(names, (9, N) float64) of the per-pixel terms whose means make the metrics, computed in ``arithmetic``'s
-    dtype (``float32`` as md4all's torch code computes them, so that a ratio at a threshold falls on the same side)."""
+def _terms(gt: np.ndarray, pred: np.ndarray, arithmetic: str) -> dict[str, np.ndarray]:
+    """The per-pixel terms (N,) whose means make the metrics, computed in ``arithmetic``'s dtype (``float32`` as
+    md4all's torch code computes them, so that a ratio at a threshold falls on the same side)."""
     dtype = np.float32 if arithmetic == "float32" else np.float64
     gt = np.asarray(gt, dtype=dtype).ravel()
     pred = np.asarray(pred, dtype=dtype).ravel()
     diff = gt - pred
     log_d = np.log(pred) - np.log(gt)
     thresh = np.maximum(gt / pred, pred / gt)
-    sums = {
+    return {
         "abs_rel": np.abs(diff) / gt,
         "sq_rel": diff * diff / gt,
         "rmse": diff * diff,
@@ -45,22 +45,19 @@ def _terms(gt: np.ndarray, pred: np.ndarray, arithmetic: str) -> tuple[list[str]
         "log_d": log_d,
         "log10": np.abs(log_d) / dtype(np.log(10.0)),
     }
-    terms = np.empty((len(sums), gt.size), dtype=np.float64)
-    for row, v in zip(terms, sums.values()):
-        row[:] = v
-    return list(sums), terms
 
 
-def _group_metrics(names: list[str], terms: np.ndarray, labels: np.ndarray, n_bins: int
+def _group_metrics(terms: dict[str, np.ndarray], labels: np.ndarray, n_bins: int, keep: np.ndarray | None = None
                    ) -> tuple[dict[str, np.ndarray], np.ndarray]:
-    """Every metric per group of ``labels`` (N,) in [0, n_bins) from the terms of :func:`_terms`. One bincount over
-    the terms laid end to end, each term's groups offset by n_bins: every group's terms are added in pixel order (the
-    float64 sums nine separate bincounts would give), in one pass."""
+    """Every metric per group of ``labels`` (N,) in [0, n_bins) from the terms of :func:`_terms` (only the pixels
+    where ``keep``, when given): each group's terms are summed in pixel order in float64 (bincount)."""
+    if keep is not None:
+        labels = labels[keep]
     counts = np.bincount(labels, minlength=n_bins).astype(np.int64)
-    groups = (labels[None, :] + n_bins * np.arange(len(names))[:, None]).ravel()
-    totals = np.bincount(groups, weights=terms.ravel(), minlength=n_bins * len(names)).reshape(len(names), n_bins)
+    totals = {k: np.bincount(labels, weights=(v if keep is None else v[keep]).astype(np.float64), minlength=n_bins)
+              for k, v in terms.items()}
     with np.errstate(invalid="ignore", divide="ignore"):
-        mean = {k: totals[j] / counts for j, k in enumerate(names)}
+        mean = {k: totals[k] / counts for k in terms}
         out = {
             "abs_rel": mean["abs_rel"],
             "sq_rel": mean["sq_rel"],
@@ -85,28 +82,39 @@ def binned_metrics(gt: np.ndarray, pred: np.ndarray, labels: np.ndarray | None =
     of the per-pixel differences, ratios and logs (:func:`_terms`); the means over pixels are always accumulated in
     float64. Returns ({metric: (n_bins,) float64}, counts (n_bins,) int64); metrics of an empty group are NaN.
     """
-    names, terms = _terms(gt, pred, arithmetic)
+    terms = _terms(gt, pred, arithmetic)
     if labels is None:
-        return _group_metrics(names, terms, np.zeros(terms.shape[1], dtype=np.int64), n_bins)
+        return _group_metrics(terms, np.zeros(len(terms["abs_rel"]), dtype=np.int64), n_bins)
     labels = np.asarray(labels, dtype=np.int64).ravel()
     keep = (labels >= 0) & (labels < n_bins)
-    if not keep.all():
-        terms, labels = terms[:, keep], labels[keep]
-    return _group_metrics(names, terms, labels, n_bins)
+    return _group_metrics(terms, labels, n_bins, None if keep.all() else keep)
+
+
+def images_metrics(gts: list[np.ndarray], preds: list[np.ndarray], labels: list[np.ndarray], n_bins: int,
+                   arithmetic: str = "float64") -> list[tuple[dict[str, float], dict[str, np.ndarray], np.ndarray]]:
+    """For each image (its valid pixels ``gts[i]``, ``preds[i]`` and depth-bin ``labels[i]``): (the metrics over all
+    its pixels, per bin, and the bin counts), as :func:`binned_metrics` with and without the labels would give them,
+    for all images in one vectorized pass (the per-pixel terms once, a bincount per term and kind of group; each
+    group's terms are still added in pixel order, so the numbers are the same as image by image)."""
+    if not gts:
+        return []
+    sizes = np.array([len(g) for g in gts])
+    image = np.repeat(np.arange(len(gts)), sizes)
+    terms = _terms(np.concatenate(gts), np.concatenate(preds), arithmetic)
+    overall, _ = _group_metrics(terms, image, len(gts))
+    label = np.concatenate(labels).astype(np.int64)
+    keep = (label >= 0) & (label < n_bins)
+    per_bin, counts = _group_metrics(terms, image * n_bins + label, len(gts) * n_bins, None if keep.all() else keep)
+    return [({k: float(overall[k][i]) for k in METRIC_NAMES},
+             {k: v[i * n_bins:(i + 1) * n_bins] for k, v in per_bin.items()}, counts[i * n_bins:(i + 1) * n_bins])
+            for i in range(len(gts))]
 
 
 def image_metrics(gt: np.ndarray, pred: np.ndarray, labels: np.ndarray, n_bins: int, arithmetic: str = "float64"
                   ) -> tuple[dict[str, float], dict[str, np.ndarray], np.ndarray]:
-    """(the metrics over all pixels, per group, and the group counts) of one image: :func:`binned_metrics` with and
-    without ``labels``, from one computation of the per-pixel terms (the same numbers)."""
-    names, terms = _terms(gt, pred, arithmetic)
-    overall, _ = _group_metrics(names, terms, np.zeros(terms.shape[1], dtype=np.int64), 1)
-    labels = np.asarray(labels, dtype=np.int64).ravel()
-    keep = (labels >= 0) & (labels < n_bins)
-    if not keep.all():
-        terms, labels = terms[:, keep], labels[keep]
-    per_bin, counts = _group_metrics(names, terms, labels, n_bins)
-    return {k: float(overall[k][0]) for k in METRIC_NAMES}, per_bin, counts
+    """(the metrics over all pixels, per group, and the group counts) of one image: :func:`images_metrics` of one."""
+    return images_metrics([np.asarray(gt).ravel()], [np.asarray(pred).ravel()], [np.asarray(labels).ravel()], n_bins,
+                          arithmetic)[0]
 
 
 def compute_metrics(gt: np.ndarray, pred: np.ndarray, arithmetic: str = "float64") -> dict[str, float]:

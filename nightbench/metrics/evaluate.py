@@ -26,7 +26,7 @@ from nightbench.datasets.reader import Dataset, read_gt_bytes
 from nightbench.errors import NightbenchError
 from nightbench.io.hashing import manifest_hash, sha256_bytes, sha256_file
 from nightbench.metrics.align import align
-from nightbench.metrics.core import METRIC_NAMES, image_metrics
+from nightbench.metrics.core import METRIC_NAMES, images_metrics
 from nightbench.predictors.files import Entry, PredictionSet, load_entry, open_predictions, predictions_hash
 from nightbench.protocols import Protocol
 
@@ -112,32 +112,47 @@ def _gt_of(task: FrameTask, pack: str | None) -> tuple[SparseGT, str]:
     return sparse_from_npy_bytes(data, path), sha256_bytes(data)
 
 
-def score_frame(task: FrameTask, scoring: Scoring) -> list[ImageResult]:
-    """Load one frame's GT and prediction once and score them under each protocol (runs in a worker process when
-    ``workers > 1``); one result per protocol, in order."""
-    gt, gt_sha = _gt_of(task, scoring.pack)
-    pred, sha = load_entry(task.entry)
-    scale = None if task.entry.path.suffix.lower() == ".png" else scoring.pred_scale
-    return [_score(task, gt, pred, protocol, scoring.pred_type, scale, sha, gt_sha)
-            for protocol in scoring.protocols]
+def score_frames(chunk: list[FrameTask], scoring: Scoring) -> list[list[ImageResult]]:
+    """Score a chunk of frames (a worker's task when ``workers > 1``): each frame's GT and prediction are loaded
+    once, aligned under each protocol and dropped (memory stays bounded by one frame's maps); the metrics of the
+    chunk's images under one protocol are then computed in one vectorized pass
+    (:func:`nightbench.metrics.core.images_metrics`: the same numbers as image by image). Returns, per frame, one
+    result per protocol."""
+    aligned, meta = [], []
+    for task in chunk:
+        gt, gt_sha = _gt_of(task, scoring.pack)
+        pred, sha = load_entry(task.entry)
+        scale = None if task.entry.path.suffix.lower() == ".png" else scoring.pred_scale
+        shared: dict = {}  # what the protocols have in common for this frame is computed once
+        aligned.append([align(gt, pred, p, task.id, scoring.pred_type, gt_path=task.gt_path,
+                              pred_path=task.entry.path, pred_scale=scale, shared=shared) for p in scoring.protocols])
+        meta.append((gt.shape, gt_sha, sha))
+    per_protocol = [_results(chunk, meta, [a[k] for a in aligned], protocol)
+                    for k, protocol in enumerate(scoring.protocols)]
+    return [list(results) for results in zip(*per_protocol)]
 
 
-def _score(task: FrameTask, gt: SparseGT, pred: np.ndarray, protocol: Protocol, pred_type: str,
-           pred_scale: float | None, sha: str | None, gt_sha: str) -> ImageResult:
-    aligned = align(gt, pred, protocol, task.id, pred_type, gt_path=task.gt_path, pred_path=task.entry.path,
-                    pred_scale=pred_scale)
-    crop = aligned.crop if aligned is not None else protocol.crop_box(gt.shape[1], gt.shape[0], task.gt_path)
-    lum = task.luminance.get(crop_key(crop))
-    if lum is None:  # a dataset without the builder's (or the pack's) stored value: decode the image
-        lum = luminance_of_file(task.image_path, crop, gt.shape)
-    if aligned is None:
-        return ImageResult(task.id, None, 0, None, lum, pred_sha256=sha, gt_sha256=gt_sha, condition=task.condition)
+def _results(chunk: list[FrameTask], meta: list[tuple], aligned: list, protocol: Protocol) -> list[ImageResult]:
+    """The ImageResults of a chunk under one protocol from its aligned pixels (None: no valid GT pixel)."""
     edges = np.asarray(protocol.depth_bins)
-    labels = np.digitize(aligned.gt, edges) - 1
-    metrics, per_bin, counts = image_metrics(aligned.gt, aligned.pred, labels, len(edges) - 1, protocol.arithmetic)
-    bins = {k: [float(v) for v in per_bin[k]] for k in METRIC_NAMES}
-    return ImageResult(task.id, metrics, int(aligned.gt.size), aligned.scale, lum, bins,
-                       [int(c) for c in counts], sha, gt_sha, task.condition, aligned.shift)
+    scored = [a for a in aligned if a is not None]
+    metrics = iter(images_metrics([a.gt for a in scored], [a.pred for a in scored],
+                                  [np.digitize(a.gt, edges) - 1 for a in scored], len(edges) - 1, protocol.arithmetic))
+    out = []
+    for task, (shape, gt_sha, sha), a in zip(chunk, meta, aligned):
+        crop = a.crop if a is not None else protocol.crop_box(shape[1], shape[0], task.gt_path)
+        lum = task.luminance.get(crop_key(crop))
+        if lum is None:  # a dataset without the builder's (or the pack's) stored value: decode the image
+            lum = luminance_of_file(task.image_path, crop, shape)
+        if a is None:
+            out.append(ImageResult(task.id, None, 0, None, lum, pred_sha256=sha, gt_sha256=gt_sha,
+                                   condition=task.condition))
+            continue
+        overall, per_bin, counts = next(metrics)
+        out.append(ImageResult(task.id, overall, int(a.gt.size), a.scale, lum,
+                               {k: [float(v) for v in per_bin[k]] for k in METRIC_NAMES}, [int(c) for c in counts],
+                               sha, gt_sha, task.condition, a.shift))
+    return out
 
 
 def check_protocol_fits(dataset: Dataset, protocol: Protocol) -> None:
@@ -179,15 +194,30 @@ def _tasks(dataset: Dataset, frames: list, pset: PredictionSet, pack: GtPack | N
                       dataset.condition_of(f.id)) for f, e in zip(frames, pset.entries)]
 
 
+CHUNK = 16  # frames per task: the metrics of a chunk are one vectorized pass per protocol
+
+
 def _run(fn, tasks: list, workers: int, bar, stacked: Path | None) -> tuple[list, str | None]:
-    """(fn over tasks in order, the SHA-256 of the stacked predictions file when ``stacked``). With workers the
-    stacked file is hashed by a pool task queued first, beside the frames, so no serial hashing follows the pool."""
+    """(fn over chunks of the tasks, flattened to one item per task in order; the SHA-256 of the stacked predictions
+    file when ``stacked``). With workers the stacked file is hashed by a pool task queued first, beside the frames,
+    so no serial hashing follows the pool. ``bar``: a progress bar over the tasks."""
+    size = max(1, min(CHUNK, len(tasks) // (4 * workers))) if workers > 1 else CHUNK
+    chunks = [tasks[i:i + size] for i in range(0, len(tasks), size)]
+
+    def collect(parts) -> list:
+        done = []
+        for part in parts:
+            done += part
+            bar.update(len(part))
+        bar.close()
+        return done
+
     if workers <= 1:
-        return list(bar(map(fn, tasks))), None if stacked is None else sha256_file(stacked)
+        return collect(map(fn, chunks)), None if stacked is None else sha256_file(stacked)
     with ProcessPoolExecutor(max_workers=workers) as pool:
         try:
             digest = None if stacked is None else pool.submit(sha256_file, stacked)
-            done = list(bar(pool.map(fn, tasks, chunksize=max(1, min(16, len(tasks) // (4 * workers))))))
+            done = collect(pool.map(fn, chunks))
             return done, None if digest is None else digest.result()
         except BaseException:
             pool.shutdown(wait=True, cancel_futures=True)
@@ -229,9 +259,9 @@ def evaluate(dataset: Dataset, split: str, pred_path: str | Path, protocol: Prot
         _PACKS.clear()
         _PACKS[str(found.path)] = found  # forked workers inherit it
     desc = f"eval {protocols[0].id}" + (f" (+{len(protocols) - 1})" if len(protocols) > 1 else "")
-    bar = functools.partial(tqdm, total=len(frames), desc=desc, unit="img", disable=not progress)
+    bar = tqdm(total=len(frames), desc=desc, unit="img", disable=not progress)
     stacked = pset.entries[0].path if pset.kind == "stacked" else None
-    per_frame, stacked_sha = _run(functools.partial(score_frame, scoring=scoring),
+    per_frame, stacked_sha = _run(functools.partial(score_frames, scoring=scoring),
                                   _tasks(dataset, frames, pset, found), workers, bar, stacked)
     results = [[r[k] for r in per_frame] for k in range(len(protocols))]
     file_hashes = {r.id: r.pred_sha256 for r in results[0] if r.pred_sha256 is not None}
