@@ -27,7 +27,7 @@ BUILD = ["--window", "4", "--test-gap", "0.3", "--test-fraction", "0.3", "--test
 
 
 def main() -> None:
-    args = common_arguments(__doc__, frames=96).parse_args()
+    args = common_arguments(__doc__, frames=96, batch_size=4).parse_args()
     import torch
 
     from nightbench.datasets.reader import open_dataset
@@ -45,10 +45,10 @@ def main() -> None:
                      *(["--night"] if cond == "night" else [])])
                 run(["build", "robotcar", "--raw", str(raw), "--calib", str(raw), "--preset", f"rc-{cond}", "--out",
                      str(ds_dir), *BUILD])
-        common = ["--set", f"width={args.width}", "--set", f"height={args.height}", "--set", "batch_size=4",
-                  "--set", "encoder_layers=18", "--set", "num_workers=0", "--set", "checkpoint_every=0",
-                  "--set", "preview_every=0", "--set", "epoch_checkpoint_every=0", "--set", "epochs=1000",
-                  "--set", "lr=3e-4", "--pretrained", "none", "--no-progress"]
+        common = ["--set", f"width={args.width}", "--set", f"height={args.height}", "--set",
+                  f"batch_size={args.batch_size}", "--set", "encoder_layers=18", "--set", "num_workers=0", "--set",
+                  "checkpoint_every=0", "--set", "preview_every=0", "--set", "epoch_checkpoint_every=0", "--set",
+                  "epochs=1000", "--set", "lr=3e-4", "--pretrained", "none", "--no-progress"]
         for kv in args.overrides:
             common += ["--set", kv]
         steps = ["--set", f"max_steps={args.steps}"]
@@ -67,7 +67,7 @@ def main() -> None:
         score = score_runs(ds, runs, args.width, args.height)
         print(f"synthetic night world: {len(ds.split_ids('train'))} training frames, {len(ds.split_ids('test'))} "
               "test frames; "
-              f"{args.steps} iterations at {args.width}x{args.height}, batch 4, ResNet-18")
+              f"{args.steps} iterations at {args.width}x{args.height}, batch {args.batch_size}, ResNet-18")
         for name, v in score.items():
             took = f"   ({seconds[name]:.0f} s)" if name in seconds else ""
             print(f"  AbsRel on rc-night  {name:17s} {v:.4f}{took}")

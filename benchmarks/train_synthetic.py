@@ -1,8 +1,8 @@
 """Does a short CPU run of `train day` learn depth on the synthetic world? (on demand; minutes on a CPU)
 
 synth robotcar (day, FRAMES frames) -> build robotcar (rc-day, nightbench layout) -> train day for STEPS
-iterations at WIDTHxHEIGHT (ResNet-18, constant learning rate 3e-4 unless --set lr=... says otherwise) ->
-median-scaled AbsRel on the test split against the LiDAR GT, printed next to the untrained network's and a
+iterations at WIDTHxHEIGHT, batch BATCH_SIZE (ResNet-18, constant learning rate 3e-4 unless --set lr=... says
+otherwise) -> median-scaled AbsRel on the test split against the LiDAR GT, printed next to the untrained network's and a
 constant predictor's, with the ratios. Scoring follows rnw-robotcar (GT centre crop 1152x640, nearest resize of
 the prediction, GT in (0, 40) m, per-image median scaling, clip to [1e-5, 40]) but without its aspect check, so
 that small non-1.8 resolutions can be used. The CI test (tests/test_train_synthetic.py) runs the defaults and
@@ -49,11 +49,12 @@ def score_runs(ds, runs: dict[str, Path], width: int, height: int) -> dict[str, 
     return score
 
 
-def common_arguments(doc: str, frames: int) -> argparse.ArgumentParser:
+def common_arguments(doc: str, frames: int, batch_size: int) -> argparse.ArgumentParser:
     """The options both synthetic-world training benchmarks take."""
     ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("--frames", type=int, default=frames)
     ap.add_argument("--steps", type=int, default=150)
+    ap.add_argument("--batch-size", type=int, default=batch_size)
     ap.add_argument("--width", type=int, default=128)
     ap.add_argument("--height", type=int, default=64)
     ap.add_argument("--threads", type=int, default=1)
@@ -77,7 +78,7 @@ def run_cli(cmd: list[str]) -> float:
 
 
 def main() -> None:
-    ap = common_arguments(__doc__, frames=64)
+    ap = common_arguments(__doc__, frames=64, batch_size=2)
     ap.add_argument("--tag", default="", help="suffix of the run folders in --workdir (to keep several settings)")
     args = ap.parse_args()
     import torch
@@ -97,10 +98,10 @@ def main() -> None:
                  "--window", "4", "--test-gap", "0.3", "--test-fraction", "0.3", "--test-spacing", "1",
                  "--min-gt-points", "100"])
         t1 = time.perf_counter()
-        common = ["--set", f"width={args.width}", "--set", f"height={args.height}", "--set", "batch_size=4",
-                  "--set", "encoder_layers=18", "--set", "num_workers=0", "--set", "checkpoint_every=0",
-                  "--set", "preview_every=0", "--set", "warmup_iters=0", "--set", "epochs=1000", "--set", "lr=3e-4",
-                  "--pretrained", "none", "--no-progress"]
+        common = ["--set", f"width={args.width}", "--set", f"height={args.height}", "--set",
+                  f"batch_size={args.batch_size}", "--set", "encoder_layers=18", "--set", "num_workers=0", "--set",
+                  "checkpoint_every=0", "--set", "preview_every=0", "--set", "warmup_iters=0", "--set", "epochs=1000",
+                  "--set", "lr=3e-4", "--pretrained", "none", "--no-progress"]
         for kv in args.overrides:
             common += ["--set", kv]
         runs = {name: root / f"{name}{args.tag}" for name in ("untrained", "trained")}

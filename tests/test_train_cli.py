@@ -151,7 +151,8 @@ def test_predictor_applies_the_training_crop(runs, tmp_path):
 
 def test_mixed_precision_step_runs_under_cpu_autocast(runs, tmp_path):
     """The autocast regions of a full RNW step (networks in reduced precision, losses and warping in float32).
-    CUDA float16 cannot run here; CPU autocast (bfloat16) runs the same code and catches dtype mix-ups."""
+    CUDA float16 cannot run here; CPU autocast (bfloat16) runs the same code and catches dtype mix-ups. One image:
+    bfloat16 convolutions take torch's slow reference path on CPUs without bfloat16 units (7 s an image here)."""
     import torch
 
     from nightbench.train import distributed as dist_
@@ -159,14 +160,14 @@ def test_mixed_precision_step_runs_under_cpu_autocast(runs, tmp_path):
     from nightbench.train.loop import Trainer
     from nightbench.train.recipes import resolve
 
-    recipe = resolve("rc", ["width=64", "height=64", "batch_size=2", "encoder_layers=18", "pool_size=2",
+    recipe = resolve("rc", ["width=64", "height=64", "batch_size=1", "encoder_layers=18", "pool_size=2",
                             "pretrained=none", "pose_pretrained=none"], mode="rnw")
     trainer = Trainer(recipe, open_dataset(runs["night"]), tmp_path / "run", dist_.setup("cpu"),
                       open_dataset(runs["day"]), runs["day_model"], progress=False)
     trainer.amp = True
     before = {name: [p.detach().clone() for p in net.parameters()]
               for name, net in [("depth", trainer.depth), ("pose", trainer.pose), ("disc", trainer.disc)]}
-    out = trainer.train_step(collate([trainer.data[0], trainer.data[1]]))
+    out = trainer.train_step(collate([trainer.data[0]]))
     assert all(np.isfinite(out[k]) for k in ("loss", "photometric", "smoothness", "g_loss", "d_loss")), out
     for name, net in [("depth", trainer.depth), ("pose", trainer.pose), ("disc", trainer.disc)]:
         params = list(net.parameters())

@@ -4,7 +4,7 @@
 The synthetic world end to end: `nightbench synth robotcar` -> `nightbench build robotcar` (rc-day) ->
 `nightbench train day`, scored against the world's analytic depth of the test frames (an independent truth:
 neither the LiDAR GT nor nightbench's metrics engine); plus the user path `nightbench eval --model ...
---protocol rnw-robotcar` on a checkpoint at the protocol's 1.8 aspect.
+--resize-to 1152x640 --protocol rnw-robotcar` on the learned checkpoint, scored better than a constant depth.
 """
 
 from __future__ import annotations
@@ -36,10 +36,7 @@ def _train(args: list[str]) -> None:
     assert res.exit_code == 0, res.output
 
 
-SYN_W, SYN_H = 288, 160  # the 1.8 aspect of the 1152x640 crop, which rnw-robotcar requires
-SYN = ["--set", f"width={SYN_W}", "--set", f"height={SYN_H}", "--set", "batch_size=4", "--set", "encoder_layers=18",
-       "--set", "num_workers=0", "--set", "checkpoint_every=0", "--set", "preview_every=0", "--set", "log_every=1",
-       "--set", "warmup_iters=0", "--pretrained", "none"]
+SYN_W, SYN_H = 288, 160  # the truth-warp check runs at the 1.8 aspect of the 1152x640 crop
 
 
 def _invoke(args: list[str]) -> None:
@@ -133,17 +130,28 @@ def test_training_inputs_agree_with_the_analytic_world(synthetic_day):
     print("truth warp errors (pixel-centre, release):", errors, released)
 
 
-# Learning on CPU within a CI budget: 128x64 (a 1152x640 crop squeezed to aspect 2), ResNet-18, a constant
+# Learning on CPU within a CI budget: 128x64 (a 1152x640 crop squeezed to aspect 2), ResNet-18, batch 2, a constant
 # learning rate of 3e-4 (the recipe's 1e-4 needs many more steps). Measured (benchmarks/train_synthetic.py, seeds
-# 0, 1): AbsRel 0.30 and 0.32 after 150 steps against 0.55 untrained and 0.55 for a constant depth.
+# 0, 1, LiDAR GT): AbsRel 0.344 and 0.338 after 150 steps against 0.555 untrained and 0.555 for a constant depth
+# (batch 4 costs 1.5x the time for 0.30 and 0.32; 100 steps at batch 4 reach only 0.40 and 0.44; lr 6e-4 diverges).
 LEARN_W, LEARN_H, LEARN_STEPS = 128, 64, 150
-LEARN = ["--set", f"width={LEARN_W}", "--set", f"height={LEARN_H}", "--set", "batch_size=4",
+LEARN = ["--set", f"width={LEARN_W}", "--set", f"height={LEARN_H}", "--set", "batch_size=2",
          "--set", "encoder_layers=18", "--set", "num_workers=0", "--set", "checkpoint_every=0",
          "--set", "preview_every=0", "--set", "epoch_checkpoint_every=0", "--set", "log_every=10",
          "--set", "warmup_iters=0", "--set", "lr=3e-4", "--set", "epochs=1000", "--pretrained", "none"]
 
 
-def test_train_day_learns_the_synthetic_world(synthetic_day, tmp_path):
+@pytest.fixture(scope="module")
+def learned(synthetic_day, module_dir):
+    """The untrained network (0 iterations) and a LEARN_STEPS run, both at LEARN_W x LEARN_H."""
+    _, day = synthetic_day
+    runs = {"untrained": module_dir / "untrained", "run": module_dir / "run"}
+    for name, steps in (("untrained", 0), ("run", LEARN_STEPS)):
+        _train(["--dataset", str(day), "--out", str(runs[name]), *LEARN, "--set", f"max_steps={steps}"])
+    return runs
+
+
+def test_train_day_learns_the_synthetic_world(synthetic_day, learned):
     raw, day = synthetic_day
     from nightbench.synth import load_truth
 
@@ -155,11 +163,9 @@ def test_train_day_learns_the_synthetic_world(synthetic_day, tmp_path):
     for f in frames:  # analytic depth of each test frame over the training crop, at the network's resolution
         depth = truth.camera_depth(f.sequence, f.timestamp)[c["y"]:c["y"] + c["height"], c["x"]:c["x"] + c["width"]]
         gts.append(cv2.resize(depth.astype(np.float32), (LEARN_W, LEARN_H), interpolation=cv2.INTER_NEAREST))
-    _train(["--dataset", str(day), "--out", str(tmp_path / "untrained"), *LEARN, "--set", "max_steps=0"])
-    _train(["--dataset", str(day), "--out", str(tmp_path / "run"), *LEARN, "--set", f"max_steps={LEARN_STEPS}"])
     score = {}
     for name in ("run", "untrained"):
-        predict = predictor_from_checkpoint(tmp_path / name / "best.pt")
+        predict = predictor_from_checkpoint(learned[name] / "best.pt")
         score[name] = np.mean([median_scaled_abs_rel(predict(ds.load_image(f.id)), g) for f, g in zip(frames, gts)])
     score["constant"] = np.mean([median_scaled_abs_rel(np.ones_like(g), g) for g in gts])
     print(f"synthetic world AbsRel over {len(frames)} test frames:", score)
@@ -167,19 +173,21 @@ def test_train_day_learns_the_synthetic_world(synthetic_day, tmp_path):
     assert score["run"] < 0.75 * score["untrained"], score
 
 
-def test_synthetic_world_pipeline(synthetic_day, tmp_path):
-    """train day at the protocol's aspect (288x160) -> nightbench eval --model under rnw-robotcar, next to a
-    constant prediction scored through --pred."""
+def test_synthetic_world_pipeline(synthetic_day, learned, tmp_path):
+    """The user path on the learned checkpoint: nightbench eval --model under rnw-robotcar (its LiDAR GT, its
+    1.8-aspect check: the 128x64 output is resized to the 1152x640 GT crop with --resize-to, nearest neighbour as
+    the protocol resizes), next to a constant prediction scored through --pred; the trained model scores better."""
     _, day = synthetic_day
     ds = open_dataset(day)
-    _train(["--dataset", str(day), "--out", str(tmp_path / "run"), *SYN, "--set", "max_steps=3"])
     const_dir = tmp_path / "const"
     const_dir.mkdir()
     for i in ds.split_ids("test"):
-        np.save(const_dir / f"{i}.npy", np.full((SYN_H, SYN_W), 10.0, np.float32))
-    trained = _results(tmp_path, day, "trained", "--model", str(tmp_path / "run" / "best.pt"))
+        np.save(const_dir / f"{i}.npy", np.full((640, 1152), 10.0, np.float32))
+    trained = _results(tmp_path, day, "trained", "--model", str(learned["run"] / "best.pt"), "--resize-to", "1152x640")
     const = _results(tmp_path, day, "constant", "--pred", str(const_dir))
     n = len(ds.split_ids("test"))
     for res in (trained, const):
         assert res["counts"]["images"] == n and np.isfinite(res["metrics"]["abs_rel"])
-    print("synthetic world AbsRel (3 steps / constant):", trained["metrics"]["abs_rel"], const["metrics"]["abs_rel"])
+    print("synthetic world AbsRel under rnw-robotcar (trained / constant):", trained["metrics"]["abs_rel"],
+          const["metrics"]["abs_rel"])
+    assert trained["metrics"]["abs_rel"] < 0.9 * const["metrics"]["abs_rel"], (trained["metrics"], const["metrics"])
