@@ -45,16 +45,45 @@ def _conv3x3(cin: int, cout: int) -> nn.Conv2d:
     return nn.Conv2d(cin, cout, 3, padding=1, padding_mode="reflect", bias=True)
 
 
+# Which of a 3x3 kernel's rows (columns) act on each tap of the equivalent stride-2 transposed convolution: on a
+# nearest-upsampled map, output row 2i reads input rows (i-1, i, i) and row 2i+1 rows (i, i, i+1), so taps 3, 1
+# (output row 2i) and 2, 0 (row 2i+1) of a 4-tap kernel carry w0, w1+w2 and w0+w1, w2.
+_TAPS = ((0.0, 0.0, 1.0), (0.0, 1.0, 1.0), (1.0, 1.0, 0.0), (1.0, 0.0, 0.0))
+SUBPIXEL_MIN_PIXELS = 512  # below this input area (10x18 at the rc recipe's 1/32) the plain path is faster on CPU
+
+
 class UpConv(nn.Module):
-    """Nearest x2 upsampling, 3x3 reflect-padded convolution, LeakyReLU(0.01)."""
+    """Nearest x2 upsampling, 3x3 reflect-padded convolution, LeakyReLU(0.01).
+
+    With ``subpixel`` (the default) the same function is computed without making the upsampled map: a stride-2
+    transposed convolution whose 4x4 kernel sums the 3x3 weights that fall on one input pixel, on the input
+    padded by edge replication (the upsampled map's reflected border is the input's edge pixel). That is 4 instead
+    of 9 multiply-adds per output pixel and channel, forward and backward; parameters and their names are
+    unchanged, and results differ only by float rounding (closer to a float64 evaluation than the plain path,
+    tests/test_train_speed.py)."""
 
     def __init__(self, cin: int, cout: int):
         super().__init__()
         self.conv = _conv3x3(cin, cout)
         self.act = nn.LeakyReLU(LEAKY_SLOPE, inplace=True)
+        self.subpixel = True
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.act(self.conv(F.interpolate(x, scale_factor=2.0, mode="nearest")))
+        if not self.subpixel or x.shape[-1] * x.shape[-2] < SUBPIXEL_MIN_PIXELS:
+            return self.act(self.conv(F.interpolate(x, scale_factor=2.0, mode="nearest")))
+        w = self.conv.weight
+        taps = torch.tensor(_TAPS, dtype=w.dtype, device=w.device)
+        kernel = torch.einsum("kp,oipq,lq->iokl", taps, w, taps)  # (cin, cout, 4, 4)
+        y = F.conv_transpose2d(F.pad(x, (1, 1, 1, 1), mode="replicate"), kernel, self.conv.bias, stride=2,
+                               padding=3)
+        return self.act(y)
+
+
+def set_subpixel(net: nn.Module, on: bool) -> None:
+    """Switch every :class:`UpConv` in ``net`` to the sub-pixel path (on) or the plain upsample-then-convolve path."""
+    for m in net.modules():
+        if isinstance(m, UpConv):
+            m.subpixel = bool(on)
 
 
 class DepthDecoder(nn.Module):

@@ -12,16 +12,28 @@ ROBUST_EPS = 1e-3
 C1, C2 = 0.01 ** 2, 0.03 ** 2
 
 
-def ssim_distance(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+class SSIMTarget:
+    """What SSIM needs of the target alone (B, C, H, W): its reflect-padded copy, local mean and variance. A step
+    compares one target with ten or more images; computing these once gives the same numbers bit for bit."""
+
+    def __init__(self, y: torch.Tensor):
+        self.image = y
+        self.padded = F.pad(y, (1, 1, 1, 1), mode="reflect")
+        self.mu = F.avg_pool2d(self.padded, 3, 1)
+        self.sigma = F.avg_pool2d(self.padded * self.padded, 3, 1) - self.mu ** 2
+        self.mu_sq = self.mu ** 2
+
+
+def ssim_distance(x: torch.Tensor, y: torch.Tensor | SSIMTarget) -> torch.Tensor:
     """clamp((1 - SSIM) / 2, 0, 1) per pixel and channel (B, C, H, W): 3x3 mean filters on reflect-padded images
-    (RNW's ``models/layers.py`` SSIM, as monodepth2)."""
-    x, y = F.pad(x, (1, 1, 1, 1), mode="reflect"), F.pad(y, (1, 1, 1, 1), mode="reflect")
-    mu_x, mu_y = F.avg_pool2d(x, 3, 1), F.avg_pool2d(y, 3, 1)
+    (RNW's ``models/layers.py`` SSIM, as monodepth2). ``y`` may be an :class:`SSIMTarget` made once per target."""
+    t = y if isinstance(y, SSIMTarget) else SSIMTarget(y)
+    x = F.pad(x, (1, 1, 1, 1), mode="reflect")
+    mu_x = F.avg_pool2d(x, 3, 1)
     sigma_x = F.avg_pool2d(x * x, 3, 1) - mu_x ** 2
-    sigma_y = F.avg_pool2d(y * y, 3, 1) - mu_y ** 2
-    sigma_xy = F.avg_pool2d(x * y, 3, 1) - mu_x * mu_y
-    n = (2 * mu_x * mu_y + C1) * (2 * sigma_xy + C2)
-    d = (mu_x ** 2 + mu_y ** 2 + C1) * (sigma_x + sigma_y + C2)
+    sigma_xy = F.avg_pool2d(x * t.padded, 3, 1) - mu_x * t.mu
+    n = (2 * mu_x * t.mu + C1) * (2 * sigma_xy + C2)
+    d = (mu_x ** 2 + t.mu_sq + C1) * (sigma_x + t.sigma + C2)
     return torch.clamp((1 - n / d) / 2, 0, 1)
 
 
@@ -30,10 +42,12 @@ def robust_l1(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return torch.sqrt((pred - target) ** 2 + ROBUST_EPS ** 2)
 
 
-def photometric_error(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """L_pe = 0.85 * clamp((1 - SSIM) / 2) + 0.15 * robust L1, each averaged over channels -> (B, 1, H, W)."""
+def photometric_error(pred: torch.Tensor, target: torch.Tensor | SSIMTarget) -> torch.Tensor:
+    """L_pe = 0.85 * clamp((1 - SSIM) / 2) + 0.15 * robust L1, each averaged over channels -> (B, 1, H, W).
+    ``target`` may be an :class:`SSIMTarget` (the same numbers, its statistics computed once)."""
+    image = target.image if isinstance(target, SSIMTarget) else target
     return (SSIM_WEIGHT * ssim_distance(pred, target).mean(1, keepdim=True)
-            + (1 - SSIM_WEIGHT) * robust_l1(pred, target).mean(1, keepdim=True))
+            + (1 - SSIM_WEIGHT) * robust_l1(pred, image).mean(1, keepdim=True))
 
 
 def min_reprojection(reprojection: list[torch.Tensor], identity: list[torch.Tensor] | None,

@@ -38,10 +38,15 @@ class StatisticsBasedMask:
         self.value = statistic if self.value is None else self.beta * self.value + (1 - self.beta) * statistic
         return self.value
 
-    def observe(self, diffs: list[torch.Tensor]) -> float:
-        """One update per source frame's d_ts, in order (one scale of one iteration); returns the new value."""
-        for d in diffs:
-            self.update(float(batch_percentile(d, self.epsilon)))
+    def percentiles(self, diffs: list[torch.Tensor]) -> list[float]:
+        """Per source frame's d_ts, the batch percentile that an update takes."""
+        return [float(batch_percentile(d, self.epsilon)) for d in diffs]
+
+    def observe(self, diffs: list[torch.Tensor], percentiles: list[float] | None = None) -> float:
+        """One update per source frame's d_ts, in order (one scale of one iteration); returns the new value.
+        ``percentiles``: those of ``diffs`` computed before (every scale of a step observes the same d_ts)."""
+        for p in self.percentiles(diffs) if percentiles is None else percentiles:
+            self.update(p)
         return float(self.value)
 
     def masks(self, diffs: list[torch.Tensor]) -> list[torch.Tensor]:

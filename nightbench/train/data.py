@@ -189,10 +189,14 @@ class FrameDataset(_Frames):
         return len(self.frames)
 
     def __getitem__(self, index: int) -> dict:
+        return {"image": self.image(index, self.epoch), "index": index}
+
+    def image(self, index: int, epoch: int) -> torch.Tensor:
+        """Frame ``index`` (3, H, W) in [0, 1] as epoch ``epoch`` flips it (callable from a prefetch thread)."""
         im, _ = self._load(self.frames[index])
-        if self.flip and draw(self.seed + 1, self.epoch, index) < 0.5:
+        if self.flip and draw(self.seed + 1, epoch, index) < 0.5:
             im = im[:, ::-1]
-        return {"image": _to_tensor(np.ascontiguousarray(im)), "index": index}
+        return _to_tensor(np.ascontiguousarray(im))
 
 
 def epoch_batches(n: int, batch_size: int, epoch: int, seed: int, rank: int = 0, world: int = 1) -> list[list[int]]:

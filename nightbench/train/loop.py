@@ -17,6 +17,7 @@ import csv
 import io
 import sys
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -40,10 +41,17 @@ from nightbench.models.checkpoint import (
     load_depth_net,
     save_checkpoint,
 )
-from nightbench.models.depth_net import disp_to_depth
+from nightbench.models.depth_net import disp_to_depth, set_subpixel
 from nightbench.models.discriminator import ImagePool, PatchDiscriminator
 from nightbench.models.imagenet import resolve_pretrained, warn_scratch
-from nightbench.models.losses import lsgan_d_loss, lsgan_g_loss, min_reprojection, photometric_error, smoothness
+from nightbench.models.losses import (
+    SSIMTarget,
+    lsgan_d_loss,
+    lsgan_g_loss,
+    min_reprojection,
+    photometric_error,
+    smoothness,
+)
 from nightbench.models.mcie import apply_mapping, mcie_mapping
 from nightbench.models.pose_net import pose_matrix
 from nightbench.models.resnet import load_pretrained
@@ -60,12 +68,13 @@ from nightbench.train.data import (
     reference_batch,
     train_split_name,
 )
+from nightbench.train.memory import keep_freed_memory
 
 SCALAR_COLUMNS = ["step", "epoch", "lr", "loss", "photometric", "smoothness", "g_loss", "d_loss",
                   "sbm_threshold", "mask_share", "seconds"]
 DAY_BN_MODES = ("batch", "frozen")  # recipe day_model_bn: the release's behaviour first (the default)
 RUN_CONTROL_KEYS = {"max_steps", "epochs", "log_every", "preview_every", "checkpoint_every", "num_workers",
-                    "image_cache_mb", "epoch_checkpoint_every"}
+                    "image_cache_mb", "epoch_checkpoint_every", "reference_step"}
 
 
 def grad_scaler(enabled: bool) -> torch.cuda.amp.GradScaler:
@@ -107,6 +116,11 @@ class Trainer:
         self.seed = int(r["seed"])
         self.dev = ctx.device
         self.amp = bool(r["amp"]) and self.dev.type == "cuda"
+        # the speed changes of docs/baseline.md "Training speed" (same numbers to float rounding); reference_step
+        # computes each iteration as before them
+        self.fast = not bool(r.get("reference_step", False))
+        if self.fast:
+            keep_freed_memory()
         torch.manual_seed(self.seed)
         self.width, self.height = int(r["width"]), int(r["height"])
         night = "night" if self.mode == "rnw" else "day"
@@ -122,12 +136,15 @@ class Trainer:
             if day_dataset is None or day_model is None:
                 raise NightbenchError("PBR needs --day-dataset and --day-model (or switch it off: --set pbr=false)")
             self.day_net = self._load_day_model(day_model)
+            set_subpixel(self.day_net, self.fast)
         depth, pose = build_depth_net(r), build_pose_net(r)
+        set_subpixel(depth, self.fast)
         if initialise:  # a resumed run takes every weight from last.pt
             self._initialise(depth.encoder, pose.encoder)
         self.depth = dist_.wrap(depth.to(self.dev), ctx)
         self.pose = dist_.wrap(pose.to(self.dev), ctx)
-        self.optim_g = adam(list(self.depth.parameters()) + list(self.pose.parameters()), learning_rate(r, 0, 0))
+        self.g_params = list(self.depth.parameters()) + list(self.pose.parameters())
+        self.optim_g = adam(self.g_params, learning_rate(r, 0, 0))
         self.scaler_g = grad_scaler(self.amp)
         self.sbm = StatisticsBasedMask(float(r["sbm_epsilon"]), float(r["sbm_beta"])) if r["sbm"] else None
         self.noise = torch.Generator().manual_seed(self.seed + 4242)
@@ -138,6 +155,8 @@ class Trainer:
             self.optim_d = adam(list(self.disc.parameters()), learning_rate(r, 0, 0))
             self.scaler_d = grad_scaler(self.amp)
             self.pool = ImagePool(int(r["pool_size"]), self.seed + 99)
+            self.day_prefetch = ThreadPoolExecutor(1, "day-references") if self.fast else None
+            self.day_pending: tuple[tuple[int, int, int], Future] | None = None
         self.step = self.epoch = self.batch_in_epoch = 0
         self.rows: list[dict[str, Any]] = []
         self.input_spec = {"crop": self.data.crop, "width": self.width, "height": self.height,
@@ -266,12 +285,15 @@ class Trainer:
         disp0 = disps[0].float()
         if self.pbr:
             ref = self._reference_disparity(cur.shape[0])
+            # L_G's gradient reaches the discriminator's weights too, and the discriminator step clears it: the
+            # fast step skips computing it (and DDP's reduction of it) by calling the network outside DDP
+            disc = dist_.unwrap(self.disc) if self.fast else self.disc
             with torch.autocast(device_type=dev.type, enabled=self.amp):
-                g_loss = lsgan_g_loss(self.disc(disp0).float())
+                g_loss = lsgan_g_loss(disc(disp0).float())
             loss = loss + float(r["g_weight"]) * g_loss
             out["g_loss"] = float(g_loss.detach())
         self.optim_g.zero_grad(set_to_none=True)
-        self.scaler_g.scale(loss).backward()
+        self.scaler_g.scale(loss).backward(inputs=self.g_params if self.fast else None)
         self.scaler_g.step(self.optim_g)
         self.scaler_g.update()
         if self.pbr:
@@ -294,8 +316,11 @@ class Trainer:
             cur_p, src_p = apply_mapping(cur, gamma), [apply_mapping(s, gamma) for s in sources]
         else:
             cur_p, src_p = cur, sources
-        identity = [photometric_error(s, cur_p) for s in src_p] if r["automask"] else None
+        target = SSIMTarget(cur_p) if self.fast else cur_p  # the target's SSIM statistics, once per step
+        identity = [photometric_error(s, target) for s in src_p] if r["automask"] else None
         diffs = [frame_difference(cur_p, s) for s in src_p] if self.sbm is not None else None
+        # every scale observes the same d_ts: the fast step takes their percentiles once
+        percentiles = self.sbm.percentiles(diffs) if self.sbm is not None and self.fast else None
         scales = [int(s) for s in r["scales"]]
         photometric, smooth_total = 0.0, 0.0
         won, threshold = None, float("nan")
@@ -303,10 +328,10 @@ class Trainer:
             disp = disps[s].float()
             disp_full = disp if s == 0 else F.interpolate(disp, (h, w), mode="bilinear", align_corners=False)
             depth = disp_to_depth(disp_full, float(r["min_depth"]), float(r["max_depth"]))
-            reps = [photometric_error(warp_source(sp, depth, T, K), cur_p) for sp, T in zip(src_p, T_src_tgt)]
+            reps = [photometric_error(warp_source(sp, depth, T, K), target) for sp, T in zip(src_p, T_src_tgt)]
             idt, masks, noise = identity, None, None
             if self.sbm is not None:  # the released code updates the EWMA at every scale, once per source
-                threshold = self.sbm.observe(diffs)
+                threshold = self.sbm.observe(diffs, percentiles)
                 masks = self.sbm.masks(diffs)
                 if idt is None:  # SBM without auto-mask: a removed pixel still needs a zero term to win
                     idt = [torch.full_like(m, 1e4) for m in masks]
@@ -341,9 +366,18 @@ class Trainer:
         day model): BatchNorm uses the day batch's statistics and updates its running buffers, without gradients;
         ``frozen``: eval mode (running statistics, buffers unchanged)."""
         self.day_net.train(self.day_bn == "batch")
-        idx = reference_batch(len(self.day_data), batch_size, self.step, self.seed, self.ctx.rank)
-        images = torch.stack([self.day_data[i]["image"] for i in idx]).to(self.dev)
-        return self.day_net(images)[0].float()
+        key = (self.step, self.epoch, batch_size)
+        pending, self.day_pending = self.day_pending, None
+        images = pending[1].result() if pending is not None and pending[0] == key else self._day_images(*key)
+        if self.day_prefetch is not None:  # the next step's frames load while this step computes
+            after = (self.step + 1, self.epoch, batch_size)
+            self.day_pending = (after, self.day_prefetch.submit(self._day_images, *after))
+        return self.day_net(images.to(self.dev))[0].float()
+
+    def _day_images(self, step: int, epoch: int, batch_size: int) -> torch.Tensor:
+        """The daytime frames (B, 3, H, W) of ``step`` (``reference_batch``), flipped as in ``epoch``."""
+        idx = reference_batch(len(self.day_data), batch_size, step, self.seed, self.ctx.rank)
+        return torch.stack([self.day_data.image(i, epoch) for i in idx])
 
     # --- the loop ------------------------------------------------------------------------------
     def run(self) -> Path:
@@ -390,6 +424,9 @@ class Trainer:
                 if int(r["checkpoint_every"]) > 0:
                     self._save(LAST_NAME)
         bar.close()
+        if self.pbr and self.day_prefetch is not None:
+            self.day_prefetch.shutdown(cancel_futures=True)
+            self.day_pending = None
         self._save(LAST_NAME)
         if ctx.is_main:
             save_checkpoint(self.out / BEST_NAME, self.model_state())

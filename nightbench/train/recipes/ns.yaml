@@ -57,3 +57,5 @@ preview_every: 250
 checkpoint_every: 500     # iterations between last.pt saves (also saved at each epoch end); 0 = only at the end
 epoch_checkpoint_every: 2 # rnw_ns.yaml checkpoint_epoch_interval: epoch_NNN.pt (0-based NNN) after every 2nd epoch
 amp: false                # fp32 as the release (Lightning's default precision); true = mixed precision on CUDA
+reference_step: false     # true: compute each iteration without the speed changes of docs/baseline.md (same numbers
+                          # to float rounding; for speed comparisons)

@@ -1,0 +1,134 @@
+"""The training step's speed changes (docs/baseline.md "Training speed") compute what the step computed before them.
+
+- Bit for bit: the target's SSIM statistics and the SBM percentiles once per step, L_G's backward without the
+  discriminator's weight gradients, the daytime frames loaded ahead on a thread, glibc keeping freed memory: two
+  full RNW steps (PBR + MCIE + SBM) with ``reference_step: false`` and the sub-pixel up-convolution switched off
+  give the same losses, gradients, weights and BatchNorm buffers as ``reference_step: true``, exactly.
+- To float rounding: the sub-pixel up-convolution (4 instead of 9 multiply-adds per output) is the same function as
+  upsample-then-convolve; in float32 its outputs and gradients are no farther from a float64 evaluation than the
+  plain path's, and one full step with every change on keeps the losses to 1e-6 relative and each network's
+  gradient to 1e-5 relative L2 (measured 2e-6; the float32 sums of the two paths round differently, and at the rc
+  input a pixel whose reprojection terms tie to rounding can change winner, so there the difference is ~5e-4:
+  less than the 6e-3 by which the reference step itself differs between one and two threads).
+"""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from nightbench.datasets.reader import open_dataset
+from nightbench.models.checkpoint import save_checkpoint
+from nightbench.models.depth_net import UpConv, set_subpixel
+from nightbench.train import distributed as dist_
+from nightbench.train.data import collate
+from nightbench.train.loop import Trainer
+from nightbench.train.memory import keep_freed_memory
+from nightbench.train.recipes import resolve
+from nightbench.train.toy import write_toy_dataset
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+SMALL = ["width=64", "height=64", "batch_size=2", "encoder_layers=18", "num_workers=0", "pool_size=2",
+         "pretrained=none", "pose_pretrained=none"]
+
+
+def _upconv_outputs(m: UpConv, x: torch.Tensor, g: torch.Tensor, subpixel: bool) -> list[torch.Tensor]:
+    """(output, d/dx, d/dweight, d/dbias) of ``m`` at ``x`` for the output gradient ``g``."""
+    m.subpixel = subpixel
+    x = x.detach().requires_grad_()
+    y = m(x)
+    return [y.detach(), *torch.autograd.grad(y, [x, m.conv.weight, m.conv.bias], g)]
+
+
+@pytest.mark.parametrize("cin,cout,h,w", [(8, 4, 24, 33), (16, 8, 37, 20), (32, 16, 40, 72)])
+def test_subpixel_upconv_is_upsample_then_convolve(cin, cout, h, w):
+    torch.manual_seed(cin + h)
+    m = UpConv(cin, cout)
+    x, g = torch.randn(1, cin, h, w), torch.randn(1, cout, 2 * h, 2 * w)
+    m64 = UpConv(cin, cout).double()
+    m64.load_state_dict(m.state_dict())
+    truth = _upconv_outputs(m64, x.double(), g.double(), subpixel=False)
+    sub64 = _upconv_outputs(m64, x.double(), g.double(), subpixel=True)
+    for a, b in zip(truth, sub64):  # the same function: equal to float64 rounding
+        torch.testing.assert_close(b, a, rtol=1e-10, atol=1e-10)
+    plain, sub = _upconv_outputs(m, x, g, subpixel=False), _upconv_outputs(m, x, g, subpixel=True)
+    for name, p, s, t in zip(("output", "d/dx", "d/dweight", "d/dbias"), plain, sub, truth):
+        err_plain = float((p.double() - t).norm() / t.norm())
+        err_sub = float((s.double() - t).norm() / t.norm())
+        assert err_sub <= 2 * err_plain + 1e-7, (name, err_sub, err_plain)
+        assert float((s - p).norm() / p.norm()) < 1e-5, name
+
+
+def test_subpixel_upconv_skips_small_maps():
+    m = UpConv(4, 2)
+    x = torch.randn(1, 4, 10, 18)  # 180 pixels: below SUBPIXEL_MIN_PIXELS, the plain path for both settings
+    a = m(x)
+    m.subpixel = False
+    assert torch.equal(a, m(x))
+
+
+@pytest.fixture(scope="module")
+def toy(module_dir):
+    day = write_toy_dataset(module_dir / "day", 6, 64, 64, n_test=1)
+    night = write_toy_dataset(module_dir / "night", 6, 64, 64, night=True, n_test=1)
+    trainer = Trainer(resolve("rc", SMALL, mode="day"), open_dataset(day), module_dir / "d", dist_.setup("cpu"),
+                      progress=False)
+    save_checkpoint(module_dir / "day.pt", trainer.model_state())
+    return {"day": day, "night": night, "day_model": module_dir / "day.pt", "root": module_dir}
+
+
+def _trainer(toy, reference: bool) -> Trainer:
+    recipe = resolve("rc", SMALL + [f"reference_step={str(reference).lower()}"], mode="rnw")
+    return Trainer(recipe, open_dataset(toy["night"]), toy["root"] / f"run_{reference}", dist_.setup("cpu"),
+                   open_dataset(toy["day"]), toy["day_model"], progress=False)
+
+
+def _step(trainer: Trainer, batch: dict) -> tuple[dict, dict[str, torch.Tensor]]:
+    """One step's logged scalars and every gradient it left (depth, pose: L; discriminator: L_D)."""
+    out = trainer.train_step(batch)
+    trainer.step += 1
+    grads = {f"{net}.{n}": p.grad.clone() for net in ("depth", "pose", "disc")
+             for n, p in getattr(trainer, net).named_parameters()}
+    return out, grads
+
+
+LOSSES = ("loss", "photometric", "smoothness", "g_loss", "d_loss", "sbm_threshold", "mask_share")
+
+
+def test_fast_step_without_subpixel_is_the_reference_step_bit_for_bit(toy):
+    ref, fast = _trainer(toy, reference=True), _trainer(toy, reference=False)
+    assert fast.fast and not ref.fast
+    set_subpixel(fast.depth, False)
+    set_subpixel(fast.day_net, False)
+    for indices in ((0, 1), (2, 1)):  # the second step's daytime frames come from the prefetch thread
+        batch = collate([ref.data[i] for i in indices])
+        (out_r, grads_r), (out_f, grads_f) = _step(ref, batch), _step(fast, batch)
+        assert fast.day_pending is not None and fast.day_pending[0][0] == fast.step
+        for k in LOSSES:
+            assert out_f[k] == out_r[k], k
+        for k, g in grads_r.items():
+            assert torch.equal(grads_f[k], g), k
+    for a, b in ((ref.depth, fast.depth), (ref.pose, fast.pose), (ref.disc, fast.disc), (ref.day_net, fast.day_net)):
+        for (k, x), y in zip(a.state_dict().items(), b.state_dict().values()):
+            assert torch.equal(x, y), k
+
+
+def test_fast_step_keeps_losses_and_gradients(toy):
+    ref, fast = _trainer(toy, reference=True), _trainer(toy, reference=False)
+    batch = collate([ref.data[i] for i in (0, 1)])
+    (out_r, grads_r), (out_f, grads_f) = _step(ref, batch), _step(fast, batch)
+    for k in LOSSES:
+        assert out_f[k] == pytest.approx(out_r[k], rel=1e-6, abs=1e-12), k
+    for net in ("depth", "pose", "disc"):
+        a = torch.cat([g.flatten() for k, g in grads_r.items() if k.startswith(net + ".")])
+        b = torch.cat([g.flatten() for k, g in grads_f.items() if k.startswith(net + ".")])
+        assert float((b - a).norm() / a.norm()) < 1e-5, net
+
+
+def test_keep_freed_memory_takes_glibc_settings():
+    import platform
+
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+        pytest.skip("glibc's mallopt only: elsewhere keep_freed_memory changes nothing and says so")
+    assert keep_freed_memory() is True
