@@ -1,114 +1,186 @@
-"""Training speed of the RNW baseline: images per second and peak memory at the ``rc`` recipe resolution.
+"""Training speed of the RNW baseline: iterations and images per second of one full RNW iteration (generator and
+discriminator steps, the day model's references, optimiser steps) at the rc and ns recipes' input sizes, the step
+as it is (``reference_step: false``) against the step before the speed changes (``reference_step: true``, kept as
+the reference in every run), each measured in its own fresh process (glibc's memory settings are per process),
+configurations interleaved round by round so that load drifts hit both alike.
 
-Runs the real training step (``nightbench.train.loop.Trainer``) on a toy corridor dataset rendered at the
-recipe's resolution, for the day model (photometric + smoothness) and for full RNW (+ MCIE, SBM, PBR), and prints
-the RNW/day cost ratio (what the three components cost) and, on CUDA, fp32 vs mixed precision.
-Peak memory: CUDA ``max_memory_allocated``; CPU peak resident set size of the process (includes Python/torch).
+    .venv/bin/python benchmarks/train_speed.py                       # rc and ns, 1 and 2 threads, CPU, batch 1
+    .venv/bin/python benchmarks/train_speed.py --recipes rc --threads 1 --rounds 1
+    .venv/bin/python benchmarks/train_speed.py --record              # also writes the table into docs/baseline.md
+    .venv/bin/python benchmarks/train_speed.py --device cuda --batch 8 --threads 8   # on a GPU: adds mixed precision
 
-    .venv/bin/python benchmarks/train_speed.py                    # rc recipe, auto device
-    .venv/bin/python benchmarks/train_speed.py --batch 2 --steps 2 --encoder 50   # a quick CPU look
+Inputs: toy corridor frames rendered at each recipe's input size (speed does not depend on the content), random
+initialisation, ``num_workers=0`` and a fixed batch (the timing is the step's, not the loader's).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
-import resource
+import statistics
+import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-import torch
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from nightbench.datasets.reader import open_dataset  # noqa: E402
-from nightbench.train import distributed  # noqa: E402
-from nightbench.train.data import collate, epoch_batches  # noqa: E402
-from nightbench.train.loop import Trainer  # noqa: E402
-from nightbench.train.recipes import resolve  # noqa: E402
-from nightbench.train.toy import write_toy_dataset  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
+DOC = ROOT / "docs" / "baseline.md"
+START, END = "<!-- train_speed rows: written by benchmarks/train_speed.py --record -->", "<!-- end of train_speed rows -->"
+COMMON = ["num_workers=0", "pretrained=none", "pose_pretrained=none", "preview_every=0", "checkpoint_every=0"]
 
 
-def measure(mode: str, recipe_name: str, overrides: list[str], day_root: Path, night_root: Path, day_model: Path,
-            steps: int, device: str, out: Path) -> dict:
-    recipe = resolve(recipe_name, overrides, mode=mode)
-    ctx = distributed.Context(0, 1, 0, torch.device(device))
-    ds = open_dataset(night_root if mode == "rnw" else day_root)
-    trainer = Trainer(recipe, ds, out, ctx, open_dataset(day_root) if mode == "rnw" else None,
-                      day_model if mode == "rnw" else None, progress=False)
-    bs = int(recipe["batch_size"])
-    batches = epoch_batches(len(trainer.data), bs, 0, 0)
-    batch = collate([trainer.data[i] for i in batches[0]])
-    if trainer.dev.type == "cuda":
-        torch.cuda.synchronize()
-        torch.cuda.reset_peak_memory_stats()
-    trainer.train_step(batch)  # warm-up (allocations, cuDNN autotuning)
-    if trainer.dev.type == "cuda":
-        torch.cuda.synchronize()
-    t0 = time.perf_counter()
-    for _ in range(steps):
+def recipe_size(name: str) -> tuple[int, int]:
+    from nightbench.train.recipes import resolve
+
+    r = resolve(name, [], mode="rnw")
+    return int(r["width"]), int(r["height"])
+
+
+def prepare(tmp: Path, recipe: str, batch: int) -> dict:
+    """Toy day and night datasets at the recipe's input size and an untrained day model for PBR's references."""
+    import torch
+
+    from nightbench.datasets.reader import open_dataset
+    from nightbench.models.checkpoint import save_checkpoint
+    from nightbench.train import distributed
+    from nightbench.train.loop import Trainer
+    from nightbench.train.recipes import resolve
+    from nightbench.train.toy import write_toy_dataset
+
+    w, h = recipe_size(recipe)
+    n = max(batch + 2, 6)
+    day = write_toy_dataset(tmp / f"{recipe}_day", n + 2, w, h, n_test=2)
+    night = write_toy_dataset(tmp / f"{recipe}_night", n + 2, w, h, night=True, n_test=2)
+    t = Trainer(resolve(recipe, COMMON + [f"batch_size={batch}"], mode="day"), open_dataset(day), tmp / "d",
+                distributed.Context(0, 1, 0, torch.device("cpu")), progress=False)
+    save_checkpoint(tmp / f"{recipe}_day.pt", t.model_state())
+    return {"day": str(day), "night": str(night), "day_model": str(tmp / f"{recipe}_day.pt")}
+
+
+def child(spec: dict) -> dict:
+    """One configuration in this (fresh) process: a warm-up step, then ``steps`` timed steps on one batch."""
+    import torch
+
+    torch.set_num_threads(spec["threads"])
+    from nightbench.datasets.reader import open_dataset
+    from nightbench.train import distributed
+    from nightbench.train.data import collate
+    from nightbench.train.loop import Trainer
+    from nightbench.train.recipes import resolve
+
+    overrides = COMMON + [f"batch_size={spec['batch']}", f"reference_step={str(spec['reference']).lower()}",
+                          f"amp={str(spec['amp']).lower()}"]
+    recipe = resolve(spec["recipe"], overrides, mode="rnw")
+    ctx = distributed.Context(0, 1, 0, torch.device(spec["device"]))
+    trainer = Trainer(recipe, open_dataset(spec["night"]), Path(spec["out"]), ctx, open_dataset(spec["day"]),
+                      spec["day_model"], progress=False)
+    batch = collate([trainer.data[i] for i in range(spec["batch"])])
+    cuda = trainer.dev.type == "cuda"
+
+    def step() -> float:
+        t0 = time.perf_counter()
         trainer.train_step(batch)
-    if trainer.dev.type == "cuda":
-        torch.cuda.synchronize()
-    dt = time.perf_counter() - t0
-    if trainer.dev.type == "cuda":
-        peak = torch.cuda.max_memory_allocated() / 2 ** 20
-    else:
-        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
-    return {"mode": mode, "images_per_s": steps * bs / dt, "s_per_step": dt / steps, "peak_mib": peak,
-            "amp": trainer.amp}
+        trainer.step += 1
+        if cuda:
+            torch.cuda.synchronize()
+        return time.perf_counter() - t0
+
+    step()  # warm-up: allocations, kernel selection, the first prefetch
+    times = [step() for _ in range(spec["steps"])]
+    return {"seconds": times}
+
+
+def configurations(args: argparse.Namespace) -> list[dict]:
+    out = []
+    for recipe in args.recipes.split(","):
+        for threads in [int(t) for t in args.threads.split(",")]:
+            for reference in (True, False):
+                out.append({"recipe": recipe, "threads": threads, "reference": reference, "amp": False})
+            if args.device.startswith("cuda"):
+                out.append({"recipe": recipe, "threads": threads, "reference": False, "amp": True})
+    return out
+
+
+def label(c: dict) -> str:
+    return "reference step" if c["reference"] else ("mixed precision" if c["amp"] else "this step")
+
+
+def run_child(spec: dict) -> dict:
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env["OMP_NUM_THREADS"] = str(spec["threads"])
+    p = subprocess.run([sys.executable, __file__, "--child", json.dumps(spec)], capture_output=True, text=True,
+                       env=env, cwd=ROOT)
+    if p.returncode != 0:
+        raise SystemExit(f"child failed ({label(spec)}, {spec['recipe']}, {spec['threads']} threads):\n{p.stderr}")
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def table(rows: list[dict], device: str, batch: int, load: float) -> str:
+    lines = [f"Device: {device}; batch {batch}; load average at start {load:.2f}; median of the timed iterations.",
+             "", "| recipe (input) | threads | step | s / iteration | iterations / s | images / s | speed-up |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        w, h = recipe_size(r["recipe"])
+        lines.append(f"| {r['recipe']} ({w}x{h}) | {r['threads']} | {label(r)} | {r['s']:.2f} | {1 / r['s']:.3f} | "
+                     f"{batch / r['s']:.3f} | {r['speedup']:.2f}x |")
+    return "\n".join(lines)
+
+
+def record(text: str) -> None:
+    doc = DOC.read_text()
+    if START not in doc or END not in doc:
+        raise SystemExit(f"{DOC}: no '{START}' ... '{END}' block to write the table into")
+    head, rest = doc.split(START, 1)
+    DOC.write_text(f"{head}{START}\n{text}\n{END}{rest.split(END, 1)[1]}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--recipe", default="rc")
-    ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
-    ap.add_argument("--steps", type=int, default=None, help="timed steps (default 20 on CUDA, 2 on CPU)")
-    ap.add_argument("--batch", type=int, default=None, help="batch size (default: the recipe's)")
-    ap.add_argument("--encoder", type=int, default=None, help="depth encoder ResNet depth (default: recipe, 50)")
-    ap.add_argument("--threads", type=int, default=int(os.environ.get("OMP_NUM_THREADS", "2")))
+    ap.add_argument("--child", help=argparse.SUPPRESS)
+    ap.add_argument("--recipes", default="rc,ns")
+    ap.add_argument("--threads", default="1,2", help="comma-separated intra-op thread counts")
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--batch", type=int, default=1)
+    ap.add_argument("--steps", type=int, default=2, help="timed iterations per configuration and round")
+    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--record", action="store_true", help="write the table into docs/baseline.md")
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
-    steps = args.steps or (20 if args.device.startswith("cuda") else 2)
-    recipe = resolve(args.recipe, [], mode="rnw")
-    w, h = int(recipe["width"]), int(recipe["height"])
-    # speed does not depend on the initialisation; the main rows use mixed precision on CUDA, fp32 follows
-    overrides = ["num_workers=0", "pretrained=none", "pose_pretrained=none", "amp=true"]
-    if args.batch:
-        overrides.append(f"batch_size={args.batch}")
-    if args.encoder:
-        overrides.append(f"encoder_layers={args.encoder}")
-    bs = args.batch or int(recipe["batch_size"])
-    dev_name = torch.cuda.get_device_name(0) if args.device.startswith("cuda") else \
-        f"CPU ({torch.get_num_threads()} threads, load average {os.getloadavg()[0]:.1f})"
-    print(f"device: {dev_name}; recipe {args.recipe} {w}x{h}, batch {bs}, "
-          f"encoder ResNet-{args.encoder or recipe['encoder_layers']}, {steps} timed steps", flush=True)
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
-        n = max(bs + 2, 6)
-        day = write_toy_dataset(tmp / "day", n + 2, w, h, n_test=2)
-        night = write_toy_dataset(tmp / "night", n + 2, w, h, night=True, n_test=2)
-        # a day model checkpoint for PBR's references (untrained weights: speed does not depend on them)
-        from nightbench.models.checkpoint import save_checkpoint
+    if args.child:
+        print(json.dumps(child(json.loads(args.child))))
+        return
+    import torch
 
-        t = Trainer(resolve(args.recipe, overrides, mode="day"), open_dataset(day), tmp / "d",
-                    distributed.Context(0, 1, 0, torch.device("cpu")), progress=False)
-        save_checkpoint(tmp / "day.pt", t.model_state())
-        del t
-        results = []
-        for mode in ("day", "rnw"):
-            r = measure(mode, args.recipe, overrides, day, night, tmp / "day.pt", steps, args.device, tmp / mode)
-            results.append(r)
-            print(f"{mode:4s}: {r['images_per_s']:8.2f} images/s  {r['s_per_step']:7.3f} s/step  "
-                  f"peak memory {r['peak_mib']:8.0f} MiB  (amp={r['amp']})", flush=True)
-        print(f"RNW / day time per step: {results[1]['s_per_step'] / results[0]['s_per_step']:.2f}x")
-        if args.device.startswith("cuda"):
-            fp32 = measure("rnw", args.recipe, overrides + ["amp=false"], day, night, tmp / "day.pt", steps,
-                           args.device, tmp / "fp32")
-            print(f"rnw fp32: {fp32['images_per_s']:8.2f} images/s  peak {fp32['peak_mib']:.0f} MiB; "
-                  f"mixed precision speed-up {fp32['s_per_step'] / results[1]['s_per_step']:.2f}x")
+    load = os.getloadavg()[0]
+    device = torch.cuda.get_device_name(0) if args.device.startswith("cuda") else \
+        f"CPU ({os.cpu_count()} cores; {open('/proc/cpuinfo').read().split('model name')[1].split(':')[1].splitlines()[0].strip()})"
+    print(f"{device}; batch {args.batch}; load average {load:.2f}", flush=True)
+    configs = configurations(args)
+    times: dict[int, list[float]] = {i: [] for i in range(len(configs))}
+    with tempfile.TemporaryDirectory() as tmp:
+        data = {r: prepare(Path(tmp), r, args.batch) for r in args.recipes.split(",")}
+        for rnd in range(args.rounds):
+            for i, c in enumerate(configs):
+                spec = {**c, **data[c["recipe"]], "batch": args.batch, "steps": args.steps, "device": args.device,
+                        "out": str(Path(tmp) / f"run{i}")}
+                got = run_child(spec)["seconds"]
+                times[i] += got
+                print(f"round {rnd + 1}: {c['recipe']} {c['threads']} thread(s) {label(c):16s} "
+                      + " ".join(f"{t:.2f}" for t in got) + " s", flush=True)
+    rows = []
+    for i, c in enumerate(configs):
+        s = statistics.median(times[i])
+        ref = next(j for j, d in enumerate(configs) if d["recipe"] == c["recipe"] and d["threads"] == c["threads"]
+                   and d["reference"])
+        rows.append({**c, "s": s, "speedup": statistics.median(times[ref]) / s})
+    text = table(rows, device, args.batch, load)
+    print("\n" + text)
+    if args.record:
+        record(text)
+        print(f"written to {DOC}")
 
 
 if __name__ == "__main__":
