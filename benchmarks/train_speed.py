@@ -29,8 +29,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "baseline.md"
-START, END = "<!-- train_speed rows: written by benchmarks/train_speed.py --record -->", "<!-- end of train_speed rows -->"
+START = "<!-- train_speed rows: written by benchmarks/train_speed.py --record -->"
+END = "<!-- end of train_speed rows -->"
 COMMON = ["num_workers=0", "pretrained=none", "pose_pretrained=none", "preview_every=0", "checkpoint_every=0"]
+
+
+def cpu_name() -> str:
+    """Core count and model name (Linux /proc/cpuinfo; the count alone elsewhere)."""
+    try:
+        model = Path("/proc/cpuinfo").read_text().split("model name", 1)[1].split(":", 1)[1].splitlines()[0]
+    except (OSError, IndexError):
+        return f"{os.cpu_count()} cores"
+    return f"{os.cpu_count()} cores; {model.strip()}"
 
 
 def recipe_size(name: str) -> tuple[int, int]:
@@ -155,8 +165,7 @@ def main() -> None:
     import torch
 
     load = os.getloadavg()[0]
-    device = torch.cuda.get_device_name(0) if args.device.startswith("cuda") else \
-        f"CPU ({os.cpu_count()} cores; {open('/proc/cpuinfo').read().split('model name')[1].split(':')[1].splitlines()[0].strip()})"
+    device = torch.cuda.get_device_name(0) if args.device.startswith("cuda") else f"CPU ({cpu_name()})"
     print(f"{device}; batch {args.batch}; load average {load:.2f}", flush=True)
     configs = configurations(args)
     times: dict[int, list[float]] = {i: [] for i in range(len(configs))}

@@ -124,6 +124,28 @@ def test_cli_errors_are_one_line(runs, tmp_path):
     assert proc.stderr.strip().splitlines() == [f"error: {tmp_path / 'none'}: dataset directory does not exist"]
 
 
+def test_recipe_file_errors_name_the_key_and_the_file(runs, tmp_path):
+    """A misspelt, missing or mistyped key of a recipe file is refused at load, in one line naming key and file,
+    before the run folder exists."""
+    from nightbench.train.recipes import RECIPE_DIR
+
+    text = (RECIPE_DIR / "rc.yaml").read_text()
+    cases = {"typo": (text.replace("\nsbm_beta:", "\nsbm_betta:"), "unknown recipe key 'sbm_betta'"),
+             "missing": (text.replace("\npool_size:", "\n# pool_size:"), "recipe key 'pool_size' is missing"),
+             "type": (text.replace("\nflip: true", "\nflip: 3"), "recipe key 'flip' must be bool, got 3"),
+             "day": (text.replace("\nday: {}", "\nday: {batch_sise: 4}"), "unknown recipe key 'batch_sise'")}
+    for name, (body, message) in cases.items():
+        path = tmp_path / f"{name}.yaml"
+        path.write_text(body)
+        out = tmp_path / f"run_{name}"
+        res = CliRunner().invoke(cli, ["train", "day", "--recipe", str(path), "--dataset", str(runs["day"]),
+                                       "--out", str(out)])
+        assert res.exit_code == 2, (name, res.output)
+        lines = res.output.strip().splitlines()
+        assert len(lines) == 1 and message in lines[0] and str(path) in lines[0], (name, lines)
+        assert not out.exists()
+
+
 def test_help_lists_stages_and_ablations():
     res = CliRunner().invoke(cli, ["train", "--help"])
     assert res.exit_code == 0 and "day" in res.output and "rnw" in res.output

@@ -230,11 +230,12 @@ def test_rnw_nuscenes_layout_picks_the_stage_split(tmp_path):
 
 def test_learning_rate_schedule():
     from nightbench.train.loop import learning_rate
+    from nightbench.train.recipes import Recipe
 
-    rc = load_recipe("rc")  # the released schedule: 1e-4, halved from the 0-based epoch 15 on, no warm-up
+    rc = Recipe.from_mapping(resolve("rc"))  # the released schedule: 1e-4, halved from the 0-based epoch 15 on
     assert learning_rate(rc, 0, 0) == pytest.approx(1e-4) == learning_rate(rc, 10_000, 14)
     assert learning_rate(rc, 10_000, 15) == pytest.approx(5e-5) == learning_rate(rc, 10_000, 19)
-    paper = apply_overrides(rc, ["warmup_iters=500"])  # the paper's text: 3e-5 warmed linearly to 1e-4
+    paper = Recipe.from_mapping(resolve("rc", ["warmup_iters=500"]))  # the paper's text: 3e-5 warmed to 1e-4
     assert learning_rate(paper, 0, 0) == pytest.approx(3e-5)
     assert learning_rate(paper, 250, 0) == pytest.approx(6.5e-5)
     assert learning_rate(paper, 500, 0) == pytest.approx(1e-4) == learning_rate(paper, 10_000, 14)

@@ -60,7 +60,6 @@ from nightbench.models.warping import warp_source
 from nightbench.provenance import provenance
 from nightbench.train import distributed as dist_
 from nightbench.train.data import (
-    RELEASE,
     FrameDataset,
     TripletDataset,
     collate,
@@ -69,6 +68,7 @@ from nightbench.train.data import (
     train_split_name,
 )
 from nightbench.train.memory import keep_freed_memory
+from nightbench.train.recipes import Recipe
 
 SCALAR_COLUMNS = ["step", "epoch", "lr", "loss", "photometric", "smoothness", "g_loss", "d_loss",
                   "sbm_threshold", "mask_share", "seconds"]
@@ -95,13 +95,13 @@ def adam(params: list[torch.nn.Parameter], lr: float) -> torch.optim.Adam:
         return torch.optim.Adam(params, lr=lr, foreach=True)
 
 
-def learning_rate(recipe: dict[str, Any], step: int, epoch: int) -> float:
+def learning_rate(recipe: Recipe, step: int, epoch: int) -> float:
     """Linear warm-up from lr_start to lr over warmup_iters, times lr_decay per passed lr_decay_epochs."""
-    lr, warm = float(recipe["lr"]), int(recipe["warmup_iters"])
+    lr, warm = recipe.lr, recipe.warmup_iters
     if warm > 0 and step < warm:
-        lr = float(recipe["lr_start"]) + (lr - float(recipe["lr_start"])) * step / warm
-    n_decay = sum(1 for e in recipe["lr_decay_epochs"] or [] if epoch >= int(e))
-    return lr * float(recipe["lr_decay"]) ** n_decay
+        lr = recipe.lr_start + (lr - recipe.lr_start) * step / warm
+    n_decay = sum(1 for e in recipe.lr_decay_epochs if epoch >= e)
+    return lr * recipe.lr_decay ** n_decay
 
 
 class Trainer:
@@ -110,25 +110,26 @@ class Trainer:
     def __init__(self, recipe: dict[str, Any], dataset: Dataset, out: Path, ctx: dist_.Context,
                  day_dataset: Dataset | None = None, day_model: str | Path | None = None, progress: bool = True,
                  initialise: bool = True):
-        self.recipe, self.dataset, self.out, self.ctx, self.progress = recipe, dataset, Path(out), ctx, progress
-        r = recipe
-        self.mode = r["mode"]
-        self.seed = int(r["seed"])
+        self.dataset, self.out, self.ctx, self.progress = dataset, Path(out), ctx, progress
+        self.cfg = r = Recipe.from_mapping(recipe)  # what the code reads; checkpoints keep the mapping
+        self.recipe = r.as_dict()
+        self.mode = r.mode
+        self.seed = r.seed
         self.dev = ctx.device
-        self.amp = bool(r["amp"]) and self.dev.type == "cuda"
+        self.amp = r.amp and self.dev.type == "cuda"
         # the speed changes of docs/baseline.md "Training speed" (same numbers to float rounding); reference_step
         # computes each iteration as before them
-        self.fast = not bool(r.get("reference_step", False))
+        self.fast = not r.reference_step
         if self.fast:
             keep_freed_memory()
         torch.manual_seed(self.seed)
-        self.width, self.height = int(r["width"]), int(r["height"])
+        self.width, self.height = r.width, r.height
         night = "night" if self.mode == "rnw" else "day"
-        cache_mb = float(r.get("image_cache_mb") or 0)
+        cache_mb = r.image_cache_mb
         self.data = TripletDataset(dataset, train_split_name(dataset, night), self.width, self.height,
-                                   bool(r["flip"]), self.seed, cache_mb, str(r.get("intrinsics", RELEASE)))
-        self.pbr = bool(r["pbr"])
-        self.day_bn = str(r.get("day_model_bn", DAY_BN_MODES[0]))
+                                   r.flip, self.seed, cache_mb, r.intrinsics)
+        self.pbr = r.pbr
+        self.day_bn = r.day_model_bn
         if self.day_bn not in DAY_BN_MODES:
             raise NightbenchError(f"unknown day_model_bn '{self.day_bn}' (choose {' or '.join(DAY_BN_MODES)})")
         self.day_model_path = str(day_model) if day_model else None
@@ -137,7 +138,7 @@ class Trainer:
                 raise NightbenchError("PBR needs --day-dataset and --day-model (or switch it off: --set pbr=false)")
             self.day_net = self._load_day_model(day_model)
             set_subpixel(self.day_net, self.fast)
-        depth, pose = build_depth_net(r), build_pose_net(r)
+        depth, pose = build_depth_net(self.recipe), build_pose_net(self.recipe)
         set_subpixel(depth, self.fast)
         if initialise:  # a resumed run takes every weight from last.pt
             self._initialise(depth.encoder, pose.encoder)
@@ -146,34 +147,34 @@ class Trainer:
         self.g_params = list(self.depth.parameters()) + list(self.pose.parameters())
         self.optim_g = adam(self.g_params, learning_rate(r, 0, 0))
         self.scaler_g = grad_scaler(self.amp)
-        self.sbm = StatisticsBasedMask(float(r["sbm_epsilon"]), float(r["sbm_beta"])) if r["sbm"] else None
+        self.sbm = StatisticsBasedMask(r.sbm_epsilon, r.sbm_beta) if r.sbm else None
         self.noise = torch.Generator().manual_seed(self.seed + 4242)
         if self.pbr:
             self.day_data = FrameDataset(day_dataset, train_split_name(day_dataset, "day"), self.width, self.height,
-                                         bool(r["flip"]), self.seed, cache_mb)
-            self.disc = dist_.wrap(PatchDiscriminator(bool(r["pbr_coords"])).to(self.dev), ctx)
+                                         r.flip, self.seed, cache_mb)
+            self.disc = dist_.wrap(PatchDiscriminator(r.pbr_coords).to(self.dev), ctx)
             self.optim_d = adam(list(self.disc.parameters()), learning_rate(r, 0, 0))
             self.scaler_d = grad_scaler(self.amp)
-            self.pool = ImagePool(int(r["pool_size"]), self.seed + 99)
+            self.pool = ImagePool(r.pool_size, self.seed + 99)
             self.day_prefetch = ThreadPoolExecutor(1, "day-references") if self.fast else None
             self.day_pending: tuple[tuple[int, int, int], Future] | None = None
         self.step = self.epoch = self.batch_in_epoch = 0
         self.rows: list[dict[str, Any]] = []
         self.input_spec = {"crop": self.data.crop, "width": self.width, "height": self.height,
                            "source_size": _source_size(dataset, self.data.items[0][1])}
-        published = r.get("published_world_size")
+        published = r.published_world_size
         if ctx.is_main and published and int(published) != ctx.world:
-            bs = int(r["batch_size"])
+            bs = r.batch_size
             print(f"note: {ctx.world} process(es) x batch {bs} = {ctx.world * bs} images per iteration; the published "
                   f"run used {published} GPUs x {bs} = {int(published) * bs}", file=sys.stderr)
 
     # --- state ---------------------------------------------------------------------------------
     def _initialise(self, depth_encoder: torch.nn.Module, pose_encoder: torch.nn.Module) -> None:
         """ImageNet (or a local file, or nothing) for both encoders, as the recipe's (pose_)pretrained say."""
-        r, scratch = self.recipe, []
-        for what, key, encoder, layers in (("the depth encoder", "pretrained", depth_encoder, r["encoder_layers"]),
-                                           ("the pose encoder", "pose_pretrained", pose_encoder, r["pose_layers"])):
-            path = resolve_pretrained(r.get(key), int(layers), self.progress and self.ctx.is_main)
+        r, scratch = self.cfg, []
+        for what, key, encoder, layers in (("the depth encoder", "pretrained", depth_encoder, r.encoder_layers),
+                                           ("the pose encoder", "pose_pretrained", pose_encoder, r.pose_layers)):
+            path = resolve_pretrained(getattr(r, key), int(layers), self.progress and self.ctx.is_main)
             if path is None:
                 scratch.append(what)
             else:
@@ -253,7 +254,7 @@ class Trainer:
         csv_path = self.out / "scalars.csv"
         if csv_path.is_file():
             with open(csv_path, newline="") as fh:
-                self.rows = [r for r in csv.DictReader(fh) if int(r["step"]) <= self.step]
+                self.rows = [row for row in csv.DictReader(fh) if int(row["step"]) <= self.step]
 
     # --- one iteration -------------------------------------------------------------------------
     def train_step(self, batch: dict[str, torch.Tensor]) -> dict[str, Any]:
@@ -261,7 +262,7 @@ class Trainer:
 
         batch: ``images`` (B, 3, 3, H, W) frames (t-1, t, t+1) RGB in [0, 1], ``K`` (B, 3, 3) pixels. Returns the
         logged scalars and ``_preview`` tensors."""
-        r, dev = self.recipe, self.dev
+        r, dev = self.cfg, self.dev
         lr = learning_rate(r, self.step, self.epoch)
         for opt in [self.optim_g] + ([self.optim_d] if self.pbr else []):
             for g in opt.param_groups:
@@ -290,7 +291,7 @@ class Trainer:
             disc = dist_.unwrap(self.disc) if self.fast else self.disc
             with torch.autocast(device_type=dev.type, enabled=self.amp):
                 g_loss = lsgan_g_loss(disc(disp0).float())
-            loss = loss + float(r["g_weight"]) * g_loss
+            loss = loss + r.g_weight * g_loss
             out["g_loss"] = float(g_loss.detach())
         self.optim_g.zero_grad(set_to_none=True)
         self.scaler_g.scale(loss).backward(inputs=self.g_params if self.fast else None)
@@ -309,25 +310,25 @@ class Trainer:
         each divided by the number of scales; MCIE-enhanced frames in every loss term when on. Returns
         photometric and smoothness (scalar tensors), threshold (SBM, float), won (B, 1, H, W: pixels won by a
         reprojection term at scale 0) and enhanced (the target as the losses see it)."""
-        r, dev = self.recipe, self.dev
+        r, dev = self.cfg, self.dev
         b, _, h, w = cur.shape
-        if r["mcie"]:  # one mapping from the target, applied to target and sources; network inputs stay raw
-            gamma = mcie_mapping(cur, float(r["mcie_sigma"]))
+        if r.mcie:  # one mapping from the target, applied to target and sources; network inputs stay raw
+            gamma = mcie_mapping(cur, r.mcie_sigma)
             cur_p, src_p = apply_mapping(cur, gamma), [apply_mapping(s, gamma) for s in sources]
         else:
             cur_p, src_p = cur, sources
         target = SSIMTarget(cur_p) if self.fast else cur_p  # the target's SSIM statistics, once per step
-        identity = [photometric_error(s, target) for s in src_p] if r["automask"] else None
+        identity = [photometric_error(s, target) for s in src_p] if r.automask else None
         diffs = [frame_difference(cur_p, s) for s in src_p] if self.sbm is not None else None
         # every scale observes the same d_ts: the fast step takes their percentiles once
         percentiles = self.sbm.percentiles(diffs) if self.sbm is not None and self.fast else None
-        scales = [int(s) for s in r["scales"]]
+        scales = [int(s) for s in r.scales]
         photometric, smooth_total = 0.0, 0.0
         won, threshold = None, float("nan")
         for s in scales:
             disp = disps[s].float()
             disp_full = disp if s == 0 else F.interpolate(disp, (h, w), mode="bilinear", align_corners=False)
-            depth = disp_to_depth(disp_full, float(r["min_depth"]), float(r["max_depth"]))
+            depth = disp_to_depth(disp_full, r.min_depth, r.max_depth)
             reps = [photometric_error(warp_source(sp, depth, T, K), target) for sp, T in zip(src_p, T_src_tgt)]
             idt, masks, noise = identity, None, None
             if self.sbm is not None:  # the released code updates the EWMA at every scale, once per source
@@ -342,7 +343,7 @@ class Trainer:
                 won = won_s
             color = cur_p if s == 0 else F.interpolate(cur_p, disp.shape[-2:], mode="area")
             photometric = photometric + loss_map.mean() / len(scales)
-            smooth_total = smooth_total + float(r["smoothness"]) * smoothness(disp, color) / 2 ** s / len(scales)
+            smooth_total = smooth_total + r.smoothness * smoothness(disp, color) / 2 ** s / len(scales)
         return {"photometric": photometric, "smoothness": smooth_total, "threshold": threshold, "won": won,
                 "enhanced": cur_p}
 
@@ -353,7 +354,7 @@ class Trainer:
             scores = self.disc(torch.cat([ref, fake], 0)).float()
         d_loss = lsgan_d_loss(scores[: ref.shape[0]], scores[ref.shape[0]:])
         self.optim_d.zero_grad(set_to_none=True)
-        self.scaler_d.scale(float(self.recipe["d_weight"]) * d_loss).backward()
+        self.scaler_d.scale(self.cfg.d_weight * d_loss).backward()
         self.scaler_d.step(self.optim_d)
         self.scaler_d.update()
         return float(d_loss.detach())
@@ -381,15 +382,15 @@ class Trainer:
 
     # --- the loop ------------------------------------------------------------------------------
     def run(self) -> Path:
-        r, ctx = self.recipe, self.ctx
-        bs, epochs = int(r["batch_size"]), int(r["epochs"])
+        r, ctx = self.cfg, self.ctx
+        bs, epochs = r.batch_size, r.epochs
         per_epoch = len(epoch_batches(len(self.data), bs, 0, self.seed, ctx.rank, ctx.world))
         if per_epoch == 0:
             raise NightbenchError(f"{len(self.data)} training triplets cannot fill one batch of {bs} x "
                                   f"{ctx.world} process(es); lower batch_size", self.dataset.root)
         total = epochs * per_epoch
-        if r.get("max_steps") is not None:
-            total = min(total, int(r["max_steps"]))
+        if r.max_steps is not None:
+            total = min(total, r.max_steps)
         bar = tqdm(total=total, initial=min(self.step, total), desc=f"train {self.mode}", unit="it",
                    file=sys.stderr, disable=not (self.progress and ctx.is_main), dynamic_ncols=True)
         t0 = time.perf_counter()
@@ -399,7 +400,7 @@ class Trainer:
                 self.day_data.set_epoch(self.epoch)
             batches = epoch_batches(len(self.data), bs, self.epoch, self.seed, ctx.rank, ctx.world)
             loader = DataLoader(self.data, batch_sampler=batches[self.batch_in_epoch:], collate_fn=collate,
-                                num_workers=int(r["num_workers"]), pin_memory=self.dev.type == "cuda",
+                                num_workers=r.num_workers, pin_memory=self.dev.type == "cuda",
                                 generator=torch.Generator().manual_seed(self.seed + self.epoch))
             for batch in loader:
                 out = self.train_step(batch)
@@ -407,21 +408,21 @@ class Trainer:
                 self.batch_in_epoch += 1
                 bar.update(1)
                 bar.set_postfix(loss=f"{out['loss']:.4f}", pe=f"{out['photometric']:.4f}")
-                if self.step % int(r["log_every"]) == 0 or self.step == total:
+                if self.step % r.log_every == 0 or self.step == total:
                     self._log(out, time.perf_counter() - t0)
-                if ctx.is_main and int(r["preview_every"]) > 0 and self.step % int(r["preview_every"]) == 0:
+                if ctx.is_main and r.preview_every > 0 and self.step % r.preview_every == 0:
                     self._preview(out["_preview"])
-                if int(r["checkpoint_every"]) > 0 and self.step % int(r["checkpoint_every"]) == 0:
+                if r.checkpoint_every > 0 and self.step % r.checkpoint_every == 0:
                     self._save(LAST_NAME)
                 if self.step >= total:
                     break
             if self.batch_in_epoch >= len(batches):
                 self.epoch += 1
                 self.batch_in_epoch = 0
-                every = int(r.get("epoch_checkpoint_every") or 0)
+                every = r.epoch_checkpoint_every
                 if ctx.is_main and every > 0 and self.epoch % every == 0:  # as Lightning's every_n_epochs
                     save_checkpoint(self.out / f"epoch_{self.epoch - 1:03d}.pt", self.model_state())
-                if int(r["checkpoint_every"]) > 0:
+                if r.checkpoint_every > 0:
                     self._save(LAST_NAME)
         bar.close()
         if self.pbr and self.day_prefetch is not None:
@@ -432,7 +433,7 @@ class Trainer:
             save_checkpoint(self.out / BEST_NAME, self.model_state())
             atomic.write_json(self.out / "run.json", {
                 "format": "nightbench-run", "mode": self.mode,
-                "provenance": provenance(f"nightbench train {self.mode}", {"recipe": r}),
+                "provenance": provenance(f"nightbench train {self.mode}", {"recipe": self.recipe}),
                 "dataset": self.dataset.identity(), "day_model": self.day_model_path,
                 "steps": self.step, "epochs_done": self.epoch, "world_size": ctx.world,
                 "best": {"path": BEST_NAME, "sha256": sha256_file(self.out / BEST_NAME),
@@ -523,7 +524,8 @@ def train(mode: str, dataset: str | Path | None, out: str | Path, recipe: dict[s
                 keys = ", ".join(sorted(RUN_CONTROL_KEYS))
                 raise NightbenchError(f"on --resume only run-control keys can change ({keys}), not "
                                       f"{', '.join(bad)}", out)
-            recipe = apply_overrides(state["recipe"], overrides)
+            # an older run's recipe gains the keys added since, at their defaults
+            recipe = apply_overrides(Recipe.from_mapping(state["recipe"], out / LAST_NAME).as_dict(), overrides)
             dataset = dataset or state["dataset"]["root"]
             day_dataset = day_dataset or state.get("day_dataset")
             day_model = day_model or state.get("day_model")
@@ -532,17 +534,18 @@ def train(mode: str, dataset: str | Path | None, out: str | Path, recipe: dict[s
                 raise NightbenchError("no recipe given")
             if (out / LAST_NAME).exists():
                 raise NightbenchError("a run is already here (last.pt); use --resume to continue it", out)
+        cfg = Recipe.from_mapping(recipe)  # every key and type checked before the run folder is touched
         if dataset is None:
             raise NightbenchError("no dataset given (--dataset)")
         ds = open_dataset(dataset)
-        require_training_part(ds, "night" if recipe["mode"] == "rnw" else "day")
-        day_ds = open_dataset(day_dataset) if (recipe["pbr"] and day_dataset) else None
+        require_training_part(ds, "night" if cfg.mode == "rnw" else "day")
+        day_ds = open_dataset(day_dataset) if (cfg.pbr and day_dataset) else None
         if day_ds is not None:
             require_training_part(day_ds, "day")
         if ctx.is_main:
             out.mkdir(parents=True, exist_ok=True)
             atomic.write_text(out / "recipe.yaml", yaml.safe_dump(recipe, sort_keys=True))
-        trainer = Trainer(recipe, ds, out, ctx, day_ds, day_model if recipe["pbr"] else None, progress,
+        trainer = Trainer(recipe, ds, out, ctx, day_ds, day_model if cfg.pbr else None, progress,
                           initialise=state is None)
         if state is not None:
             trainer.load_state_dict(state)

@@ -7,6 +7,9 @@ names the paper's ablation rows.
 
 from __future__ import annotations
 
+import dataclasses
+import typing
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +32,99 @@ ABLATIONS: dict[str, dict[str, bool]] = {
 DAY_SWITCHES = {"pbr": False, "sbm": False}  # mono2_*_day.yaml: use_equ True, no static mask, no GAN
 
 
+@dataclass(frozen=True)
+class Recipe:
+    """A resolved recipe, typed: every key of ``recipes/rc.yaml`` (whose comments say what each does and which
+    released config it cites), plus ``mode`` and ``ablation`` that :func:`resolve` sets. Checkpoints and
+    ``recipe.yaml`` keep the plain mapping (:meth:`as_dict`); code reads this. Keys with a default were added
+    after the first recipes, so the recipes of older checkpoints still load."""
+
+    name: str
+    width: int
+    height: int
+    batch_size: int
+    epochs: int
+    lr_start: float
+    lr: float
+    warmup_iters: int
+    lr_decay_epochs: list[int]
+    lr_decay: float
+    encoder_layers: int
+    pose_layers: int
+    pose_scale: float
+    min_depth: float
+    max_depth: float
+    scales: list[int]
+    input_order: str
+    pretrained: str | None
+    pose_pretrained: str | None
+    flip: bool
+    smoothness: float
+    automask: bool
+    mcie: bool
+    mcie_sigma: float
+    sbm: bool
+    sbm_epsilon: float
+    sbm_beta: float
+    pbr: bool
+    pbr_coords: bool
+    g_weight: float
+    d_weight: float
+    pool_size: int
+    seed: int
+    max_steps: int | None
+    num_workers: int
+    log_every: int
+    preview_every: int
+    checkpoint_every: int
+    amp: bool
+    mode: str = "rnw"
+    ablation: str | None = None
+    published_world_size: int | None = None
+    intrinsics: str = "release"
+    day_model_bn: str = "batch"
+    image_cache_mb: float = 0.0
+    epoch_checkpoint_every: int = 0
+    reference_step: bool = False
+
+    @classmethod
+    def from_mapping(cls, mapping: dict[str, Any], source: str | Path | None = None) -> Recipe:
+        """Check every key and type of ``mapping`` (a one-line error naming the key, and ``source`` when given:
+        unknown or misspelt keys, missing keys, wrong types) -> Recipe. Integers are accepted for float keys."""
+        hints = typing.get_type_hints(cls)
+        unknown = sorted(set(mapping) - set(hints))
+        if unknown:
+            raise NightbenchError(f"unknown recipe key '{unknown[0]}' (keys: {', '.join(sorted(hints))})", source)
+        required = [f.name for f in dataclasses.fields(cls) if f.default is dataclasses.MISSING]
+        missing = [k for k in required if k not in mapping]
+        if missing:
+            raise NightbenchError(f"recipe key '{missing[0]}' is missing", source)
+        return cls(**{k: _typed(k, v, hints[k], source) for k, v in mapping.items()})
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def _typed(key: str, value: Any, hint: Any, source: str | Path | None) -> Any:
+    """``value`` as the field type ``hint`` (int, float, bool, str, list[int], or one of them | None)."""
+    args = typing.get_args(hint)
+    if type(None) in args:
+        if value is None:
+            return None
+        hint = next(a for a in args if a is not type(None))
+    if typing.get_origin(hint) is list:
+        if isinstance(value, list) and all(isinstance(v, int) and not isinstance(v, bool) for v in value):
+            return list(value)
+    elif hint is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    elif hint is int and isinstance(value, int) and not isinstance(value, bool):
+        return value
+    elif hint in (bool, str) and isinstance(value, hint):
+        return value
+    name = getattr(hint, "__name__", str(hint))
+    raise NightbenchError(f"recipe key '{key}' must be {name}, got {value!r}", source)
+
+
 def available() -> list[str]:
     return sorted(p.stem for p in RECIPE_DIR.glob("*.yaml"))
 
@@ -43,6 +139,12 @@ def load_recipe(name_or_path: str) -> dict[str, Any]:
     recipe = read_yaml(path, "recipe file")
     if not isinstance(recipe, dict):
         raise NightbenchError("recipe must be a YAML mapping", path)
+    day_keys = recipe.get("day") or {}
+    if not isinstance(day_keys, dict):
+        raise NightbenchError("the recipe's 'day' entry must be a mapping of keys for the day stage", path)
+    stage = {k: v for k, v in recipe.items() if k != "day"}
+    Recipe.from_mapping(stage, path)  # every key and type, with the file named
+    Recipe.from_mapping({**stage, **day_keys}, path)
     return recipe
 
 
@@ -85,10 +187,8 @@ def resolve(name_or_path: str, overrides: list[str] | tuple[str, ...] = (), mode
     """Recipe + overrides + stage switches. ``mode`` 'day' applies the recipe's ``day`` keys before the overrides
     and forces SBM/PBR off after them; ``ablation`` (rnw only) applies one of ``ABLATIONS`` before the overrides,
     so ``--set`` still wins."""
-    recipe = load_recipe(name_or_path)
+    recipe = load_recipe(name_or_path)  # checks the file's keys and types, the 'day' entry's too
     day_keys = recipe.pop("day", None) or {}
-    if not isinstance(day_keys, dict):
-        raise NightbenchError("the recipe's 'day' entry must be a mapping of keys for the day stage")
     if mode not in ("day", "rnw"):
         raise NightbenchError(f"unknown training mode '{mode}' (day or rnw)")
     if ablation is not None:
@@ -98,13 +198,10 @@ def resolve(name_or_path: str, overrides: list[str] | tuple[str, ...] = (), mode
             raise NightbenchError(f"unknown ablation '{ablation}' (choose {', '.join(ABLATIONS)})")
         recipe.update(ABLATIONS[ablation])
     if mode == "day":
-        unknown = sorted(set(day_keys) - set(recipe))
-        if unknown:
-            raise NightbenchError(f"unknown recipe key(s) in the 'day' entry: {', '.join(unknown)}")
         recipe.update(day_keys)
-    recipe = apply_overrides(recipe, overrides)
+    recipe = apply_overrides(Recipe.from_mapping(recipe).as_dict(), overrides)  # every key can be --set
     if mode == "day":
         recipe.update(DAY_SWITCHES)
     recipe["mode"] = mode
     recipe["ablation"] = ablation
-    return recipe
+    return Recipe.from_mapping(recipe).as_dict()
