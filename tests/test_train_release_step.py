@@ -18,37 +18,20 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
+from support.rnw_toy import SMALL, write_rnw_toy
 
 from nightbench.datasets.reader import open_dataset
 from nightbench.errors import NightbenchError
-from nightbench.models.checkpoint import save_checkpoint
 from nightbench.train import distributed as dist_
 from nightbench.train.data import collate, reference_batch
 from nightbench.train.loop import Trainer
 from nightbench.train.recipes import resolve
-from nightbench.train.toy import write_toy_dataset
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
-SMALL = ["width=64", "height=64", "batch_size=2", "encoder_layers=18", "num_workers=0", "log_every=1",
-         "preview_every=0", "checkpoint_every=0", "pool_size=2", "pretrained=none", "pose_pretrained=none"]
-
-
 @pytest.fixture(scope="module")
 def toy(module_dir):
-    """Toy day and night datasets and an (untrained) day model checkpoint with randomised BN running buffers."""
-    day = write_toy_dataset(module_dir / "day", 6, 64, 64, n_test=1)
-    night = write_toy_dataset(module_dir / "night", 6, 64, 64, night=True, n_test=1)
-    trainer = Trainer(resolve("rc", SMALL, mode="day"), open_dataset(day), module_dir / "d", dist_.setup("cpu"),
-                      progress=False)
-    g = torch.Generator().manual_seed(5)
-    for name, buf in trainer.depth.named_buffers():
-        if name.endswith("running_mean"):
-            buf.copy_(0.1 * torch.randn(buf.shape, generator=g))
-        elif name.endswith("running_var"):
-            buf.copy_(0.5 + torch.rand(buf.shape, generator=g))
-    save_checkpoint(module_dir / "day.pt", trainer.model_state())
-    return {"day": day, "night": night, "day_model": module_dir / "day.pt", "root": module_dir}
+    return write_rnw_toy(module_dir)
 
 
 # --- the released step, restated ------------------------------------------------------------------------------

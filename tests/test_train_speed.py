@@ -16,22 +16,17 @@ from __future__ import annotations
 
 import pytest
 import torch
+from support.rnw_toy import SMALL, write_rnw_toy
 
 from nightbench.datasets.reader import open_dataset
-from nightbench.models.checkpoint import save_checkpoint
 from nightbench.models.depth_net import UpConv, set_subpixel
 from nightbench.train import distributed as dist_
 from nightbench.train.data import collate
 from nightbench.train.loop import Trainer
 from nightbench.train.memory import keep_freed_memory
 from nightbench.train.recipes import resolve
-from nightbench.train.toy import write_toy_dataset
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
-
-SMALL = ["width=64", "height=64", "batch_size=2", "encoder_layers=18", "num_workers=0", "pool_size=2",
-         "pretrained=none", "pose_pretrained=none"]
-
 
 def _upconv_outputs(m: UpConv, x: torch.Tensor, g: torch.Tensor, subpixel: bool) -> list[torch.Tensor]:
     """(output, d/dx, d/dweight, d/dbias) of ``m`` at ``x`` for the output gradient ``g``."""
@@ -70,12 +65,7 @@ def test_subpixel_upconv_skips_small_maps():
 
 @pytest.fixture(scope="module")
 def toy(module_dir):
-    day = write_toy_dataset(module_dir / "day", 6, 64, 64, n_test=1)
-    night = write_toy_dataset(module_dir / "night", 6, 64, 64, night=True, n_test=1)
-    trainer = Trainer(resolve("rc", SMALL, mode="day"), open_dataset(day), module_dir / "d", dist_.setup("cpu"),
-                      progress=False)
-    save_checkpoint(module_dir / "day.pt", trainer.model_state())
-    return {"day": day, "night": night, "day_model": module_dir / "day.pt", "root": module_dir}
+    return write_rnw_toy(module_dir)
 
 
 def _trainer(toy, reference: bool) -> Trainer:
