@@ -14,6 +14,7 @@ checkpoint still predicts and serves as a day model; resuming it is refused in o
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +35,15 @@ def save_checkpoint(path: str | Path, state: dict[str, Any]) -> None:
     state = {"format": FORMAT, "nightbench_version": __version__, "architecture": ARCHITECTURE, **state}
     with atomic_path(path) as tmp:
         torch.save(state, tmp)
+
+
+def weights_only_failure(exc: Exception) -> tuple[str | None, str]:
+    """Why ``torch.load(weights_only=True)`` failed, for a one-line error: (the class it refused to unpickle, or
+    None; the first line of the message without terminal colours, or the exception's type)."""
+    text = str(exc)
+    found = re.search(r"GLOBAL ([\w.]+)", text)
+    first = re.sub(r"\x1b\[[0-9;]*m", "", text).strip().splitlines()
+    return (found.group(1) if found else None), (first[0] if first else type(exc).__name__)
 
 
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:

@@ -32,6 +32,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from nightbench.errors import NightbenchError
+from nightbench.models.checkpoint import weights_only_failure
 from nightbench.models.resnet import ResNetEncoder
 
 ENCODER_FILE, DECODER_FILE = "encoder.pth", "depth.pth"
@@ -126,13 +127,12 @@ def read_weights(path: Path) -> dict:
     try:
         raw = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:
-        found = re.search(r"GLOBAL ([\w.]+)", str(exc))
-        if found:
+        refused, first = weights_only_failure(exc)
+        if refused:
             raise NightbenchError(f"refused: not loadable as weights only (tensors and plain values), so it is not "
-                                  f"unpickled (it needs the class {found.group(1)})", path) from None
-        first = re.sub(r"\x1b\[[0-9;]*m", "", str(exc)).strip().splitlines()
-        raise NightbenchError(f"cannot read it as a PyTorch weights file (truncated or another format: "
-                              f"{first[0] if first else type(exc).__name__})", path) from None
+                                  f"unpickled (it needs the class {refused})", path) from None
+        raise NightbenchError(f"cannot read it as a PyTorch weights file (truncated or another format: {first})",
+                              path) from None
     if not isinstance(raw, dict) or not raw or not all(isinstance(k, str) for k in raw):
         raise NightbenchError("not a monodepth2 state_dict: expected a mapping of names to tensors", path)
     return raw

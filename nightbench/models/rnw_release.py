@@ -33,6 +33,7 @@ import numpy as np
 import torch
 
 from nightbench.errors import NightbenchError
+from nightbench.models.checkpoint import FORMAT, weights_only_failure
 from nightbench.models.depth_net import ALL_SCALES, DepthNet, disp_to_depth
 
 SCHEME = "rnw-checkpoint"
@@ -68,17 +69,6 @@ def released_key(name: str) -> str:
     raise KeyError(name)
 
 
-def _load_error(exc: Exception) -> str:
-    """The informative part of a torch.load failure, on one line: the class a weights-only load refused, else
-    the first line of the message."""
-    text = str(exc)
-    found = re.search(r"Unsupported global: GLOBAL ([\w.]+)", text)
-    if found:
-        return f"it needs the class {found.group(1)}"
-    first = re.sub(r"\x1b\[[0-9;]*m", "", text).strip().splitlines()
-    return first[0] if first else type(exc).__name__
-
-
 def read_checkpoint(path: str | Path) -> dict[str, torch.Tensor]:
     """The ``state_dict`` of a Lightning checkpoint (or a bare state_dict file), read weights-only on CPU."""
     path = Path(path)
@@ -87,9 +77,10 @@ def read_checkpoint(path: str | Path) -> dict[str, torch.Tensor]:
     try:
         raw = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:
+        refused, first = weights_only_failure(exc)
+        reason = f"it needs the class {refused}" if refused else first
         raise NightbenchError(f"refused: not loadable as weights only (tensors and plain containers), so it is "
-                              f"not unpickled ({_load_error(exc)})", path) from None
-    from nightbench.models.checkpoint import FORMAT
+                              f"not unpickled ({reason})", path) from None
 
     if isinstance(raw, dict) and raw.get("format") == FORMAT:
         raise NightbenchError("this is a nightbench checkpoint, not a released RNW one: pass its path without "
