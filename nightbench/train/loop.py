@@ -425,9 +425,9 @@ class Trainer:
                 if r.checkpoint_every > 0:
                     self._save(LAST_NAME)
         bar.close()
-        if self.pbr and self.day_prefetch is not None:
+        if self.pbr and self.day_prefetch is not None:  # later steps (if any) load their frames in the step
             self.day_prefetch.shutdown(cancel_futures=True)
-            self.day_pending = None
+            self.day_prefetch, self.day_pending = None, None
         self._save(LAST_NAME)
         if ctx.is_main:
             save_checkpoint(self.out / BEST_NAME, self.model_state())
