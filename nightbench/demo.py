@@ -62,86 +62,137 @@ def run_demo(out: str | Path = "nightbench-demo", quick: bool = False, seed: int
              echo: Callable[[str], None] = print) -> dict[str, Any]:
     """Run (or complete) the demo in ``out``; returns the summary written to ``out/demo_summary.json``."""
     from nightbench.leaderboard.board import DEFAULT_BOARD
-    from nightbench.metrics.run import format_results
-    from nightbench.models.checkpoint import BEST_NAME
 
     out = Path(out).resolve()
     scale = QUICK if quick else FULL
-    board = out / DEFAULT_BOARD
     summary: dict[str, Any] = {"provenance": provenance("nightbench demo", {"quick": quick, "seed": seed,
                                                                              **scale.__dict__}),
                                "raw": {}, "datasets": {}, "models": {}, "results": {}, "reports": {}}
+    run = _DemoRun(out, out / DEFAULT_BOARD, scale, seed, progress, echo, summary)
 
     clock = _StageClock(echo)
     clock.start("[1/5] synthetic raw logs")
-    rc_raw = _synth_robotcar(out / "raw" / "robotcar", scale, seed, progress)
-    ns_raw = _synth_nuscenes(out / "raw" / "nuscenes", scale, seed, progress)
-    summary["raw"] = {"robotcar": str(rc_raw), "nuscenes": str(ns_raw)}
-
+    rc_raw, ns_raw = _stage_raw(run)
     clock.start("[2/5] datasets")
-    for name in ("rc-day", "rc-night"):
-        summary["datasets"][name] = str(_build_robotcar(rc_raw, out / "datasets" / name, name, progress))
-    for name in ("ns-day", "ns-night"):
-        summary["datasets"][name] = str(_build_nuscenes(ns_raw, out / "datasets" / name, name, progress))
-
+    _stage_datasets(run, rc_raw, ns_raw)
     clock.start("[3/5] training (day model, then RNW) on CPU")
     echo(_training_note(scale))
-    for bench in ("rc", "ns"):
-        day_ds, night_ds = summary["datasets"][f"{bench}-day"], summary["datasets"][f"{bench}-night"]
-        overrides = _overrides(scale, seed)
-        day_run = _train("day", bench, day_ds, out / "runs" / f"{bench}-day",
-                         overrides + [f"max_steps={scale.day_steps}"], progress=progress)
-        rnw_run = _train("rnw", bench, night_ds, out / "runs" / f"{bench}-rnw",
-                         overrides + [f"max_steps={scale.rnw_steps[bench]}"], day_dataset=day_ds,
-                         day_model=day_run / BEST_NAME, progress=progress)
-        untrained = _train("day", bench, day_ds, out / "runs" / f"{bench}-untrained", overrides + ["max_steps=0"],
-                           progress=progress)
-        summary["models"][f"{bench}-day"] = str(day_run / BEST_NAME)
-        summary["models"][f"{bench}-rnw"] = str(rnw_run / BEST_NAME)
-        summary["models"][f"{bench}-untrained"] = str(untrained / BEST_NAME)
-
+    _stage_training(run)
     clock.start("[4/5] predict + evaluate + leaderboard")
-    from nightbench.leaderboard.board import add_result
-
-    comparison = []
-    for dataset, protocol, bench in (("rc-night", "rnw-robotcar", "rc"), ("ns-night", "rnw-nuscenes", "ns")):
-        resize_to = _protocol_crop(protocol)
-        constant = _constant_predictions(summary["datasets"][dataset], out / "predictions" / dataset / "constant",
-                                         resize_to or scale.train_size)
-        abs_rel = {}
-        for key, method in REFERENCE_ROWS:
-            model = summary["models"].get(f"{bench}-{key}")
-            res_dir = out / "results" / dataset / f"{bench}-{key}"
-            results = _evaluate(summary["datasets"][dataset], protocol, res_dir, progress,
-                                model=model, pred=None if model else constant, resize_to=resize_to)
-            if not _on_board(board, results.path):
-                add_result(results.path, f"{method} (nightbench demo)", board, replace=True)
-            summary["results"][f"{dataset}/{bench}-{key}"] = str(results.path)
-            abs_rel[key] = results.metrics["abs_rel"]
-            echo(format_results(results))
-        comparison.append(_comparison_line(dataset, abs_rel, _significance(summary["results"], dataset, bench,
-                                                                           abs_rel)))
-    summary["comparison"] = comparison
-    echo("\n".join(comparison))
-
+    _stage_scores(run)
     clock.start("[5/5] reports")
-    from nightbench.leaderboard.board import all_rows, select
-    from nightbench.leaderboard.render import render_md
-
-    for key, res_path in summary["results"].items():
-        summary["reports"][key] = str(_report(Path(res_path).parent, board, progress))
-    summary["leaderboard"] = {"csv": str(board)}
-    for dataset, protocol in (("rc-night", "rnw-robotcar"), ("ns-night", "rnw-nuscenes")):
-        md = out / f"leaderboard_{dataset}.md"
-        write_text(md, render_md(select(all_rows(board, published="all"), dataset=dataset, protocol=protocol),
-                                 single=True))
-        summary["leaderboard"][dataset] = str(md)
-        echo(md.read_text())
+    _stage_reports(run)
     clock.start(None)
     summary["stage_seconds"] = clock.seconds
     write_json(out / "demo_summary.json", summary)
     echo(_where(summary, out))
     return summary
+
+
+@dataclass(frozen=True)
+class _DemoRun:
+    """What every stage of one demo run shares: where it writes, its sizes and options, and the summary that the
+    stages fill in (``summary``, a dict, is written to ``demo_summary.json`` at the end)."""
+
+    out: Path
+    board: Path
+    scale: DemoScale
+    seed: int
+    progress: bool
+    echo: Callable[[str], None]
+    summary: dict[str, Any]
+
+
+def _stage_raw(run: _DemoRun) -> tuple[Path, Path]:
+    """Stage 1: the synthetic RobotCar and nuScenes raw logs, named in ``summary["raw"]``; returns both roots."""
+    rc_raw = _synth_robotcar(run.out / "raw" / "robotcar", run.scale, run.seed, run.progress)
+    ns_raw = _synth_nuscenes(run.out / "raw" / "nuscenes", run.scale, run.seed, run.progress)
+    run.summary["raw"] = {"robotcar": str(rc_raw), "nuscenes": str(ns_raw)}
+    return rc_raw, ns_raw
+
+
+def _stage_datasets(run: _DemoRun, rc_raw: Path, ns_raw: Path) -> None:
+    """Stage 2: RC-Day, RC-Night, NS-Day and NS-Night built from the raw logs, named in ``summary["datasets"]``."""
+    datasets = run.summary["datasets"]
+    for name in ("rc-day", "rc-night"):
+        datasets[name] = str(_build_robotcar(rc_raw, run.out / "datasets" / name, name, run.progress))
+    for name in ("ns-day", "ns-night"):
+        datasets[name] = str(_build_nuscenes(ns_raw, run.out / "datasets" / name, name, run.progress))
+
+
+def _stage_training(run: _DemoRun) -> None:
+    """Stage 3: per benchmark a day model, an RNW model on top of it and an untrained network, named in
+    ``summary["models"]``."""
+    from nightbench.models.checkpoint import BEST_NAME
+
+    scale, progress, models = run.scale, run.progress, run.summary["models"]
+    for bench in ("rc", "ns"):
+        day_ds, night_ds = run.summary["datasets"][f"{bench}-day"], run.summary["datasets"][f"{bench}-night"]
+        overrides = _overrides(scale, run.seed)
+        day_run = _train("day", bench, day_ds, run.out / "runs" / f"{bench}-day",
+                         overrides + [f"max_steps={scale.day_steps}"], progress=progress)
+        rnw_run = _train("rnw", bench, night_ds, run.out / "runs" / f"{bench}-rnw",
+                         overrides + [f"max_steps={scale.rnw_steps[bench]}"], day_dataset=day_ds,
+                         day_model=day_run / BEST_NAME, progress=progress)
+        untrained = _train("day", bench, day_ds, run.out / "runs" / f"{bench}-untrained",
+                           overrides + ["max_steps=0"], progress=progress)
+        models[f"{bench}-day"] = str(day_run / BEST_NAME)
+        models[f"{bench}-rnw"] = str(rnw_run / BEST_NAME)
+        models[f"{bench}-untrained"] = str(untrained / BEST_NAME)
+
+
+def _stage_scores(run: _DemoRun) -> None:
+    """Stage 4: every row of ``REFERENCE_ROWS`` predicted and evaluated on both night benchmarks and put on the
+    board (``summary["results"]``), then one comparison line per benchmark (``summary["comparison"]``)."""
+    comparison = []
+    for dataset, protocol, bench in (("rc-night", "rnw-robotcar", "rc"), ("ns-night", "rnw-nuscenes", "ns")):
+        abs_rel = _score_benchmark(run, dataset, protocol, bench)
+        comparison.append(_comparison_line(dataset, abs_rel, _significance(run.summary["results"], dataset, bench,
+                                                                           abs_rel)))
+    run.summary["comparison"] = comparison
+    run.echo("\n".join(comparison))
+
+
+def _score_benchmark(run: _DemoRun, dataset: str, protocol: str, bench: str) -> dict[str, float]:
+    """The rows of ``REFERENCE_ROWS`` on one night benchmark: evaluated (or read back), added to the board when
+    missing there, printed; returns model key -> AbsRel."""
+    from nightbench.leaderboard.board import add_result
+    from nightbench.metrics.run import format_results
+
+    resize_to = _protocol_crop(protocol)
+    dataset_dir = run.summary["datasets"][dataset]
+    constant = _constant_predictions(dataset_dir, run.out / "predictions" / dataset / "constant",
+                                     resize_to or run.scale.train_size)
+    abs_rel = {}
+    for key, method in REFERENCE_ROWS:
+        model = run.summary["models"].get(f"{bench}-{key}")
+        res_dir = run.out / "results" / dataset / f"{bench}-{key}"
+        results = _evaluate(dataset_dir, protocol, res_dir, run.progress,
+                            model=model, pred=None if model else constant, resize_to=resize_to)
+        if not _on_board(run.board, results.path):
+            add_result(results.path, f"{method} (nightbench demo)", run.board, replace=True)
+        run.summary["results"][f"{dataset}/{bench}-{key}"] = str(results.path)
+        abs_rel[key] = results.metrics["abs_rel"]
+        run.echo(format_results(results))
+    return abs_rel
+
+
+def _stage_reports(run: _DemoRun) -> None:
+    """Stage 5: one HTML report per result (``summary["reports"]``) and one Markdown leaderboard per night
+    benchmark (``summary["leaderboard"]``), each printed."""
+    from nightbench.leaderboard.board import all_rows, select
+    from nightbench.leaderboard.render import render_md
+
+    summary = run.summary
+    for key, res_path in summary["results"].items():
+        summary["reports"][key] = str(_report(Path(res_path).parent, run.board, run.progress))
+    summary["leaderboard"] = {"csv": str(run.board)}
+    for dataset, protocol in (("rc-night", "rnw-robotcar"), ("ns-night", "rnw-nuscenes")):
+        md = run.out / f"leaderboard_{dataset}.md"
+        write_text(md, render_md(select(all_rows(run.board, published="all"), dataset=dataset,
+                                        protocol=protocol), single=True))
+        summary["leaderboard"][dataset] = str(md)
+        run.echo(md.read_text())
 
 
 class _StageClock:
