@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 import click
-from nightbench.cli.build_options import build_execution_options, echo_already_complete, only_option
+from nightbench.cli.build_options import build_execution_options, echo_summary, only_option
 
 
 @click.command("nuscenes")
@@ -61,30 +61,6 @@ def build_nuscenes(dataroot, version, preset, out, train_scenes, test_split, lid
         return
     if out is None:
         raise NightbenchError("--out is required (unless --counts)")
-    meta = build(dataroot, version, preset, out, train_scenes=train_scenes, test_split=test_split,
-                 lidar_sweeps=lidar_sweeps, min_dist=min_dist, occlusion=occlusion, layout=layout, scale=scale,
-                 min_gt_points=min_gt_points, execution=execution, resume=resume, force=force, only=only)
-    if echo_already_complete(meta):
-        return
-    plan, summary = meta["plan"], meta["stats_summary"]
-    if plan.get("test_only_reason"):
-        click.echo(f"test-only: {plan['test_only_reason']}")
-    if preset == "ns-md4all":
-        counts = ", ".join(f"{k} {v}" for k, v in meta["condition_counts"].items())
-        click.echo(f"{out}: {preset} ({layout} layout): {plan['test_frames']} test frames of "
-                   f"{plan['test_scenes']} {meta['scene_split']} scenes ({counts}; mean "
-                   f"{summary.get('valid_pixels_mean', 0)} GT pixels per frame); test images and GT "
-                   f"{'x'.join(map(str, meta['sizes']['test']))}; manifest {meta['manifest_hash'][:12]}")
-    elif not plan.get("training", True):
-        click.echo(f"{out}: {preset} ({layout} layout), test frames only: {plan['test_frames']} test frames of "
-                   f"{plan['test_scenes']} scenes (mean {summary.get('valid_pixels_mean', 0)} GT pixels per frame); "
-                   f"test images and GT {'x'.join(map(str, meta['sizes']['test']))}; no training part; manifest "
-                   f"{meta['manifest_hash'][:12]}")
-    else:
-        click.echo(f"{out}: {preset} ({layout} layout): {plan['train_scenes']} training scenes, "
-                   f"{plan['train_frames']} training frames, {plan['test_frames']} test frames "
-                   f"(mean {summary.get('valid_pixels_mean', 0)} GT pixels per frame); training images "
-                   f"{'x'.join(map(str, meta['sizes']['train']))}, test images and GT "
-                   f"{'x'.join(map(str, meta['sizes']['test']))}; manifest {meta['manifest_hash'][:12]}")
-    if meta.get("skipped_frames"):
-        click.echo(f"skipped {len(meta['skipped_frames'])} bad frame(s), listed in skipped_frames.csv", err=True)
+    echo_summary(build(dataroot, version, preset, out, train_scenes=train_scenes, test_split=test_split,
+                       lidar_sweeps=lidar_sweeps, min_dist=min_dist, occlusion=occlusion, layout=layout, scale=scale,
+                       min_gt_points=min_gt_points, execution=execution, resume=resume, force=force, only=only))

@@ -5,8 +5,12 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import click
+
+if TYPE_CHECKING:
+    from nightbench.builders.contract import BuildSummary
 
 _OPTIONS = [
     click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True,
@@ -51,11 +55,9 @@ def only_option(func: Callable) -> Callable:
                              "'nightbench train' refuses it.")(func)
 
 
-def echo_already_complete(meta: dict) -> bool:
-    """Print the one line of a ``--resume`` that found the same build finished; True when it did (the command
-    then exits 0 without writing anything)."""
-    if not meta.get("already_complete"):
-        return False
-    click.echo(f"{meta['out']}: already complete ({meta.get('name')}, manifest {str(meta.get('manifest_hash'))[:12]}):"
-               " this build finished with the same parameters and inputs; nothing to do")
-    return True
+def echo_summary(summary: BuildSummary) -> None:
+    """Print a build's summary (:meth:`BuildSummary.lines`) and, on stderr, the frames ``--skip-bad`` left out."""
+    for line in summary.lines():
+        click.echo(line)
+    for line in summary.warnings():
+        click.echo(line, err=True)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
-from nightbench.cli.build_options import build_execution_options, echo_already_complete, only_option
+from nightbench.cli.build_options import build_execution_options, echo_summary, only_option
 
 _GT_OPTIONS = [  # (option, GtParams field, click type, help); unset: the preset's value
     ("--pixel-rule", "pixel_rule", click.Choice(["central", "nearest"]),
@@ -106,28 +106,4 @@ def build_robotcar(raw, calib, preset, out, sequence, pose, pose_interp, window,
         return
     if out is None:
         raise NightbenchError("--out is required (unless --counts)")
-    res = build(opts)
-    if echo_already_complete(res):
-        return
-    _echo_summary(res, layout)
-
-
-def _echo_summary(res: dict, layout: str) -> None:
-    """The terminal summary of a finished build: counts, the selection, absent raw files it did not need, GT."""
-    segs = f"{res['segments']} segment" + ("" if res["segments"] == 1 else "s")
-    if res["only"] == "test":
-        click.echo(f"{res['out']}: {res['name']} ({layout} layout), sequence {res['sequence']}, test frames only: "
-                   f"{res['test']} test frames ({res['rejected']} candidates rejected by GT checks); no training "
-                   f"part; manifest {res['manifest_hash'][:12]}")
-    else:
-        click.echo(f"{res['out']}: {res['name']} ({layout} layout), sequence {res['sequence']}: {res['train']} "
-                   f"training frames in {segs} ({res['static']} static frames removed), {res['test']} test frames "
-                   f"({res['rejected']} candidates rejected by GT checks); manifest {res['manifest_hash'][:12]}")
-    click.echo(f"selection: {res['selection']}")
-    absent = res["absent_not_needed"]
-    if sum(absent.values()):
-        click.echo(f"raw files absent and not needed by this build (a partial download): {absent['images']} "
-                   f"images, {absent['lidar_scans']} LMS scans listed in the timestamps files")
-    click.echo(res["summary"])
-    if res["errors"]:
-        click.echo(f"skipped {len(res['errors'])} bad frame(s), listed in skipped_frames.csv", err=True)
+    echo_summary(build(opts))

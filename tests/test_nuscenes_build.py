@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from support.nuscenes import VERSION, synthetic_dataroot, synthetic_nusc, synthetic_truth
 
+from nightbench.builders.contract import BuildSummary
 from nightbench.builders.nuscenes import build_nuscenes, frame_gt
 from nightbench.builders.nuscenes.gt import RNW_CROP
 from nightbench.builders.nuscenes.plan import plan_build
@@ -35,7 +36,7 @@ def _train_file(tmp: Path) -> Path:
     return p
 
 
-def _build(out: Path, layout: str = "nightbench", preset: str = "ns-night", **kw) -> dict:
+def _build(out: Path, layout: str = "nightbench", preset: str = "ns-night", **kw) -> BuildSummary:
     kw.setdefault("execution", Execution(progress=False))
     return build_nuscenes(synthetic_dataroot(), VERSION, preset, out, layout=layout, nusc=synthetic_nusc(), **kw)
 
@@ -174,7 +175,7 @@ def test_byte_identical_rebuild_resume_and_no_overwrite(built, tmp_path, monkeyp
         _build(again, train_scenes=built["train"])
     _build(again, train_scenes=built["train"], resume=True)
     assert _tree(again) == _tree(built["nb"])
-    assert _build(again, train_scenes=built["train"], resume=True)["already_complete"]  # a re-run job: a no-op
+    assert _build(again, train_scenes=built["train"], resume=True).already_complete  # a re-run job: a no-op
     assert _tree(again) == _tree(built["nb"])
     with pytest.raises(NightbenchError, match="already here.*other parameters"):
         _build(again, train_scenes=built["train"], resume=True, min_dist=2.0)
@@ -275,7 +276,7 @@ def _oracle_error(root: Path) -> tuple[float, float]:
 
 def test_multisweep_and_occlusion_builds(built, tmp_path):
     multi = tmp_path / "multi"
-    meta = _build(multi, train_scenes=built["train"], lidar_sweeps=5)
+    meta = _build(multi, train_scenes=built["train"], lidar_sweeps=5).record
     assert meta["provenance"]["parameters"]["occlusion"]["radii"] == [1, 2, 4, 8, 12, 16]
     clean = tmp_path / "clean"
     _build(clean, train_scenes=built["train"], occlusion=True)
@@ -297,7 +298,7 @@ def test_day_preset_rnw_layout_and_no_test_frame_error(tmp_path):
     train.write_text(day["name"] + "\n")  # a scene name works as well as a token
     out = tmp_path / "day"
     meta = build_nuscenes(synthetic_dataroot(), VERSION, "ns-day", out, train_scenes=train, layout="rnw",
-                          execution=Execution(progress=False), nusc=nusc)
+                          execution=Execution(progress=False), nusc=nusc).record
     assert meta["scenes"]["train"] == [{"token": day["token"], "name": day["name"]}]
     assert meta["scenes"]["test"] == [{"token": other["token"], "name": other["name"]}]
     ds = open_dataset(out)

@@ -317,7 +317,7 @@ def test_end_to_end_build(built, reference):
     assert record["test_order"] == "sample table" and record["frame_list"] == MD4ALL_FRAME_LIST
     assert record["condition_counts"] == {"day-clear": 0, "day-rain": 2, "night-clear": 2, "night-rain": 0}
     assert record["scene_split"] == "mini_val" and record["sizes"]["test"] == [W, H] and record["crop"] is None
-    assert record["provenance"]["parameters"]["gt_rule"] == "md4all" and meta["manifest_hash"] == \
+    assert record["provenance"]["parameters"]["gt_rule"] == "md4all" and meta.manifest_hash == \
         record["manifest_hash"]
 
 
@@ -341,7 +341,7 @@ def test_rebuild_is_byte_identical_and_skip_bad(built, tmp_path):
         build_nuscenes(root, VERSION, "ns-md4all", tmp_path / "o1", execution=Execution(progress=False))
     meta = build_nuscenes(root, VERSION, "ns-md4all", tmp_path / "o2",
                           execution=Execution(skip_bad=True, progress=False))
-    assert list(meta["skipped_frames"]) == [f"test-{bad.id}"]
+    assert list(meta.skipped) == [f"test-{bad.id}"]
     ds = open_dataset(tmp_path / "o2")
     assert ds.split_ids("test") == [f.id for f in plan.test_frames if f.id != bad.id]
-    assert meta["condition_counts"]["day-rain"] == 1 and (tmp_path / "o2" / "skipped_frames.csv").is_file()
+    assert meta.record["condition_counts"]["day-rain"] == 1 and (tmp_path / "o2" / "skipped_frames.csv").is_file()

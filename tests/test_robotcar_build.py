@@ -176,7 +176,7 @@ def test_build_nightbench_layout_gt_static_segments(own):
     ds = open_dataset(root)
     assert ds.kind == "robotcar" and ds.train_crop == {"x": 64, "y": 160, "width": 1152, "height": 640}
     test = ds.split_ids("test")
-    assert len(test) >= 3 and res["test"] == len(test)
+    assert len(test) >= 3 and res.test_frames == len(test)
     # Every GT value lies on the analytic surface inside its pixel's footprint (to 0.02 %: the 50 Hz INS log is
     # interpolated linearly through accelerations) and agrees with the analytic depth at the pixel centre.
     errs, inside = [], []
@@ -195,7 +195,7 @@ def test_build_nightbench_layout_gt_static_segments(own):
     train = ds.frames("train")
     t_train = (np.array([f.timestamp for f in train]) - T0) * 1e-6
     assert not np.any((t_train > 1.2) & (t_train < 1.8))
-    assert res["static"] >= 8
+    assert res.record["static_frames_removed"] >= 8
     segs = ds.train_segments()
     assert len(segs) == 2
     for s in segs:
@@ -233,7 +233,7 @@ def test_vo_poses_and_sdk_legacy(tiny, tmp_path):
     # Snapping to the earlier INS sample and shifting scans by one puts many GT points off the surface.
     shares = [share_on_surface(ds_l, f) for f in ds_l.split_ids("test")]
     assert np.mean(shares) < 0.75 and min(shares) < 0.5
-    assert exact["manifest_hash"] != legacy["manifest_hash"]
+    assert exact.manifest_hash != legacy.manifest_hash
 
 
 def test_rnw_layout_read_back(tiny, tmp_path):
@@ -257,12 +257,12 @@ def test_rnw_layout_read_back(tiny, tmp_path):
 @pytest.mark.slow
 def test_byte_identical_rebuild_and_no_overwrite(tiny, own, tmp_path):
     a = build_robotcar(opts(tiny, tmp_path / "a", execution=Execution(workers=2)))
-    assert a["manifest_hash"] == own[0]["manifest_hash"]
+    assert a.manifest_hash == own[0].manifest_hash
     assert (tmp_path / "a" / "frames.csv").read_bytes() == (own[1] / "frames.csv").read_bytes()
     with pytest.raises(NightbenchError, match="use --force"):
         build_robotcar(opts(tiny, tmp_path / "a"))
     c = build_robotcar(opts(tiny, tmp_path / "a", force=True))
-    assert c["manifest_hash"] == a["manifest_hash"]
+    assert c.manifest_hash == a.manifest_hash
 
 
 @pytest.mark.slow
@@ -301,8 +301,8 @@ def test_resume_after_interruption(tiny, own, tmp_path, monkeypatch):
     monkeypatch.chdir(raw.parent)  # the same folders given as relative paths are the same inputs
     res = build_robotcar(opts((Path(raw.name), Path(os.path.relpath(calib, raw.parent))), out.resolve(),
                               resume=True))
-    assert counted["n"] == res["train"] + res["test"] - 11  # finished frames are not redone
-    assert res["manifest_hash"] == own[0]["manifest_hash"]
+    assert counted["n"] == res.train_frames + res.test_frames - 11  # finished frames are not redone
+    assert res.manifest_hash == own[0].manifest_hash
     assert not (out / ".nightbench-build").exists() and not (out / ".nightbench-build.lock").exists()
 
 
@@ -326,7 +326,7 @@ def test_split_files_drive_the_build(tiny, own, tmp_path):
     assert ds2.split_ids("test") == test_ids
     assert [len(s) for s in ds2.train_segments()] == [len(s) - 1 for s in train]
     np.testing.assert_array_equal(ds2.load_gt(test_ids[0]), ds.load_gt(test_ids[0]))
-    assert ref["test"] >= 2
+    assert ref.test_frames >= 2
 
 
 def test_published_rnw_split_mismatch_is_reported(tiny, tmp_path):
@@ -357,9 +357,9 @@ def test_bad_raw_data_errors_and_skip_bad(tiny, own, tmp_path):
         build_robotcar(o)
     assert victim.name in str(e.value)
     res = build_robotcar(opts((bad / "raw", bad / "calib"), tmp_path / "o2", execution=Execution(skip_bad=True)))
-    assert test_ids[0] in res["errors"] and test_ids[0] not in open_dataset(tmp_path / "o2").split_ids("test")
+    assert test_ids[0] in res.skipped and test_ids[0] not in open_dataset(tmp_path / "o2").split_ids("test")
     assert (tmp_path / "o2" / "skipped_frames.csv").read_text().count(victim.name) == 1
-    assert len(list((tmp_path / "o2" / "images").rglob("*.png"))) == res["train"] + res["test"]  # no orphans
+    assert len(list((tmp_path / "o2" / "images").rglob("*.png"))) == res.train_frames + res.test_frames  # no orphans
     # A truncated scan inside a test frame's window.
     scans = sorted((seq / "lms_front").glob("*.bin"))
     t_test = int(test_ids[1])

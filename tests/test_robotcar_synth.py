@@ -82,7 +82,7 @@ def test_static_frames_dropped_and_segments_cut(synth_robotcar_root, preset, tmp
     t = np.array([f.timestamp for f in train])
     assert not truth.stationary(seq_name, t).any()
     stopped = seq.stereo_t[truth.stationary(seq_name, seq.stereo_t)]
-    assert len(stopped) >= 2 and res["static"] >= len(stopped)
+    assert len(stopped) >= 2 and res.record["static_frames_removed"] >= len(stopped)
     segs = ds.train_segments()
     assert len(segs) == 2  # cut where the vehicle stops
     assert segs[0][-1].timestamp < stopped[0] < stopped[-1] < segs[1][0].timestamp
@@ -121,7 +121,7 @@ def test_split_file_for_the_synthetic_sequence_and_published_mismatch(synth_robo
     split = tmp_path / "test_split.txt"
     split.write_text("".join(f"{i}\n" for i in ds.split_ids("test")[::-1]))  # RNW's format, any order
     res2 = build(synth_robotcar_root, tmp_path / "from_split", "rc-night", test_split=split, layout="rnw")
-    assert res2["test"] == res["test"]
+    assert res2.test_frames == res.test_frames
     ds2 = open_dataset(tmp_path / "from_split" / seq_name)
     # the file's order is kept: RNW's eval pairs line i of test_split.txt with row i of predictions.npy
     assert ds2.split_ids("test") == ds.split_ids("test")[::-1]

@@ -1,5 +1,5 @@
-"""GT depth statistics of one frame and the GT quality report of a build (CSV rows + terminal summary), shared
-by both builders."""
+"""GT depth statistics of one frame (RobotCar) and the GT quality summary of a build, shared by both builders: the
+dataset-level counts (:func:`gt_counts`) and the terminal summary of the per-frame report (:func:`summarize_report`)."""
 
 from __future__ import annotations
 
@@ -44,3 +44,14 @@ def summarize_report(rows: Iterable[dict[str, Any]], columns: Sequence[str] = ("
     if rejected:
         lines.append(f"  rejected: {len(rejected)} (reasons in the GT report)")
     return "\n".join(lines)
+
+
+def gt_counts(stats: list[dict[str, Any]]) -> dict[str, Any]:
+    """Dataset-level GT counts of the kept test frames' statistics: frames, frames without GT, mean and minimum
+    valid pixels, mean coverage."""
+    if not stats:
+        return {"frames": 0}
+    valid = np.array([s["valid_pixels"] for s in stats], dtype=np.float64)
+    return {"frames": len(stats), "frames_without_gt": int((valid == 0).sum()),
+            "valid_pixels_mean": round(float(valid.mean()), 2), "valid_pixels_min": int(valid.min()),
+            "coverage_mean": round(float(np.mean([s["coverage"] for s in stats])), 6)}

@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from nightbench.builders.contract import BuildSummary, PlannedBuild, plural, run_build
+from nightbench.builders.gt_report import gt_counts, summarize_report
 from nightbench.builders.nuscenes.gt import (
     OCCLUSION,
     RNW_CROP,
@@ -34,7 +36,7 @@ from nightbench.builders.nuscenes.plan import (
     condition_counts,
     plan_build,
 )
-from nightbench.builders.runner import Execution, FrameResults, run_frames
+from nightbench.builders.runner import Execution, FrameResults
 from nightbench.builders.session import BuildDir, input_fingerprint
 from nightbench.datasets import layouts
 from nightbench.datasets.luminance import luminance_of_encoded, split_luminance
@@ -187,60 +189,96 @@ def build_nuscenes(dataroot: str | Path, version: str, preset: str, out: str | P
                    lidar_sweeps: int = 1, min_dist: float = 1.0, occlusion: bool | None = None,
                    layout: str = "nightbench", scale: float | None = None, min_gt_points: int | None = None,
                    execution: Execution | None = None, resume: bool = False, force: bool = False, nusc=None,
-                   only: str | None = None) -> dict:
-    """Build NS-Night / NS-Day / md4all's val (``ns-md4all``) at ``out``; returns the metadata written to the
-    finishing JSON file.
+                   only: str | None = None) -> BuildSummary:
+    """Build NS-Night / NS-Day / md4all's val (``ns-md4all``) at ``out`` (:class:`NuScenesBuilder` documents the
+    options). A ``resume`` of the same build, already finished, writes nothing and returns its summary with
+    ``already_complete``."""
+    execution = execution or Execution()
+    builder = NuScenesBuilder(dataroot, version, preset, out, train_scenes=train_scenes, test_split=test_split,
+                              lidar_sweeps=lidar_sweeps, min_dist=min_dist, occlusion=occlusion, layout=layout,
+                              scale=scale, min_gt_points=min_gt_points, skip_bad=execution.skip_bad, nusc=nusc,
+                              only=only)
+    return run_build(builder, execution, resume=resume, force=force)
+
+
+class NuScenesBuilder:
+    """``nightbench build nuscenes`` as a :class:`~nightbench.builders.contract.Builder`: one job per training
+    frame (cropped, optionally scaled CAM_FRONT image) and per test frame (image and projected LIDAR_TOP GT).
 
     ``scale`` resizes the training images after the 1536x768 crop (default: 1 in nightbench's layout, 0.5 in RNW's,
     the 768x384 its released configs train on unresized); test images and GT stay at 1536x768. Test frames with
     fewer than ``min_gt_points`` GT pixels (default 500) are rejected (frames a ``test_split`` names are kept and
     flagged). ``occlusion`` applies the occlusion test to the GT points (default: when ``lidar_sweeps`` > 1;
     True also cleans single-sweep GT). ``ns-md4all`` fixes all of these (:func:`check_md4all_options`): full-size
-    1600x900 test frames only, md4all's GT, every frame kept. The devkit is opened here unless ``nusc`` passes an
-    already loaded one. ``only="test"`` builds the test frames and their GT alone (no training part; the test
-    frames of the full build); a condition the devkit's official split leaves no test scene (v1.0-mini's night) is
-    test-only by default (``plan.test_only_reason``). A ``resume`` of the same build, already finished, writes
-    nothing and returns its record with ``already_complete: True``.
+    1600x900 test frames only, md4all's GT, every frame kept. The devkit is opened when planning unless ``nusc``
+    passes an already loaded one. ``only="test"`` builds the test frames and their GT alone (no training part; the
+    test frames of the full build); a condition the devkit's official split leaves no test scene (v1.0-mini's
+    night) is test-only by default (``plan.test_only_reason``).
     """
-    execution = execution or Execution()
-    if layout not in LAYOUTS:
-        raise NightbenchError(f"unknown layout '{layout}' (choose {', '.join(LAYOUTS)})")
-    if preset == MD4ALL:
-        check_md4all_options(layout, min_dist, occlusion, scale, min_gt_points)
-    scale = DEFAULT_SCALE[layout] if scale is None else scale
-    min_gt_points = (0 if preset == MD4ALL else 500) if min_gt_points is None else min_gt_points
-    if not 0 < scale <= 1:
-        raise NightbenchError(f"--scale must be in (0, 1], got {scale}")
-    if min_dist < 0:
-        raise NightbenchError(f"--min-dist must be >= 0, got {min_dist}")
-    nusc = nsr.open_nuscenes(dataroot, version) if nusc is None else nusc
-    plan = plan_build(nusc, preset, train_scenes, test_split, lidar_sweeps, only)
-    _check_plan(plan, version, test_split, dataroot)
-    occlusion = lidar_sweeps > 1 if occlusion is None else bool(occlusion)
-    train_jobs, test_jobs = _jobs(plan, layout, scale, min_dist, occlusion, min_gt_points, test_split is not None)
-    inputs = _inputs(nusc, train_scenes, test_split, train_jobs + test_jobs)
-    parameters = {"dataroot": str(Path(dataroot).resolve()), "version": version, "preset": preset,
-                  "train_scenes": _file_hash(train_scenes, inputs, "split:train_scenes"),
-                  "test_split": _file_hash(test_split, inputs, "split:test_split"),
-                  "lidar_sweeps": lidar_sweeps, "min_dist": min_dist, "layout": layout, "scale": scale,
-                  "min_gt_points": min_gt_points,
-                  "crop": RNW_CROP.as_dict(), "jpeg_quality": JPEG_QUALITY,
-                  "occlusion": OCCLUSION.as_dict() if occlusion else None, "skip_bad": execution.skip_bad,
-                  **({"only": only} if only else {})}
-    if preset == MD4ALL:
-        parameters.update({"crop": None, "gt_rule": "md4all"})
-    target = layouts.NIGHTBENCH if layout == "nightbench" else layouts.rnw_nuscenes(plan.condition)
-    execution.check_reachable()
-    with BuildDir(out, target, resume=resume, force=force, parameters=parameters, inputs=inputs) as build:
-        if build.already_complete:
-            return build.already_complete_summary()
-        _check_no_conflict(build, train_jobs + test_jobs)
-        jobs = [(f"train-{j.frame.id}", j) for j in train_jobs] + [(f"test-{j.frame.id}", j) for j in test_jobs]
-        frames = run_frames(_frame_work, str(build.root), jobs, build, execution, desc="nuscenes frames")
-        meta = _finish(DatasetWriter(build.root), nusc, plan, layout, train_jobs, test_jobs, frames, parameters,
-                       inputs, occlusion, build.others, build.key)
-        build.complete()
-    return meta
+
+    work = staticmethod(_frame_work)
+
+    def __init__(self, dataroot: str | Path, version: str, preset: str, out: str | Path, *,
+                 train_scenes: str | Path | None = None, test_split: str | Path | None = None,
+                 lidar_sweeps: int = 1, min_dist: float = 1.0, occlusion: bool | None = None,
+                 layout: str = "nightbench", scale: float | None = None, min_gt_points: int | None = None,
+                 skip_bad: bool = False, nusc=None, only: str | None = None):
+        if layout not in LAYOUTS:
+            raise NightbenchError(f"unknown layout '{layout}' (choose {', '.join(LAYOUTS)})")
+        if preset == MD4ALL:
+            check_md4all_options(layout, min_dist, occlusion, scale, min_gt_points)
+        self.scale = DEFAULT_SCALE[layout] if scale is None else scale
+        self.min_gt_points = (0 if preset == MD4ALL else 500) if min_gt_points is None else min_gt_points
+        if not 0 < self.scale <= 1:
+            raise NightbenchError(f"--scale must be in (0, 1], got {self.scale}")
+        if min_dist < 0:
+            raise NightbenchError(f"--min-dist must be >= 0, got {min_dist}")
+        self.dataroot, self.version, self.preset, self.out, self.layout = dataroot, version, preset, out, layout
+        self.train_scenes, self.test_split, self.only, self.nusc = train_scenes, test_split, only, nusc
+        self.lidar_sweeps, self.min_dist, self.skip_bad = lidar_sweeps, min_dist, skip_bad
+        self.occlusion = lidar_sweeps > 1 if occlusion is None else bool(occlusion)
+
+    def plan(self) -> PlannedBuild:
+        """Read the devkit's tables once and turn every frame into a self-contained job."""
+        if self.nusc is None:
+            self.nusc = nsr.open_nuscenes(self.dataroot, self.version)
+        self.bplan = plan_build(self.nusc, self.preset, self.train_scenes, self.test_split, self.lidar_sweeps,
+                                self.only)
+        _check_plan(self.bplan, self.version, self.test_split, self.dataroot)
+        self.train_jobs, self.test_jobs = _jobs(self.bplan, self.layout, self.scale, self.min_dist, self.occlusion,
+                                                self.min_gt_points, self.test_split is not None)
+        self.inputs = _inputs(self.nusc, self.train_scenes, self.test_split, self.train_jobs + self.test_jobs)
+        self.parameters = self._parameters()
+        target = layouts.NIGHTBENCH if self.layout == "nightbench" else layouts.rnw_nuscenes(self.bplan.condition)
+        jobs = ([(f"train-{j.frame.id}", j) for j in self.train_jobs]
+                + [(f"test-{j.frame.id}", j) for j in self.test_jobs])
+        return PlannedBuild(Path(self.out), target, self.parameters, self.inputs, jobs, desc="nuscenes frames")
+
+    def _parameters(self) -> dict:
+        """Every parameter that shapes the output (recorded in the provenance; workers/resume/force do not)."""
+        parameters = {"dataroot": str(Path(self.dataroot).resolve()), "version": self.version, "preset": self.preset,
+                      "train_scenes": _file_hash(self.train_scenes, self.inputs, "split:train_scenes"),
+                      "test_split": _file_hash(self.test_split, self.inputs, "split:test_split"),
+                      "lidar_sweeps": self.lidar_sweeps, "min_dist": self.min_dist, "layout": self.layout,
+                      "scale": self.scale, "min_gt_points": self.min_gt_points,
+                      "crop": RNW_CROP.as_dict(), "jpeg_quality": JPEG_QUALITY,
+                      "occlusion": OCCLUSION.as_dict() if self.occlusion else None, "skip_bad": self.skip_bad,
+                      **({"only": self.only} if self.only else {})}
+        if self.preset == MD4ALL:
+            parameters.update({"crop": None, "gt_rule": "md4all"})
+        return parameters
+
+    def start(self, build: BuildDir) -> str:
+        """Refuse to overwrite another preset's files in a shared root; the jobs' context is the build folder."""
+        _check_no_conflict(build, self.train_jobs + self.test_jobs)
+        return str(build.root)
+
+    def finish(self, build: BuildDir, frames: FrameResults) -> None:
+        _finish(DatasetWriter(build.root), self.nusc, self.bplan, self.layout, self.train_jobs, self.test_jobs,
+                frames, self.parameters, self.inputs, self.occlusion, build.others, build.key)
+
+    def summarize(self, record: dict, root: Path) -> BuildSummary:
+        return summarize_record(record, root)
 
 
 def check_md4all_options(layout: str, min_dist: float, occlusion: bool | None, scale: float | None,
@@ -305,7 +343,7 @@ def _check_no_conflict(build: BuildDir, jobs: list[FrameJob]) -> None:
 
 def _finish(writer: DatasetWriter, nusc, plan: BuildPlan, layout: str, train_jobs: list[FrameJob],
             test_jobs: list[FrameJob], frames: FrameResults, parameters: dict, inputs: dict, occlusion: bool,
-            others: set[str], build_key: str = "") -> dict:
+            others: set[str], build_key: str = "") -> None:
     """Drop failed frames (``--skip-bad``), write the GT report, the layout's tables and its record (with
     ``build_key``, :attr:`BuildDir.key`, which a ``--resume`` of the finished build compares)."""
     writer.hashes.update(frames.hashes)
@@ -316,6 +354,7 @@ def _finish(writer: DatasetWriter, nusc, plan: BuildPlan, layout: str, train_job
     writer.write_csv(report, stats, STATS_COLUMNS)
     _check_not_empty(plan, train_jobs, test_jobs, frames, parameters["min_gt_points"], writer.root / report)
     train_jobs = [j for j in train_jobs if f"train-{j.frame.id}" in frames.records]
+    kept = [r for r in stats if r["status"] == "ok"]
     test_jobs = [j for j in test_jobs if frames.records.get(f"test-{j.frame.id}", {}).get("status") == "ok"]
     extra = {"train_crop": None, "crop": RNW_CROP.as_dict(),
              "sources": {"dataroot": str(Path(nusc.dataroot).resolve()), "version": nusc.version,
@@ -327,7 +366,8 @@ def _finish(writer: DatasetWriter, nusc, plan: BuildPlan, layout: str, train_job
                     "test_source": plan.test_source},
              "scenes": {"train": [{"token": s["token"], "name": s["name"]} for s in plan.train_scenes],
                         "test": [{"token": s["token"], "name": s["name"]} for s in plan.test_scenes]},
-             "plan": plan.summary(), "stats_summary": summarize([r for r in stats if r["status"] == "ok"]),
+             "plan": plan.summary(), "stats_summary": gt_counts(kept),
+             "gt_summary": summarize_report(kept, ("valid_pixels", "coverage", "depth_median", "depth_max")),
              "sizes": {"train": list(scaled_size(RNW_CROP, parameters["scale"])), "test": [RNW_CROP.width,
                                                                                       RNW_CROP.height]},
              "skipped_frames": dict(sorted(frames.errors.items())), "luminance": luminance,
@@ -341,8 +381,9 @@ def _finish(writer: DatasetWriter, nusc, plan: BuildPlan, layout: str, train_job
     writer.write_gt_pack("test" if layout == "nightbench" else f"{plan.condition}_test",
                          [(j.frame.id, j.gt_rel) for j in test_jobs], luminance)
     if layout == "nightbench":
-        return _finish_nightbench(writer, plan, train_jobs, test_jobs, parameters, extra)
-    return _finish_rnw(writer, plan, train_jobs, test_jobs, parameters, extra, others)
+        _finish_nightbench(writer, plan, train_jobs, test_jobs, parameters, extra)
+    else:
+        _finish_rnw(writer, plan, train_jobs, test_jobs, parameters, extra, others)
 
 
 def _check_not_empty(plan: BuildPlan, train_jobs: list[FrameJob], test_jobs: list[FrameJob], frames: FrameResults,
@@ -365,16 +406,6 @@ def _check_not_empty(plan: BuildPlan, train_jobs: list[FrameJob], test_jobs: lis
             "alone", root)
 
 
-def summarize(stats: list[dict]) -> dict:
-    """Dataset-level GT summary: frames, frames without GT, mean/min valid pixels, mean coverage."""
-    if not stats:
-        return {"frames": 0}
-    valid = np.array([s["valid_pixels"] for s in stats], dtype=np.float64)
-    return {"frames": len(stats), "frames_without_gt": int((valid == 0).sum()),
-            "valid_pixels_mean": round(float(valid.mean()), 2), "valid_pixels_min": int(valid.min()),
-            "coverage_mean": round(float(np.mean([s["coverage"] for s in stats])), 6)}
-
-
 def _frame_row(job: FrameJob, split: str, segment: int) -> dict:
     K = frame_intrinsics(job)
     w, h = scaled_size(job.crop, job.scale)
@@ -388,19 +419,19 @@ def _frame_row(job: FrameJob, split: str, segment: int) -> dict:
 
 
 def _finish_nightbench(writer: DatasetWriter, plan: BuildPlan, train_jobs: list[FrameJob],
-                       test_jobs: list[FrameJob], parameters: dict, extra: dict) -> dict:
+                       test_jobs: list[FrameJob], parameters: dict, extra: dict) -> None:
     segment_of = {s["token"]: i for i, s in enumerate(plan.train_scenes)}
     rows = [_frame_row(j, "train", segment_of[j.frame.scene_token]) for j in train_jobs]
     rows += [_frame_row(j, "test", -1) for j in test_jobs]
     splits = {"train": [j.frame.id for j in train_jobs], "test": [j.frame.id for j in test_jobs]}
     if not plan.training:
         del splits["train"]
-    return writer.finalize(name=plan.preset, kind="nuscenes", tool=TOOL, parameters=parameters, frames=rows,
-                           splits=splits, extra=extra)
+    writer.finalize(name=plan.preset, kind="nuscenes", tool=TOOL, parameters=parameters, frames=rows,
+                    splits=splits, extra=extra)
 
 
 def _finish_rnw(writer: DatasetWriter, plan: BuildPlan, train_jobs: list[FrameJob], test_jobs: list[FrameJob],
-                parameters: dict, extra: dict, others: set[str]) -> dict:
+                parameters: dict, extra: dict, others: set[str]) -> None:
     by_scene: dict[str, list[FrameJob]] = {}
     for j in train_jobs:
         by_scene.setdefault(j.frame.scene_token, []).append(j)
@@ -423,5 +454,37 @@ def _finish_rnw(writer: DatasetWriter, plan: BuildPlan, train_jobs: list[FrameJo
     else:
         del splits[f"{cond}_train"]
     writer.write_text(layouts.ns_split(cond, "test"), "".join(f"{j.frame.id}\n" for j in test_jobs))
-    return writer.finish(layouts.rnw_nuscenes(cond), name=plan.preset, kind="nuscenes", tool=TOOL,
-                         parameters=parameters, splits=splits, extra=extra, exclude=others)
+    writer.finish(layouts.rnw_nuscenes(cond), name=plan.preset, kind="nuscenes", tool=TOOL, parameters=parameters,
+                  splits=splits, extra=extra, exclude=others)
+
+
+def summarize_record(record: dict, root: Path) -> BuildSummary:
+    """The :class:`~nightbench.builders.contract.BuildSummary` of a nuScenes dataset from its record: scenes,
+    training and test frames, the mean GT pixels per test frame, md4all's condition counts, candidates rejected by
+    the GT check, the image sizes and why a default build is test-only."""
+    plan, stats = record["plan"], record["stats_summary"]
+    parameters = record["provenance"]["parameters"]
+    splits = record["splits"]
+    test_frames = sum(v for k, v in splits.items() if k.endswith("test"))
+    skipped = dict(record.get("skipped_frames") or {})
+    rejected = plan["test_frames"] - test_frames - sum(k.startswith("test-") for k in skipped)
+    notes = [", ".join(f"{k} {v}" for k, v in record["condition_counts"].items())] \
+        if "condition_counts" in record else []
+    notes.append(f"mean {stats.get('valid_pixels_mean', 0)} GT pixels per frame")
+    if rejected:
+        notes.append(f"{rejected} candidates rejected by the GT check")
+    sizes = record["sizes"]
+    size_text = f"test images and GT {'x'.join(map(str, sizes['test']))}"
+    if sizes.get("train") and plan.get("training", True):
+        size_text = f"training images {'x'.join(map(str, sizes['train']))}, {size_text}"
+    scenes = plural(plan["test_scenes"], f"{record.get('scene_split', 'test')} scene")
+    rnw = parameters["layout"] == "rnw"
+    return BuildSummary(
+        out=root, name=record["name"], layout=parameters["layout"], source=f"{parameters['version']}, {scenes}",
+        train_frames=plan["train_frames"] - sum(k.startswith("train-") for k in skipped) if plan.get("training", True)
+        else 0, test_frames=test_frames,
+        manifest_hash=record["manifest_hash"], record=record, training_part=plan.get("training", True),
+        train_groups=plural(plan["train_scenes"], "training scene"), test_notes=tuple(notes), sizes=size_text,
+        details=((f"test-only: {plan['test_only_reason']}",) if plan.get("test_only_reason") else ())
+        + tuple(record.get("gt_summary", "").splitlines()),
+        skipped=skipped, skipped_file=layouts.ns_skipped(plan["condition"]) if rnw else layouts.SKIPPED_CSV)

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from nightbench import facts
+from nightbench.builders.contract import BuildSummary, PlannedBuild, plural, run_build
 from nightbench.builders.gt_report import depth_stats, summarize_report
 from nightbench.builders.robotcar import md4all
 from nightbench.builders.robotcar.frames import (
@@ -35,7 +36,7 @@ from nightbench.builders.robotcar.frames import (
 from nightbench.builders.robotcar.gt import MD4ALL_GT, GtParams, clear_scan_cache, frame_gt, scans_in_window
 from nightbench.builders.robotcar.rawfiles import RawNeeds, raw_needs
 from nightbench.builders.robotcar.sequence import RobotCarSequence, load_sequence
-from nightbench.builders.runner import Execution, FrameResults, run_frames
+from nightbench.builders.runner import Execution, FrameResults
 from nightbench.builders.session import BuildDir, input_fingerprint, resolved
 from nightbench.datasets import layouts
 from nightbench.datasets.luminance import luminance_of_png_image, split_luminance
@@ -480,32 +481,48 @@ def planned_counts(opts: BuildOptions) -> dict[str, Any]:
     return out
 
 
-def build_robotcar(opts: BuildOptions) -> dict[str, Any]:
-    """Build one RobotCar dataset (one sequence, or every sequence of the preset); returns a summary (counts, GT
-    report rows, the terminal summary text). A ``resume`` of the same build, already finished, writes nothing and
-    returns the finished record with ``already_complete: True``."""
-    opts, parts, tasks, gt_params = _plan_build(opts)
-    sequences = [p.seq.name for p in parts]
-    parameters = _parameters(opts, sequences, gt_params)
-    inputs = _inputs(parts, opts, tasks, gt_params.window_s)
-    # RNW's layout keeps one folder per sequence under OUT, so rc-night and rc-day can share one data root.
-    out = Path(opts.out) / parts[0].seq.name if opts.layout == "rnw" else Path(opts.out)
-    opts.execution.check_reachable()
-    crop = preset_default(opts.preset, "crop")
-    with BuildDir(out, LAYOUTS[opts.layout], resume=opts.resume, force=opts.force, parameters=parameters,
-                  inputs=inputs) as build:
-        if build.already_complete:
-            return build.already_complete_summary()
-        ctx = _FrameContext(str(opts.raw), str(opts.calib), opts.pose, gt_params, opts.selection, str(out),
-                            opts.layout, parts[0].splits.test is not None, build.token,
+class RobotCarBuilder:
+    """``nightbench build robotcar`` as a :class:`~nightbench.builders.contract.Builder`: one job per frame over
+    every sequence of the preset (test frames with their GT, then training frames)."""
+
+    work = staticmethod(_frame_work)
+
+    def __init__(self, opts: BuildOptions):
+        self.opts = opts
+
+    def plan(self) -> PlannedBuild:
+        """Plan every sequence (:func:`_plan_build`); RNW's layout puts the dataset in OUT/<sequence>, so rc-night
+        and rc-day can share one data root."""
+        self.opts, self.parts, self.tasks, self.gt_params = _plan_build(self.opts)
+        opts, sequences = self.opts, [p.seq.name for p in self.parts]
+        self.parameters = _parameters(opts, sequences, self.gt_params)
+        self.inputs = _inputs(self.parts, opts, self.tasks, self.gt_params.window_s)
+        out = Path(opts.out) / sequences[0] if opts.layout == "rnw" else Path(opts.out)
+        return PlannedBuild(out, LAYOUTS[opts.layout], self.parameters, self.inputs,
+                            [(str(x), (kind, name, x)) for kind, name, x in self.tasks],
+                            desc=f"{' + '.join(sequences)} frames")
+
+    def start(self, build: BuildDir) -> _FrameContext:
+        """The jobs' context; the sequences loaded for planning are kept for this process and forked workers."""
+        opts, crop = self.opts, preset_default(self.opts.preset, "crop")
+        ctx = _FrameContext(str(opts.raw), str(opts.calib), opts.pose, self.gt_params, opts.selection,
+                            str(build.root), opts.layout, self.parts[0].splits.test is not None, build.token,
                             (crop["x"], crop["y"], crop["width"], crop["height"]))
         _LOADED.clear()
-        _LOADED.update({(ctx.token, p.seq.name): p.seq for p in parts})  # reused here and by forked workers
-        frames = run_frames(_frame_work, ctx, [(str(x), (kind, name, x)) for kind, name, x in tasks], build,
-                            opts.execution, desc=f"{' + '.join(sequences)} frames")
-        summary = _finish(parts, opts, out, gt_params, parameters, frames, inputs, build.key)
-        build.complete()
-    return summary
+        _LOADED.update({(ctx.token, p.seq.name): p.seq for p in self.parts})
+        return ctx
+
+    def finish(self, build: BuildDir, frames: FrameResults) -> None:
+        _finish(self.parts, self.opts, build.root, self.gt_params, self.parameters, frames, self.inputs, build.key)
+
+    def summarize(self, record: dict[str, Any], root: Path) -> BuildSummary:
+        return summarize_record(record, root)
+
+
+def build_robotcar(opts: BuildOptions) -> BuildSummary:
+    """Build one RobotCar dataset (one sequence, or every sequence of the preset). A ``resume`` of the same
+    build, already finished, writes nothing and returns its summary with ``already_complete``."""
+    return run_build(RobotCarBuilder(opts), opts.execution, resume=opts.resume, force=opts.force)
 
 
 def _assemble(part: _Part, results: dict[str, dict], opts: BuildOptions) -> dict[str, Any]:
@@ -536,7 +553,7 @@ def _assemble(part: _Part, results: dict[str, dict], opts: BuildOptions) -> dict
 
 
 def _finish(parts: list[_Part], opts: BuildOptions, out: Path, gt_params: GtParams, parameters: dict,
-            frames: FrameResults, inputs: dict, build_key: str = "") -> dict[str, Any]:
+            frames: FrameResults, inputs: dict, build_key: str = "") -> None:
     """Assemble splits and segments from the frame records, write the finishing files and the layout's record
     (``build_key``: :attr:`BuildDir.key`, which a ``--resume`` of the finished build compares)."""
     errors = {k: v for p in parts for k, v in p.errors.items()}
@@ -553,6 +570,7 @@ def _finish(parts: list[_Part], opts: BuildOptions, out: Path, gt_params: GtPara
     summary_text = summarize_report([r for r in report if r["status"] == "ok"])
     if any(r["status"] != "ok" for r in report):
         summary_text += f"\n  rejected by GT checks: {sum(r['status'] != 'ok' for r in report)}"
+    segments = sum(int(a["seg"].max() + 1) if len(a["train_idx"]) else 0 for a in done)
     writer = DatasetWriter(out)
     writer.hashes.update(frames.hashes)
     _remove_orphans(out, opts.layout, {p.seq.name: set(a["train_ids"]) | set(a["test_ids"]) for p, a in
@@ -562,21 +580,21 @@ def _finish(parts: list[_Part], opts: BuildOptions, out: Path, gt_params: GtPara
         writer.write_csv(layouts.SKIPPED_CSV, [{"id": k, "error": v} for k, v in sorted(errors.items())],
                          ["id", "error"])
     extra = {**_record_extra(parts, done, opts, inputs, gt_params, errors), "gt_stats": report,
-             "gt_summary": summary_text, "luminance": luminance, **({"build_key": build_key} if build_key else {})}
+             "gt_summary": summary_text, "luminance": luminance, "segments": segments,
+             **({"build_key": build_key} if build_key else {})}
     name = opts.preset if opts.sequence is None or opts.sequence == PRESETS[opts.preset].get("sequence") \
         else f"{opts.preset}-{opts.sequence}"
     writer.write_gt_pack("test", [(i, _paths(opts.layout, seq, int(i))[1]) for p, a in zip(parts, done)
                                   for seq in [p.seq.name] for i in a["test_ids"]], luminance)
     if opts.layout == "rnw":
         _write_rnw_tables(writer, parts[0].seq, done[0]["seg"], done[0]["train_idx"], test_ids, opts.only is None)
-        meta = writer.finish(layouts.RNW_ROBOTCAR, name=name, kind="robotcar", tool=TOOL, parameters=parameters,
-                             splits={"train": len(train_ids), "test": len(test_ids)}, extra=extra)
+        writer.finish(layouts.RNW_ROBOTCAR, name=name, kind="robotcar", tool=TOOL, parameters=parameters,
+                      splits={"train": len(train_ids), "test": len(test_ids)}, extra=extra)
     else:
         rows = [r for p, a in zip(parts, done) for r in _frame_rows(p, a["train_idx"], a["seg"], a["test_ids"])]
-        meta = writer.finalize(name=name, kind="robotcar", tool=TOOL, parameters=parameters, frames=rows,
-                               splits={"train": train_ids, "test": test_ids} if opts.only is None else
-                               {"test": test_ids}, extra=extra)
-    return _summary(parts, done, opts, out, name, report, summary_text, errors, meta)
+        writer.finalize(name=name, kind="robotcar", tool=TOOL, parameters=parameters, frames=rows,
+                        splits={"train": train_ids, "test": test_ids} if opts.only is None else {"test": test_ids},
+                        extra=extra)
 
 
 def _record_extra(parts: list[_Part], done: list[dict], opts: BuildOptions, inputs: dict, gt_params: GtParams,
@@ -646,20 +664,31 @@ def _intrinsics(parts: list[_Part]) -> dict[str, Any]:
     return {"fx": cam.fx, "fy": cam.fy, "cx": cam.cx, "cy": cam.cy, "width": cam.width, "height": cam.height}
 
 
-def _summary(parts: list[_Part], done: list[dict], opts: BuildOptions, out: Path, name: str, report: list[dict],
-             summary_text: str, errors: dict[str, str], meta: dict) -> dict[str, Any]:
-    """What :func:`build_robotcar` returns (and the CLI prints)."""
-    several = len(parts) > 1
-    return {"out": out, "name": name, "sequence": " + ".join(p.seq.name for p in parts),
-            "train": sum(len(a["train_ids"]) for a in done), "test": sum(len(a["test_ids"]) for a in done),
-            "segments": sum(int(a["seg"].max() + 1) if len(a["train_idx"]) else 0 for a in done),
-            "static": sum(p.plan["static"] for p in parts),
-            "rejected": sum(r["status"] != "ok" for r in report), "errors": errors, "report": report,
-            "summary": summary_text, "manifest_hash": meta["manifest_hash"], "only": opts.only,
-            "selection": "; ".join(p.where(several) + selection_text(p.plan["selection"], opts.selection)
-                                   for p in parts),
-            "raw_files": {p.seq.name: p.needs.as_dict() for p in parts if p.needs},
-            "absent_not_needed": _absent_not_needed(parts)}
+def summarize_record(record: dict[str, Any], root: Path) -> BuildSummary:
+    """The :class:`~nightbench.builders.contract.BuildSummary` of a RobotCar dataset from its record: the
+    sequence(s), training frames in segments, static frames removed, test frames and GT-check rejections, the
+    selection counts of each sequence, absent raw files the build did not need, and the GT summary."""
+    parameters = record["provenance"]["parameters"]
+    sel = SelectionParams(**parameters["selection"])
+    several = parameters.get("sequences") or []  # in build order (the record's keys are sorted)
+    selections = ([f"sequence {name}: " + selection_text(record["sequences"][name]["selection"], sel)
+                   for name in several] if several else [selection_text(record["selection"], sel)])
+    details = [f"selection: {'; '.join(selections)}"]
+    absent = (record.get("sources") or {}).get("absent_not_needed")
+    if absent:
+        details.append(f"raw files absent and not needed by this build (a partial download): {absent['images']} "
+                       f"images, {absent['lidar_scans']} LMS scans listed in the timestamps files")
+    segments = int(record.get("segments", 0))
+    rejected = sum(r["status"] != "ok" for r in record.get("gt_stats", []))
+    return BuildSummary(
+        out=root, name=record["name"], layout=parameters["layout"],
+        source="sequence " + (" + ".join(several) if several else record["sequence"]),
+        train_frames=record["splits"].get("train", 0), test_frames=record["splits"]["test"],
+        manifest_hash=record["manifest_hash"], record=record, training_part=record.get("training_part", True),
+        train_groups=f"{plural(segments, 'segment')} ({record['static_frames_removed']} static frames removed)",
+        test_notes=(f"{rejected} candidates rejected by GT checks",),
+        details=(*details, *record.get("gt_summary", "").splitlines()),
+        skipped=dict(record.get("skipped_frames") or {}), skipped_file=layouts.SKIPPED_CSV)
 
 
 def _check_not_empty(plan: dict, sel: SelectionParams, test_rows: list[dict], test_ids: list[str],
