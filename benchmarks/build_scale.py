@@ -29,8 +29,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from nightbench.builders.nuscenes import build_nuscenes  # noqa: E402
 from nightbench.builders.robotcar import BuildOptions, build_robotcar  # noqa: E402
-from nightbench.builders.robotcar.frames import SelectionParams  # noqa: E402
 from nightbench.builders.robotcar.gt import scans_in_window  # noqa: E402
+from nightbench.builders.robotcar.selection import SelectionParams  # noqa: E402
 from nightbench.builders.robotcar.sequence import load_sequence  # noqa: E402
 from nightbench.builders.runner import Execution  # noqa: E402
 from nightbench.datasets import open_dataset  # noqa: E402

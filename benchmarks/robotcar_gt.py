@@ -39,6 +39,7 @@ from nightbench.builders.robotcar.gt import GtParams, clear_scan_cache, frame_gt
 from nightbench.builders.robotcar.sequence import load_sequence  # noqa: E402
 from nightbench.builders.runner import Execution  # noqa: E402
 from nightbench.geometry.projection import depth_image, project_points  # noqa: E402
+from nightbench.builders.robotcar.selection import SelectionParams  # noqa: E402
 from nightbench.geometry.transforms import euler_to_matrix  # noqa: E402
 from nightbench.readers.robotcar import read_extrinsics  # noqa: E402
 from nightbench.synth import write_robotcar_logs  # noqa: E402

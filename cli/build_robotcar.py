@@ -91,7 +91,7 @@ def build_robotcar(raw, calib, preset, out, sequence, pose, pose_interp, window,
     from nightbench.builders.robotcar import BuildOptions, preset_default
     from nightbench.builders.robotcar import build_robotcar as build
     from nightbench.builders.robotcar.build import planned_counts
-    from nightbench.builders.robotcar.frames import SelectionParams
+    from nightbench.builders.robotcar.selection import SelectionParams
     from nightbench.errors import NightbenchError
 
     selection = replace(SelectionParams(), min_speed=min_speed, test_fraction=test_fraction, spacing=test_spacing,

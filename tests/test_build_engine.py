@@ -21,7 +21,7 @@ import nightbench.builders.nuscenes.build as ns_builder
 import nightbench.builders.robotcar.build as rc_builder
 from nightbench.builders.nuscenes import build_nuscenes
 from nightbench.builders.robotcar import BuildOptions, build_robotcar
-from nightbench.builders.robotcar.frames import SelectionParams
+from nightbench.builders.robotcar.selection import SelectionParams
 from nightbench.builders.runner import Execution, run_frames
 from nightbench.builders.session import BuildDir, input_fingerprint
 from nightbench.datasets import layouts, open_dataset

@@ -23,7 +23,7 @@ from nightbench.builders.nuscenes import build_nuscenes
 from nightbench.builders.nuscenes.plan import planned_counts as ns_counts
 from nightbench.builders.robotcar import BuildOptions, build_robotcar
 from nightbench.builders.robotcar.build import planned_counts as rc_counts
-from nightbench.builders.robotcar.frames import SelectionParams
+from nightbench.builders.robotcar.selection import SelectionParams
 from nightbench.builders.runner import Execution
 from nightbench.datasets import layouts, open_dataset
 from nightbench.errors import NightbenchError
@@ -151,7 +151,7 @@ def test_robotcar_partial_download_builds_the_test_gt(rc, synth_robotcar_root, t
     image.unlink()
     image.write_bytes(data)  # the same bytes, a new file: its modification time changed
     r = CliRunner().invoke(cli, args + ["--resume"])
-    assert r.exit_code == 2 and "built with other inputs" in r.output and tree(out) == mine
+    assert r.exit_code == 2 and "written with other inputs" in r.output and tree(out) == mine
 
 
 def test_robotcar_nothing_to_build_names_the_options(synth_robotcar_root, tmp_path):  # noqa: F811

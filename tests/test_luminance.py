@@ -14,7 +14,7 @@ from support.synth import synth_robotcar_root  # noqa: F401  (session fixture)
 import nightbench.metrics.evaluate as evaluate
 from nightbench.builders.nuscenes import build_nuscenes
 from nightbench.builders.robotcar import BuildOptions, build_robotcar
-from nightbench.builders.robotcar.frames import SelectionParams
+from nightbench.builders.robotcar.selection import SelectionParams
 from nightbench.builders.runner import Execution
 from nightbench.datasets import open_dataset
 from nightbench.datasets.luminance import luminance_of_file

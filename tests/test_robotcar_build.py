@@ -23,7 +23,7 @@ from click.testing import CliRunner
 from nightbench.cli.main import cli
 
 from nightbench.builders.robotcar import BuildOptions, build_robotcar
-from nightbench.builders.robotcar.frames import SelectionParams
+from nightbench.builders.robotcar.selection import SelectionParams
 from nightbench.builders.runner import Execution
 from nightbench.datasets import open_dataset
 from nightbench.errors import NightbenchError

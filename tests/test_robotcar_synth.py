@@ -19,6 +19,7 @@ from support.synth import synth_robotcar_root  # noqa: F401  (session fixture)
 from nightbench.builders.robotcar import PRESETS, BuildOptions, build_robotcar
 from nightbench.builders.robotcar.frames import SelectionParams
 from nightbench.builders.robotcar.gt import GtParams
+from nightbench.builders.robotcar.selection import SelectionParams
 from nightbench.builders.robotcar.sequence import load_sequence
 from nightbench.builders.robotcar.truthcheck import check_frame, summarize
 from nightbench.datasets import open_dataset

@@ -64,7 +64,8 @@ def recorded_manifest(dataset: Dataset) -> dict[str, str] | None:
     return manifest if isinstance(manifest, dict) else None
 
 
-def compare(expected: dict[str, str], actual: dict[str, str], present: set[str], scope: set[str]) -> ManifestDiff:
+def diff_manifests(expected: dict[str, str], actual: dict[str, str], present: set[str], scope: set[str]
+                   ) -> ManifestDiff:
     """``actual``: hashes of the files read; ``present``: files that exist within ``scope`` (the manifest paths
     and folders checked). Changed = read with another hash; missing = expected in scope but absent; extra =
     present in scope but not expected."""
@@ -122,7 +123,7 @@ def verify_dataset(path: str | Path, manifest: str | Path | None = None, workers
                                   dataset.root)
     present = data_files(dataset.root)
     actual = hash_files(dataset.root, [p for p in present if p in expected], workers, progress)
-    diff = compare(expected, actual, set(present), set(expected))
+    diff = diff_manifests(expected, actual, set(present), set(expected))
     return dataset, diff
 
 
@@ -134,7 +135,7 @@ def write_manifest(path: str | Path, out: str | Path, workers: int = 1, progress
     hashes = hash_files(dataset.root, rels, workers, progress, desc="manifest")
     recorded = recorded_manifest(dataset)
     if recorded is not None:
-        diff = compare(recorded, hashes, set(rels), set(recorded))
+        diff = diff_manifests(recorded, hashes, set(rels), set(recorded))
         if not diff.ok:
             raise NightbenchError(f"dataset differs from its build manifest ({diff.summary()}; first: "
                                   f"{diff.first()}); run nightbench verify", dataset.root)

@@ -19,7 +19,7 @@ import numpy as np
 
 from nightbench.datasets import layouts
 from nightbench.datasets.gtpack import GtPack, SparseGT, check_current, pack_name, read_pack, sparse_from_npy_bytes
-from nightbench.datasets.integrity import compare, recorded_manifest
+from nightbench.datasets.integrity import diff_manifests, recorded_manifest
 from nightbench.datasets.layouts import data_files
 from nightbench.datasets.luminance import crop_key, luminance_of_file
 from nightbench.datasets.reader import Dataset, read_gt_bytes
@@ -305,7 +305,7 @@ def check_integrity(dataset: Dataset, frames: list, results: list[ImageResult], 
     folders = {p.rsplit("/", 1)[0] for p in actual if "/" in p and not p.startswith(f"{layouts.SPLITS_DIR}/")}
     for folder in folders:  # files in the scored GT folders that the manifest does not list are reported too
         present |= {f"{folder}/{x}" for x in data_files(root / folder)}
-    diff = compare(expected, actual, present | set(actual), folders | set(tables))
+    diff = diff_manifests(expected, actual, present | set(actual), folders | set(tables))
     record = {"verified": True, "against": "build manifest", "modified": not diff.ok, **diff.as_dict()}
     if diff.ok:
         return record, dataset.identity()

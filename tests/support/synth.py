@@ -48,8 +48,8 @@ def md4all_robotcar_dataset(synth_root):
     +-4 s window and GT rules. Training frames: nightbench's selection with the thresholds of the synthetic world's
     other tests (it crawls around its stop)."""
     from nightbench.builders.robotcar import BuildOptions, build_robotcar
-    from nightbench.builders.robotcar.frames import SelectionParams
     from nightbench.builders.robotcar.md4all import SEQUENCES, split_file
+    from nightbench.builders.robotcar.selection import SelectionParams
     from nightbench.builders.runner import Execution
     from nightbench.readers.robotcar import read_timestamps
 

@@ -1,6 +1,6 @@
 """The RobotCar builder: raw Oxford RobotCar logs -> RC-Night / RC-Day / md4all's test set (docs/builder_robotcar.md).
 
-``sequence`` loads one sequence and its calibration, ``frames`` selects frames and cuts training segments, ``gt``
+``sequence`` loads one sequence and its calibration, ``selection`` selects frames and cuts training segments, ``gt``
 accumulates LMS scans into GT depth, ``build`` runs the frames on the shared runner and finishes the layout,
 ``truthcheck`` compares a build with the synthetic world's analytic depth, ``md4all`` holds md4all's sequences,
 crop and split-file format.

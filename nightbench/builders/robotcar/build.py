@@ -24,7 +24,9 @@ from nightbench import facts
 from nightbench.builders.contract import BuildSummary, PlannedBuild, plural, run_build
 from nightbench.builders.gt_report import depth_stats, summarize_report
 from nightbench.builders.robotcar import md4all
-from nightbench.builders.robotcar.frames import (
+from nightbench.builders.robotcar.gt import MD4ALL_GT, GtParams, clear_scan_cache, frame_gt, scans_in_window
+from nightbench.builders.robotcar.rawfiles import RawNeeds, raw_needs
+from nightbench.builders.robotcar.selection import (
     SelectionParams,
     cut_segments,
     quality_status,
@@ -33,8 +35,6 @@ from nightbench.builders.robotcar.frames import (
     speeds,
     test_region_start,
 )
-from nightbench.builders.robotcar.gt import MD4ALL_GT, GtParams, clear_scan_cache, frame_gt, scans_in_window
-from nightbench.builders.robotcar.rawfiles import RawNeeds, raw_needs
 from nightbench.builders.robotcar.sequence import RobotCarSequence, load_sequence
 from nightbench.builders.runner import Execution, FrameResults
 from nightbench.builders.session import BuildDir, input_fingerprint, resolved
