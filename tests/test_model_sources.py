@@ -257,7 +257,8 @@ def test_monodepth2_refuses_pickled_objects_and_missing_files(module_dir, md2_di
                                               r"class argparse.Namespace"):
         md2_predictor_for(f"monodepth2:{folder}", "cpu")
     (folder / "depth.pth").write_bytes(b"not a zip")
-    with pytest.raises(NightbenchError, match=r"depth.pth: cannot read it as a PyTorch weights file \(truncated"):
+    with pytest.raises(NightbenchError, match=r"depth.pth: cannot read monodepth2 model file depth.pth as a PyTorch "
+                                              r"weights file \(truncated"):
         md2_predictor_for(f"monodepth2:{folder}", "cpu")
     (folder / "depth.pth").unlink()
     with pytest.raises(NightbenchError, match=r"depth.pth: monodepth2 model file depth.pth is missing"):

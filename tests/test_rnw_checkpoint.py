@@ -253,7 +253,7 @@ def test_mismatching_and_unsafe_checkpoints_are_refused(released, tmp_path):
     assert _refusal(tmp_path, [1, 2]).startswith("not a Lightning checkpoint")
     assert _refusal(tmp_path, {"format": "nightbench-checkpoint", "models": {}}).startswith(
         "this is a nightbench checkpoint, not a released RNW one")
-    with pytest.raises(NightbenchError, match="checkpoint file does not exist"):
+    with pytest.raises(NightbenchError, match="checkpoint file is missing"):
         load_predictor(f"rnw-checkpoint:{tmp_path / 'nope.ckpt'}")
 
 

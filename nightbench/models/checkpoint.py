@@ -46,18 +46,29 @@ def weights_only_failure(exc: Exception) -> tuple[str | None, str]:
     return (found.group(1) if found else None), (first[0] if first else type(exc).__name__)
 
 
+def read_weights_only(path: Path, what: str, map_location: str | torch.device = "cpu") -> Any:
+    """``torch.load(path, weights_only=True)``: tensors and plain containers, never other objects, since a
+    checkpoint from elsewhere is untrusted. One-line errors naming the file: ``<what> is missing``, refused (with
+    the class it would have unpickled), or unreadable (truncated or another format)."""
+    if not path.is_file():
+        raise NightbenchError(f"{what} is missing", path)
+    try:
+        return torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as exc:
+        refused, first = weights_only_failure(exc)
+        if refused:
+            raise NightbenchError(f"refused: not loadable as weights only (tensors and plain containers), so it is "
+                                  f"not unpickled (it needs the class {refused})", path) from None
+        raise NightbenchError(f"cannot read {what} as a PyTorch weights file (truncated or another format: "
+                              f"{first})", path) from None
+
+
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
     """Read a checkpoint written by :func:`save_checkpoint`; one-line errors for missing or foreign files."""
     path = Path(path)
     if path.is_dir():
         path = path / LAST_NAME
-    if not path.is_file():
-        raise NightbenchError("checkpoint file is missing", path)
-    try:
-        state = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as exc:
-        raise NightbenchError(f"cannot read checkpoint ({type(exc).__name__}: {str(exc).splitlines()[0]})",
-                              path) from None
+    state = read_weights_only(path, "checkpoint file", map_location)
     if not isinstance(state, dict) or state.get("format") != FORMAT:
         raise NightbenchError("not a nightbench checkpoint (no 'format': 'nightbench-checkpoint')", path)
     if state.get("architecture") != ARCHITECTURE:

@@ -32,7 +32,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from nightbench.errors import NightbenchError
-from nightbench.models.checkpoint import weights_only_failure
+from nightbench.models.checkpoint import read_weights_only
 from nightbench.models.resnet import ResNetEncoder
 
 ENCODER_FILE, DECODER_FILE = "encoder.pth", "depth.pth"
@@ -122,17 +122,7 @@ class Monodepth2Net:
 
 def read_weights(path: Path) -> dict:
     """A ``.pth`` file's top-level dict, read weights-only on CPU (tensors and plain values, never other objects)."""
-    if not path.is_file():
-        raise NightbenchError(f"monodepth2 model file {path.name} is missing", path)
-    try:
-        raw = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:
-        refused, first = weights_only_failure(exc)
-        if refused:
-            raise NightbenchError(f"refused: not loadable as weights only (tensors and plain values), so it is not "
-                                  f"unpickled (it needs the class {refused})", path) from None
-        raise NightbenchError(f"cannot read it as a PyTorch weights file (truncated or another format: {first})",
-                              path) from None
+    raw = read_weights_only(path, f"monodepth2 model file {path.name}")
     if not isinstance(raw, dict) or not raw or not all(isinstance(k, str) for k in raw):
         raise NightbenchError("not a monodepth2 state_dict: expected a mapping of names to tensors", path)
     return raw

@@ -19,6 +19,7 @@ import torch
 from torch import nn
 
 from nightbench.errors import NightbenchError
+from nightbench.models.checkpoint import read_weights_only
 
 LEAKY_SLOPE = 0.01  # nn.LeakyReLU's default, which RNW's encoder and decoder use
 
@@ -149,13 +150,7 @@ def load_pretrained(encoder: ResNetEncoder, path: str | Path) -> None:
     them; its ResNet-18 depth encoder loads strictly and so cannot start from ImageNet at all (nightbench loads it
     as the pose encoder is loaded).
     """
-    path = Path(path)
-    if not path.is_file():
-        raise NightbenchError("pretrained weights file is missing", path)
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:
-        raise NightbenchError(f"cannot read pretrained weights ({type(exc).__name__}: {exc})", path) from None
+    state = read_weights_only(Path(path), "pretrained weights file")
     if isinstance(state, dict) and "state_dict" in state and isinstance(state["state_dict"], dict):
         state = state["state_dict"]
     if not isinstance(state, dict):

@@ -33,7 +33,7 @@ import numpy as np
 import torch
 
 from nightbench.errors import NightbenchError
-from nightbench.models.checkpoint import FORMAT, weights_only_failure
+from nightbench.models.checkpoint import FORMAT, read_weights_only
 from nightbench.models.depth_net import ALL_SCALES, DepthNet, disp_to_depth
 
 SCHEME = "rnw-checkpoint"
@@ -72,16 +72,7 @@ def released_key(name: str) -> str:
 def read_checkpoint(path: str | Path) -> dict[str, torch.Tensor]:
     """The ``state_dict`` of a Lightning checkpoint (or a bare state_dict file), read weights-only on CPU."""
     path = Path(path)
-    if not path.is_file():
-        raise NightbenchError("checkpoint file does not exist", path)
-    try:
-        raw = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:
-        refused, first = weights_only_failure(exc)
-        reason = f"it needs the class {refused}" if refused else first
-        raise NightbenchError(f"refused: not loadable as weights only (tensors and plain containers), so it is "
-                              f"not unpickled ({reason})", path) from None
-
+    raw = read_weights_only(path, "checkpoint file")
     if isinstance(raw, dict) and raw.get("format") == FORMAT:
         raise NightbenchError("this is a nightbench checkpoint, not a released RNW one: pass its path without "
                               f"'{SCHEME}:'", path)
