@@ -419,6 +419,6 @@ def test_day_and_night_share_one_rnw_root(built, tmp_path):
     _build(root, layout="rnw", preset="ns-day", train_scenes=day_train, force=True)
     assert _tree(root) == {**night_before, **{k: v for k, v in _tree(root).items() if k not in night_before}}
     (root / "notes.txt").write_text("mine")
-    with pytest.raises(NightbenchError, match="files of another origin"):
+    with pytest.raises(NightbenchError, match="files it did not write"):
         _build(root, layout="rnw", preset="ns-day", train_scenes=day_train, force=True)
     assert (root / "notes.txt").read_text() == "mine"

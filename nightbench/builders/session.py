@@ -1,5 +1,7 @@
-"""The output directory of one build: its lock, the no-overwrite rules, the content-keyed resume record, the
-finished-frame records and the order of the finishing step.
+"""The output directory of one build: the content-keyed resume record, the finished-frame records, the
+shared-root presets and the order of the finishing step. Its lock and its refusal rules are the one output-folder
+policy of every command (:mod:`nightbench.io.outdir`): this module surveys the build state and applies that
+module's rule table and lock.
 
 Order on disk (docs/builders.md): lock -> build state (``.nightbench-build/resume.json``) -> frame files, each
 followed by its frame record -> finishing files -> the layout's record (the marker) -> frame records deleted ->
@@ -10,22 +12,30 @@ completes (no reader accepts it: it has build state and no marker) or the comple
 from __future__ import annotations
 
 import contextlib
+import fnmatch
 import json
 import os
 import shutil
-import socket
 from collections.abc import Iterable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from nightbench.datasets import layouts
 from nightbench.datasets.layouts import Layout
 from nightbench.errors import NightbenchError
-from nightbench.io import atomic
+from nightbench.io import atomic, outdir
 from nightbench.io.hashing import sha256_bytes, sha256_file
+from nightbench.io.outdir import DirLock, Flags, Found, Kind, Plan
 
 RESUME_RECORD = "resume.json"
 FRAMES_DIR = "frames"
+WHAT = "dataset"  # how the policy's messages name a build's output
+# Top-level entries that the builders write in a layout of their own folder (besides the records): with the
+# records' manifests and the frame records they tell a build's files from a user's (``--force`` deletes only those).
+BUILD_ENTRIES = (layouts.FRAMES_CSV, layouts.GT_STATS_CSV, layouts.SKIPPED_CSV, layouts.SPLITS_DIR,
+                 layouts.NB_IMAGE_DIR, layouts.NB_GT_DIR, layouts.RC_INTRINSIC, layouts.RC_TRAIN_SPLIT,
+                 layouts.RC_TEST_SPLIT, layouts.RC_IMAGE_DIR, layouts.RC_GT_DIR, "gt_pack_*.npz")
 
 
 def resolved(paths: Iterable[str | Path]) -> list[str]:
@@ -77,7 +87,7 @@ class BuildDir:
         self.already_complete = False  # --resume found this very build finished: the builder does nothing
         self.state = self.root / layouts.STATE_DIR
         self.frames_dir = self.state / FRAMES_DIR
-        self._lock = self.root / layouts.LOCK_FILE
+        self._lock = DirLock(self.root, layouts.LOCK_FILE)
 
     @property
     def key(self) -> str:
@@ -96,16 +106,16 @@ class BuildDir:
         if self.root.exists() and not self.root.is_dir():
             raise NightbenchError("output path exists and is not a directory", self.root)
         self.root.mkdir(parents=True, exist_ok=True)
-        self._acquire_lock()
+        self._lock.acquire()
         try:
             self._prepare()
         except BaseException:
-            self._release_lock()
+            self._lock.release()
             raise
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self._release_lock()
+        self._lock.release()
 
     def _entries(self) -> list[Path]:
         """What this build may own in OUT: the top-level entries, or in a shared root every file that no other
@@ -138,8 +148,8 @@ class BuildDir:
         return owned
 
     def _own_files(self) -> set[str]:
-        """What this preset's earlier build wrote in a shared root: its record's manifest and the record, or (for
-        an unfinished one) the files of its frame records."""
+        """What this preset's earlier build wrote: its record's manifest and the record, or (for an unfinished
+        one) the files of its frame records."""
         own = {self.layout.marker}
         with contextlib.suppress(OSError, ValueError, AttributeError):
             own |= set(json.loads((self.root / self.layout.marker).read_text()).get("manifest") or {})
@@ -148,47 +158,54 @@ class BuildDir:
         return own
 
     def _prepare(self) -> None:
+        """Survey OUT and act on the policy's plan: KEEP (``--resume`` of this very build, finished), CONTINUE
+        (after the inputs' check), CLEAR (``--force``) then START."""
         if self.layout.shared_root:
             self.others = self._other_builds()
         entries = self._entries()
-        marker = (self.root / self.layout.marker).is_file()
-        ours = marker or (self.state / RESUME_RECORD).is_file()
-        if self.force and entries and self.layout.shared_root:  # file by file: only what this preset wrote
-            own = self._own_files()
-            foreign = [p for p in entries if p.relative_to(self.root).as_posix() not in own]
-            if foreign:
-                raise NightbenchError(f"--force deletes only this preset's files in a shared root, and this one holds "
-                                      f"files of another origin (first: {foreign[0].relative_to(self.root)}); "
-                                      "remove them yourself or choose another output directory", self.root)
-        if self.force and entries:
-            if not ours:
-                raise NightbenchError(f"--force deletes only a directory that nightbench wrote, and this one holds "
-                                      f"files of another origin (first: {entries[0].name}); remove them yourself or "
-                                      "choose another output directory", self.root)
-            for p in entries:
-                shutil.rmtree(p) if p.is_dir() and not p.is_symlink() else p.unlink()
-            if self.layout.shared_root:  # folders emptied above go too; the state folder is this build's
-                shutil.rmtree(self.state, ignore_errors=True)
-                for d in sorted((d for d in self.root.rglob("*") if d.is_dir()), key=lambda d: -len(d.parts)):
-                    if not any(d.iterdir()):
-                        d.rmdir()
-            entries = []
-        if entries and not self.state.is_dir() and marker:
-            self._check_finished()
-            return
-        if entries and not self.resume:
-            what = "an interrupted nightbench build" if ours else "files nightbench did not write"
-            raise NightbenchError(f"output directory is not empty ({what}); use --resume to continue an interrupted "
-                                  "build or --force to start over", self.root)
-        if entries and not (self.state / RESUME_RECORD).is_file():
-            raise NightbenchError(f"--resume continues only nightbench's own unfinished build, and this directory "
-                                  f"has no build state ({layouts.STATE_DIR}/{RESUME_RECORD}; first entry: "
-                                  f"{entries[0].name})", self.root)
-        if entries:
-            self._check_resume()
+        plan = outdir.decide(self.root, self._survey(entries), Flags(resume=self.resume, force=self.force))
+        if plan is Plan.KEEP:
+            self.already_complete = True
+        elif plan is Plan.CONTINUE:
             sweep_temporary_files(self.root)
         else:
+            if plan is Plan.CLEAR:
+                self._clear(entries)
             atomic.write_json(self.state / RESUME_RECORD, self.record)
+
+    def _survey(self, entries: list[Path]) -> Found:
+        """What OUT holds, in the policy's terms: build state (unfinished, compared with its resume record), this
+        layout's record (finished, compared by build key) or neither (files nightbench did not write)."""
+        if not entries:
+            return Found(Kind.EMPTY, WHAT)
+        if (self.state / RESUME_RECORD).is_file():
+            found = Found(Kind.UNFINISHED, WHAT, f"{layouts.STATE_DIR}/{RESUME_RECORD}", self._resume_changes())
+        elif (self.root / self.layout.marker).is_file():
+            found = Found(Kind.FINISHED, WHAT, self.layout.marker, self._finished_changes())
+        else:
+            return Found(Kind.FOREIGN, WHAT, foreign=(entries[0].relative_to(self.root).as_posix(),))
+        return replace(found, foreign=self._foreign(entries)) if self.force else found
+
+    def _foreign(self, entries: list[Path]) -> tuple[str, ...]:
+        """The entries of OUT that no build of this preset wrote: in a shared root file by file (the record's
+        manifest, the frame records), else the top-level entries that are no build's."""
+        own = self._own_files()
+        if self.layout.shared_root:
+            return tuple(rel for rel in (p.relative_to(self.root).as_posix() for p in entries) if rel not in own)
+        names = {rel.split("/", 1)[0] for rel in own}
+        return tuple(p.name for p in entries if not (p.name.startswith(".") or p.name in names or
+                                                     layouts.is_marker(p.name) or
+                                                     any(fnmatch.fnmatchcase(p.name, e) for e in BUILD_ENTRIES)))
+
+    def _clear(self, entries: list[Path]) -> None:
+        """``--force``: delete what this build wrote (in a shared root file by file: only this preset's)."""
+        for p in entries:
+            shutil.rmtree(p) if p.is_dir() and not p.is_symlink() else p.unlink()
+        if self.layout.shared_root:  # folders emptied above go too; the state folder is this build's
+            shutil.rmtree(self.state, ignore_errors=True)
+            for d in sorted((d for d in self.root.rglob("*") if d.is_dir()), key=lambda d: -len(d.parts)):
+                if not any(d.iterdir()):
+                    d.rmdir()
 
     def finished_record(self) -> dict[str, Any]:
         """The layout's record of the dataset finished here ({} when it cannot be read)."""
@@ -203,42 +220,39 @@ class BuildDir:
         finished record, with ``already_complete: True`` and ``out``."""
         return {**self.finished_record(), "already_complete": True, "out": self.root}
 
-    def _check_finished(self) -> None:
-        """OUT holds this layout's finished dataset and no build state. ``--resume`` with the same build key (the
-        same parameters and inputs) sets :attr:`already_complete`: a job re-run after a preemption succeeds
-        without writing anything. Anything else is refused, naming what differs."""
+    def _finished_changes(self) -> str | None:
+        """How the dataset finished here differs from this build (:attr:`Found.changed`): None for the same build
+        key (the same parameters and inputs, so that a ``--resume`` of a job re-run after a preemption succeeds
+        without writing anything), else what differs."""
         done = self.finished_record()
-        if self.resume and done.get("build_key") == self.key:
-            self.already_complete = True
-            return
-        head = f"a finished dataset is already here ({self.layout.marker})"
-        if not self.resume:
-            raise NightbenchError(f"{head}; use --force to rebuild it", self.root)
+        if done.get("build_key") == self.key:
+            return None
         old = (done.get("provenance") or {}).get("parameters") or {}
-        new = self.record["parameters"]
-        changed = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+        changed = outdir.differing_keys(old, self.record["parameters"])
         if changed:
-            why = f"other parameters ({', '.join(changed)})"
-        elif done.get("build_key"):
-            why = "other inputs (a raw file, table or split file changed since: content, size or modification time)"
-        else:
-            why = "a nightbench that recorded no build key, so it cannot be compared"
-        raise NightbenchError(f"{head}, built with {why}; --resume continues or confirms only the same build: use "
-                              "--force to rebuild it", self.root)
+            return outdir.other_parameters(changed)
+        if done.get("build_key"):
+            return "other inputs (a raw file, table or split file changed since: content, size or modification time)"
+        return "a nightbench that recorded no build key, so it cannot be compared"
 
-    def _check_resume(self) -> None:
-        path = self.state / RESUME_RECORD
-        try:
-            before = json.loads(path.read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-            before = {}
-        if not isinstance(before, dict) or before.get("layout") != self.record["layout"]:
-            raise NightbenchError("the interrupted build here wrote another layout or its resume record is damaged; "
-                                  "use --force to start over", self.root)
+    def _resume_changes(self) -> str | None:
+        """How the interrupted build here differs from this one in layout or parameters (None: the same). A
+        ``--resume`` whose inputs changed is refused here, naming the file (before the parameters: a changed split
+        file changes both)."""
+        before = _read_object(self.state / RESUME_RECORD)
+        if before is None or before.get("layout") != self.record["layout"]:
+            return "another layout (or its resume record is damaged)"
+        if self.resume and not self.force:
+            self._check_inputs(before)
+        changed = outdir.differing_keys(before.get("parameters") or {}, self.record["parameters"])
+        return outdir.other_parameters(changed) if changed else None
+
+    def _check_inputs(self, before: dict[str, Any]) -> None:
+        """Refuse a resume whose inputs changed since the interrupted build started, naming the file."""
         for kind in ("sha256", "size_mtime"):
             old_in = (before.get("inputs") or {}).get(kind) or {}
             new_in = self.record["inputs"][kind]
-            for key in sorted(set(old_in) & set(new_in)):  # a file in one plan only: other parameters, below
+            for key in sorted(set(old_in) & set(new_in)):  # a file in one plan only: other parameters, before
                 old_v, new_v = old_in[key], new_in[key]
                 if old_v != new_v and not _repaired(old_v, new_v):
                     entry = new_v or old_v
@@ -247,11 +261,6 @@ class BuildDir:
                     raise NightbenchError(f"this input changed since the interrupted build started ({how} differs); "
                                           "the frames written so far would mix two builds: use --force to start "
                                           "over", name)
-        old, new = before.get("parameters") or {}, self.record["parameters"]
-        changed = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
-        if changed:
-            raise NightbenchError(f"the interrupted build here used other parameters ({', '.join(changed)}); "
-                                  "resume it with the same options or use --force to start over", self.root)
 
     # --- frame records --------------------------------------------------------------------------------------
     def finished_frames(self, keys: Iterable[str]) -> dict[str, dict]:
@@ -273,39 +282,11 @@ class BuildDir:
         (self.state / RESUME_RECORD).unlink(missing_ok=True)
         shutil.rmtree(self.state, ignore_errors=True)
 
-    # --- lock -----------------------------------------------------------------------------------------------
-    def _acquire_lock(self) -> None:
-        me = {"pid": os.getpid(), "host": socket.gethostname()}
-        for _ in range(2):
-            try:
-                fd = os.open(self._lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-            except FileExistsError:
-                owner = _read_owner(self._lock)
-                if owner and owner.get("host") == me["host"] and not _alive(owner.get("pid")):
-                    self._lock.unlink(missing_ok=True)  # left by a killed build on this host
-                    continue
-                who = f"pid {owner.get('pid')} on {owner.get('host')}" if owner else "a process that is starting"
-                raise NightbenchError(f"another build is writing into this directory ({who}); if it is no longer "
-                                      f"running, delete {layouts.LOCK_FILE}", self.root) from None
-            with os.fdopen(fd, "w") as f:
-                json.dump(me, f)
-            self._owned = True
-            return
-        raise NightbenchError(f"cannot take the lock {layouts.LOCK_FILE}", self.root)
-
-    def _release_lock(self) -> None:
-        if getattr(self, "_owned", False):
-            self._lock.unlink(missing_ok=True)
-            self._owned = False
-
 
 def sweep_temporary_files(root: Path) -> list[Path]:
-    """Delete the temporary files that atomic writes leave when killed (``.<name>.<random>.tmp``, any suffix
-    before it) anywhere under ``root``; returns them."""
-    swept = [p for p in root.rglob(f".*{layouts.TMP_SUFFIX}") if p.is_file()]
-    for p in swept:
-        p.unlink(missing_ok=True)
-    return swept
+    """Delete the temporary files that atomic writes leave when killed (``.<name>.<random>.tmp``) anywhere under
+    ``root``; returns them (:func:`nightbench.io.outdir.sweep_temporary_files`)."""
+    return outdir.sweep_temporary_files(root)
 
 
 def _repaired(old: object, new: object) -> bool:
@@ -317,21 +298,10 @@ def _repaired(old: object, new: object) -> bool:
     return absent(old) and not absent(new)
 
 
-def _read_owner(path: Path) -> dict | None:
+def _read_object(path: Path) -> dict[str, Any] | None:
+    """The JSON object in ``path``; None when it is missing, unreadable or not an object."""
     try:
-        owner = json.loads(path.read_text())
-    except (OSError, ValueError):
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError):
         return None
-    return owner if isinstance(owner, dict) else None
-
-
-def _alive(pid: object) -> bool:
-    if not isinstance(pid, int) or pid <= 0:
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+    return data if isinstance(data, dict) else None
