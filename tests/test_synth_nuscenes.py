@@ -182,7 +182,7 @@ def test_night_and_rain_look_different(synth_nuscenes_root, nusc):
 
 def test_refuses_foreign_or_finished_dataroot(tmp_path, synth_nuscenes_root):
     (tmp_path / "v1.0-mini").mkdir()
-    with pytest.raises(NightbenchError, match="not written by nightbench synth"):
+    with pytest.raises(NightbenchError, match="files nightbench did not write"):
         write_nuscenes_logs(tmp_path, day_scenes=1, night_scenes=0, rain_scenes=0, seconds_per_scene=0.5,
                             force=True, progress=False)
     with pytest.raises(NightbenchError, match="already here"):

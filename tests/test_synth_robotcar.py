@@ -312,7 +312,7 @@ def test_deterministic_and_overwrite_rules(tmp_path):
     foreign = tmp_path / "c" / DAY_SEQUENCE
     foreign.mkdir(parents=True)
     (foreign / "keep.txt").write_text("x")
-    with pytest.raises(NightbenchError, match="not written by nightbench synth"):
+    with pytest.raises(NightbenchError, match="files nightbench did not write"):
         write_robotcar_logs(tmp_path / "c", frames=2, force=True, progress=False)
     assert (foreign / "keep.txt").exists()
 

@@ -5,7 +5,8 @@ DATAROOT/samples/CAM_FRONT/<logfile>__CAM_FRONT__<t>.jpg    key frames (2 Hz), 1
 DATAROOT/sweeps/CAM_FRONT/...jpg                            the other camera frames (12 Hz in all)
 DATAROOT/samples/LIDAR_TOP/<logfile>__LIDAR_TOP__<t>.pcd.bin  key sweeps; sweeps/LIDAR_TOP/... (20 Hz in all)
 DATAROOT/maps/<token>.png         the map mask (drivable area)
-DATAROOT/synth_world/<scene-name>.json  analytic truth of each scene; synth_world/provenance.json last
+DATAROOT/synth_world/<scene-name>.json  analytic truth of each scene; synth_world/provenance.json last (the record
+                                  of the one output-folder policy, nightbench.io.outdir)
 
 Each scene is its own stretch of street (own world seed) placed at its own offset in the global frame. The
 camera fires 15 ms after the LiDAR key sweep, and every sample_data row has its own ego pose at its own
@@ -17,10 +18,9 @@ from __future__ import annotations
 import calendar
 import hashlib
 import json
-import shutil
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from datetime import datetime, timedelta
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -33,6 +33,7 @@ from nightbench.errors import NightbenchError
 from nightbench.geometry.transforms import euler_to_matrix, matrix_to_quat
 from nightbench.io import atomic
 from nightbench.io.hashing import build_manifest, manifest_hash
+from nightbench.io.outdir import Flags, OutputDir, OutputSpec
 from nightbench.provenance import provenance
 from nightbench.synth.render import (
     FrameRenderer,
@@ -209,26 +210,16 @@ def _map_png(path: Path) -> None:
     atomic.write_bytes(path, encode_image(".png", img))
 
 
-def _check_target(root: Path, version: str, resume: bool, force: bool) -> bool:
-    """Refuse a dataroot this generator must not touch; True when a finished one is kept as is (``resume``).
-    With ``force``, remove what an earlier run of ours wrote, so no stale frames stay behind."""
-    marker = root / NUSCENES_METADATA_DIR / "provenance.json"
-    if marker.exists() and not force:
-        if resume:
-            return True
-        raise NightbenchError("a finished synthetic nuScenes dataroot is already here; use --force to rewrite "
-                              "it or --resume to keep it", root)
-    if (root / version).exists() and not (root / NUSCENES_METADATA_DIR).exists():
-        raise NightbenchError(f"{version} exists but was not written by nightbench synth; refusing to touch it",
-                              root)
-    if (root / NUSCENES_METADATA_DIR).exists() and not marker.exists() and not (resume or force):
-        raise NightbenchError("an unfinished synthetic dataroot is here; use --resume to continue it or --force "
-                              "to rewrite it", root)
-    if force and (root / NUSCENES_METADATA_DIR).exists():
-        for name in ("samples", "sweeps", "maps", NUSCENES_METADATA_DIR, version):
-            if (root / name).is_dir():
-                shutil.rmtree(root / name)
-    return False
+def _owned(params: Mapping[str, Any]) -> list[str]:
+    """The files a run with ``params`` writes into the dataroot (its version folder holds the 13 tables)."""
+    return ["samples/*", "sweeps/*", "maps/*.png", f"{NUSCENES_METADATA_DIR}/*.json", f"{params.get('version')}/*.json"]
+
+
+# The dataroot under the one output-folder policy (nightbench.io.outdir): synth_world/provenance.json is the record,
+# written last; the analytic truth (synth_world/<scene>.json) comes first, so that folder alone marks a dataroot an
+# earlier nightbench began without a state file.
+DATAROOT_OUTPUT = OutputSpec(what="synthetic nuScenes dataroot", record=f"{NUSCENES_METADATA_DIR}/provenance.json",
+                             owned=_owned, marks=(NUSCENES_METADATA_DIR,))
 
 
 def _static_tables(seed: int, conditions: set[str]) -> dict[str, list[dict]]:
@@ -346,17 +337,55 @@ def _write_truth_and_tables(root: Path, version: str, T: dict[str, list[dict]], 
     _map_png(root / T["map"][0]["filename"])
 
 
-def _write_provenance(root: Path, version: str, T: dict[str, list[dict]], records: list[WorldRecord],
-                      params: dict) -> None:
-    """synth_world/provenance.json, last: the parameters, the scenes and the SHA-256 manifest of every file."""
+def _provenance(root: Path, version: str, T: dict[str, list[dict]], records: list[WorldRecord],
+                params: dict) -> dict[str, Any]:
+    """synth_world/provenance.json, the record written last: the parameters, the scenes and the SHA-256 manifest of
+    every file."""
     meta_dir = root / NUSCENES_METADATA_DIR
     files = [root / r["filename"] for r in T["sample_data"]] + [root / version / f"{n}.json" for n in T]
     files += [root / T["map"][0]["filename"]] + [meta_dir / f"{r.key}.json" for r in records]
     manifest = build_manifest(root, [f.relative_to(root) for f in files])
-    atomic.write_json(meta_dir / "provenance.json", {
-        "format": "nightbench-synth-provenance", "provenance": provenance("nightbench synth nuscenes", params),
-        "version": version, "scenes": {r.key: r.meta["condition"] for r in records}, "manifest": manifest,
-        "manifest_hash": manifest_hash(manifest)})
+    return {"format": "nightbench-synth-provenance", "provenance": provenance("nightbench synth nuscenes", params),
+            "version": version, "scenes": {r.key: r.meta["condition"] for r in records}, "manifest": manifest,
+            "manifest_hash": manifest_hash(manifest)}
+
+
+def _scene_specs(day_scenes: int, night_scenes: int, rain_scenes: int, scenes: Sequence[Sequence[str]] | None
+                 ) -> list[SceneSpec]:
+    """The scenes to write: the chosen ones (checked), else the numbered day, night and rain scenes."""
+    if scenes is not None:
+        return check_scenes(scenes)
+    if min(day_scenes, night_scenes, rain_scenes) < 0 or day_scenes + night_scenes + rain_scenes == 0:
+        raise NightbenchError("need at least one scene and no negative scene counts")
+    return default_scenes(day_scenes, night_scenes, rain_scenes)
+
+
+def _parameters(version: str, specs: list[SceneSpec], seconds_per_scene: float, seed: int, moving_car: bool,
+                render_scale: float, chosen: bool) -> dict[str, Any]:
+    """The parameters recorded in every truth file and the record (and compared by ``resume``)."""
+    counts = {f"{c}_scenes": sum(s.condition == c for s in specs) for c in ("day", "night", "rain")}
+    params: dict[str, Any] = {"version": version, **counts, "seconds_per_scene": float(seconds_per_scene),
+                              "seed": int(seed), "moving_car": bool(moving_car)}
+    if chosen:
+        params["scenes"] = [list(s) for s in specs]
+    if render_scale != 1:
+        params["render_scale"] = float(render_scale)
+    return params
+
+
+def _plan_scenes(specs: list[SceneSpec], seed: int, seconds_per_scene: float, moving_car: bool
+                 ) -> tuple[dict[str, list[dict]], list[WorldRecord], list[tuple]]:
+    """The tables, the world record of every scene and the data-file jobs, in scene-table order."""
+    n_samples = int(np.floor(seconds_per_scene / 0.5 + 1e-9)) + 1
+    T = _static_tables(seed, {s.condition for s in specs})
+    records, jobs, seen = [], [], {"day": 0, "night": 0, "rain": 0}
+    for number, spec in enumerate(specs, start=1):
+        index, seen[spec.condition] = seen[spec.condition], seen[spec.condition] + 1  # within the condition
+        start_us = logfile_start_us(LOGS[spec.condition][0]) + int((60 + index * (seconds_per_scene + 30.0)) * 1e6)
+        rec = nuscenes_record(spec.condition, index, number, seed, seconds_per_scene, start_us, moving_car, spec.name)
+        records.append(rec)
+        jobs += _scene_rows(T, rec, spec, number, seed, n_samples, start_us)
+    return T, records, jobs
 
 
 def write_nuscenes_logs(out_dir: str | Path, version: str = "v1.0-mini", day_scenes: int = 2, night_scenes: int = 2,
@@ -370,49 +399,32 @@ def write_nuscenes_logs(out_dir: str | Path, version: str = "v1.0-mini", day_sce
     ``[(name, condition, description), ...]`` in scene-table order (condition ``day`` | ``night`` | ``rain`` sets
     the light, weather and log; the description is written as given, e.g. to name scenes as the devkit's
     ``mini_val`` split does), which replaces the three counts. ``seconds_per_scene`` (>= 0.5) is the
-    time from the first to the last key frame. A finished dataroot (synth_world/provenance.json present) is
-    refused unless ``force`` (rewrite) or ``resume`` (keep as is); a folder holding a nuScenes version that
-    this generator did not write is always refused. ``render_scale``: see
+    time from the first to the last key frame. The dataroot follows the one output-folder policy
+    (docs/architecture.md): a finished one (synth_world/provenance.json present) is refused unless ``force``
+    (rewrite) or ``resume`` with the same parameters (kept as is; an unfinished one is continued); a folder holding
+    files nightbench did not write (e.g. a real nuScenes version) is never touched. ``render_scale``: see
     :class:`~nightbench.synth.render.FrameRenderer` (recorded in the parameters when not 1).
     """
     root = Path(out_dir)
     render_scale = check_render_scale(render_scale)
     if seconds_per_scene < 0.5:
         raise NightbenchError(f"seconds per scene must be at least 0.5 (got {seconds_per_scene})")
-    if scenes is None:
-        if min(day_scenes, night_scenes, rain_scenes) < 0 or day_scenes + night_scenes + rain_scenes == 0:
-            raise NightbenchError("need at least one scene and no negative scene counts")
-        specs = default_scenes(day_scenes, night_scenes, rain_scenes)
-    else:
-        specs = check_scenes(scenes)
-        day_scenes, night_scenes, rain_scenes = (sum(s.condition == c for s in specs) for c in ("day", "night", "rain"))
-    if _check_target(root, version, resume, force):
-        return root
-    keep_freed_memory()
-    started = time.perf_counter()
-    params = {"version": version, "day_scenes": int(day_scenes), "night_scenes": int(night_scenes),
-              "rain_scenes": int(rain_scenes), "seconds_per_scene": float(seconds_per_scene), "seed": int(seed),
-              "moving_car": bool(moving_car)}
-    if scenes is not None:
-        params["scenes"] = [list(s) for s in specs]
-    if render_scale != 1:
-        params["render_scale"] = float(render_scale)
-    n_samples = int(np.floor(seconds_per_scene / 0.5 + 1e-9)) + 1
-    T = _static_tables(seed, {s.condition for s in specs})
-
-    records, jobs, seen = [], [], {"day": 0, "night": 0, "rain": 0}
-    for number, spec in enumerate(specs, start=1):
-        index, seen[spec.condition] = seen[spec.condition], seen[spec.condition] + 1  # within the condition
-        start_us = logfile_start_us(LOGS[spec.condition][0]) + int((60 + index * (seconds_per_scene + 30.0)) * 1e6)
-        rec = nuscenes_record(spec.condition, index, number, seed, seconds_per_scene, start_us, moving_car, spec.name)
-        records.append(rec)
-        jobs += _scene_rows(T, rec, spec, number, seed, n_samples, start_us)
-
-    # truth first (usable while images are still being written), tables, then the data files
-    _write_truth_and_tables(root, version, T, records, params, seed)
-    _write_data_files(root, jobs, seed, render_scale, resume, progress)
-    _write_provenance(root, version, T, records, params)
+    specs = _scene_specs(day_scenes, night_scenes, rain_scenes, scenes)
+    params = _parameters(version, specs, seconds_per_scene, seed, moving_car, render_scale, scenes is not None)
+    with OutputDir(root, DATAROOT_OUTPUT, params, Flags(resume=resume, force=force)) as out:
+        if out.kept:
+            if progress:
+                print(out.kept_message(), file=sys.stderr)
+            return root
+        keep_freed_memory()
+        started = time.perf_counter()
+        T, records, jobs = _plan_scenes(specs, seed, seconds_per_scene, moving_car)
+        # truth first (usable while images are still being written), tables, then the data files, the record last
+        _write_truth_and_tables(root, version, T, records, params, seed)
+        _write_data_files(root, jobs, seed, render_scale, out.continuing, progress)
+        out.write_record(_provenance(root, version, T, records, params))
     if progress:
-        print(f"synth nuscenes: {len(records)} scenes ({day_scenes} day, {night_scenes} night, {rain_scenes} rain), "
-              f"{len(jobs)} files in {time.perf_counter() - started:.1f} s -> {root}", file=sys.stderr)
+        counts = ", ".join(f"{params[f'{c}_scenes']} {c}" for c in ("day", "night", "rain"))
+        print(f"synth nuscenes: {len(records)} scenes ({counts}), {len(jobs)} files in "
+              f"{time.perf_counter() - started:.1f} s -> {root}", file=sys.stderr)
     return root

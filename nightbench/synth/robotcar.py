@@ -17,12 +17,12 @@ from __future__ import annotations
 
 import calendar
 import io
-import json
-import shutil
 import sys
 import time
+from collections.abc import Mapping
 from datetime import datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
@@ -32,6 +32,7 @@ from nightbench.errors import NightbenchError
 from nightbench.geometry.transforms import se3_from_xyzrpy, xyzrpy_from_se3
 from nightbench.io import atomic
 from nightbench.io.hashing import build_manifest, manifest_hash
+from nightbench.io.outdir import Flags, OutputDir, OutputSpec
 from nightbench.provenance import provenance
 from nightbench.synth.raycast import distort_normalized
 from nightbench.synth.render import (
@@ -228,41 +229,28 @@ def lms_scan_bytes(record: WorldRecord, t_us: int) -> bytes:
     return np.stack([pts[:, 0], pts[:, 1], refl], axis=1).astype("<f8").tobytes()
 
 
-_OWNED = ("stereo", "lms_front", "gps", "vo", "stereo.timestamps", "lms_front.timestamps", ROBOTCAR_METADATA)
+def _complete(record: Mapping[str, Any]) -> bool:
+    """``synth_world.json`` is written first with ``"complete": false`` (the truth is usable while the images are
+    written) and rewritten last with ``"complete": true``."""
+    return record.get("complete") is True
 
 
-def _prepare_sequence_dir(seq_dir: Path, meta_path: Path, params: dict, resume: bool, force: bool) -> bool:
-    """Apply the overwrite rules; True when a finished sequence is to be kept as it is (``resume``)."""
-    if seq_dir.exists() and not seq_dir.is_dir():
-        raise NightbenchError("exists and is not a directory", seq_dir)
-    if not meta_path.exists():
-        if seq_dir.is_dir() and any(seq_dir.iterdir()):
-            raise NightbenchError(f"folder is not empty and holds no {ROBOTCAR_METADATA}: not written by "
-                                  "nightbench synth, refusing to touch it", seq_dir)
-        return False
-    try:
-        old = json.loads(meta_path.read_text())
-    except (OSError, ValueError):
-        old = {}
-    same = old.get("provenance", {}).get("parameters") == params
-    if force:
-        for name in _OWNED:
-            p = seq_dir / name
-            if p.is_dir():
-                shutil.rmtree(p)
-            elif p.exists():
-                p.unlink()
-        return False
-    if old.get("complete"):
-        if resume and same:
-            return True
-        raise NightbenchError("a finished synthetic sequence is already here"
-                              + ("" if same or not resume else " (written with other parameters)")
-                              + "; use --force to rewrite it", seq_dir)
-    if resume and same:
-        return False
-    raise NightbenchError("an unfinished synthetic sequence is here; use --resume (same parameters) to continue "
-                          "it or --force to rewrite it", seq_dir)
+# The output folder of one sequence, under the one output-folder policy (nightbench.io.outdir): the metadata file
+# is its record; the calibration under ROOT is shared by every sequence and rewritten only when it differs.
+SEQUENCE_OUTPUT = OutputSpec(
+    what="synthetic RobotCar sequence", record=ROBOTCAR_METADATA, finished=_complete,
+    owned=("stereo/left/*.png", "stereo.timestamps", "lms_front/*.bin", "lms_front.timestamps", "gps/ins.csv",
+           "vo/vo.csv"))
+
+
+def _parameters(night: bool, frames: int, seed: int, sequence: str, moving_car: bool,
+                render_scale: float) -> dict[str, Any]:
+    """The parameters recorded in the metadata (and compared by ``resume``); render_scale only when not 1."""
+    params: dict[str, Any] = {"night": bool(night), "frames": int(frames), "seed": int(seed), "sequence": sequence,
+                              "moving_car": bool(moving_car)}
+    if render_scale != 1:
+        params["render_scale"] = float(render_scale)
+    return params
 
 
 def write_robotcar_logs(out_dir: str | Path, night: bool = False, frames: int = 64, seed: int = 0,
@@ -272,25 +260,43 @@ def write_robotcar_logs(out_dir: str | Path, night: bool = False, frames: int = 
 
     ``frames`` stereo frames at ~16 Hz; INS and LiDAR logs extend 6.5 s beyond both ends; the car stops in the
     middle of the image span. ``<sequence>/synth_world.json`` is written first (``"complete": false``) and
-    rewritten last with the file manifest (``"complete": true``). An existing sequence is refused unless
-    ``force`` (rewrite) or ``resume`` with the same parameters (finished: kept as is; unfinished: continued,
-    keeping written files). A non-empty folder without the metadata file is never touched. ``render_scale``: see
+    rewritten last with the file manifest (``"complete": true``). The sequence folder follows the one output-folder
+    policy (docs/architecture.md): an existing sequence is refused unless ``force`` (rewrite) or ``resume`` with
+    the same parameters (finished: kept as is; unfinished: continued, keeping written files); a folder holding
+    files nightbench did not write is never touched. ``render_scale``: see
     :class:`~nightbench.synth.render.FrameRenderer` (recorded in the parameters when not 1).
     """
     root = Path(out_dir)
     render_scale = check_render_scale(render_scale)
     sequence = sequence or (NIGHT_SEQUENCE if night else DAY_SEQUENCE)
-    seq_dir = root / sequence
-    meta_path = seq_dir / ROBOTCAR_METADATA
-    params = {"night": bool(night), "frames": int(frames), "seed": int(seed), "sequence": sequence,
-              "moving_car": bool(moving_car)}
-    if render_scale != 1:
-        params["render_scale"] = float(render_scale)
-    if _prepare_sequence_dir(seq_dir, meta_path, params, resume, force):
-        return root
-    keep_freed_memory()
-    started = time.perf_counter()
-    record = robotcar_record(night, frames, seed, sequence, moving_car)
+    if frames < 2:
+        raise NightbenchError(f"--frames must be at least 2 (got {frames})")
+    sequence_start_us(sequence)  # a bad name is refused before anything is written
+    params = _parameters(night, frames, seed, sequence, moving_car, render_scale)
+    with OutputDir(root / sequence, SEQUENCE_OUTPUT, params, Flags(resume=resume, force=force)) as out:
+        if out.kept:
+            if progress:
+                print(out.kept_message(), file=sys.stderr)
+            return root
+        keep_freed_memory()
+        started = time.perf_counter()
+        record = robotcar_record(night, frames, seed, sequence, moving_car)
+        times = _sequence_times(record, seed, night, frames)
+        meta = {**record.meta, "provenance": provenance("nightbench synth robotcar", params), "complete": False}
+        atomic.write_json(out.root / ROBOTCAR_METADATA, meta)  # truth is usable from here on
+        _write_sequence(root, out, record, times, night, seed, render_scale, progress)
+        out.write_record(_finished_meta(root, out.root, meta, record, times))
+    if progress:
+        t_img, t_lms, t_ins = times
+        print(f"synth robotcar: {sequence} ({'night' if night else 'day'}), {frames} frames, "
+              f"{len(t_lms)} scans, {len(t_ins)} INS rows in {time.perf_counter() - started:.1f} s -> {out.root}",
+              file=sys.stderr)
+    return root
+
+
+def _sequence_times(record: WorldRecord, seed: int, night: bool, frames: int
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """UNIX-microsecond timestamps of the stereo frames, the LiDAR scans and the INS rows (seeded jitter)."""
     t0 = record.trajectory.t0_us
     t_end = t0 + int(round(record.trajectory.duration * 1e6))
     rng = np.random.default_rng([int(seed), 3, int(night)])
@@ -299,49 +305,45 @@ def write_robotcar_logs(out_dir: str | Path, night: bool = False, frames: int = 
     t_lms = _timestamps(rng, t0 + 500_000, t_end - 500_000, LMS_PERIOD_US, 150)
     t_ins = _timestamps(rng, t0, t_end, INS_PERIOD_US, 40)
     t_ins[0], t_ins[-1] = t0, t_end  # the INS log spans the whole trajectory
+    return t_img, t_lms, t_ins
 
-    meta = dict(record.meta)
-    meta["provenance"] = provenance("nightbench synth robotcar", params)
-    meta["complete"] = False
-    atomic.write_json(meta_path, meta)  # truth is usable (and the folder marked as ours) from here on
+
+def _write_sequence(root: Path, out: OutputDir, record: WorldRecord, times: tuple[np.ndarray, ...], night: bool,
+                    seed: int, render_scale: float, progress: bool) -> None:
+    """Calibration (under ROOT), the timestamp files, INS and VO logs, the LiDAR scans and the Bayer images of
+    one sequence; a continued run keeps the scans and images already written."""
+    seq_dir, (t_img, t_lms, t_ins) = out.root, times
+    t0, sequence = record.trajectory.t0_us, seq_dir.name
     write_calibration(root)
     atomic.write_text(seq_dir / "stereo.timestamps", _timestamps_text(t_img, t0))
     atomic.write_text(seq_dir / "lms_front.timestamps", _timestamps_text(t_lms, t0))
     atomic.write_text(seq_dir / "gps" / "ins.csv", ins_rows(record, t_ins))
     atomic.write_text(seq_dir / "vo" / "vo.csv", vo_rows(record, t_img))
-
     lms_dir = seq_dir / "lms_front"
     for t in tqdm(t_lms.tolist(), desc=f"synth {sequence} lms_front", unit="scan", file=sys.stderr,
                   disable=not progress, leave=False):
         p = lms_dir / f"{t}.bin"
-        if resume and p.is_file():
-            continue
-        write_data_file(p, lms_scan_bytes(record, t))
+        if not (out.continuing and p.is_file()):
+            write_data_file(p, lms_scan_bytes(record, t))
     renderer = FrameRenderer(record, "night" if night else "day", seed, render_scale)
     img_dir = seq_dir / "stereo" / "left"
     for k, t in enumerate(tqdm(t_img.tolist(), desc=f"synth {sequence} stereo", unit="frame", file=sys.stderr,
                                disable=not progress)):
         p = img_dir / f"{t}.png"
-        if resume and p.is_file():
-            continue
-        write_data_file(p, encode_image(".png", renderer.raw_bayer(t, k)))
+        if not (out.continuing and p.is_file()):
+            write_data_file(p, encode_image(".png", renderer.raw_bayer(t, k)))
 
+
+def _finished_meta(root: Path, seq_dir: Path, meta: dict[str, Any], record: WorldRecord,
+                   times: tuple[np.ndarray, ...]) -> dict[str, Any]:
+    """The metadata written last: ``complete``, the timestamps' spans, the stationary frames and the manifests of
+    the sequence's files and of the calibration (relative to ROOT)."""
+    t_img, t_lms, t_ins = times
     files = [f for f in seq_dir.rglob("*") if f.is_file() and f.name != ROBOTCAR_METADATA
              and not f.name.startswith(".")]
     manifest = build_manifest(seq_dir, [f.relative_to(seq_dir) for f in files])
-    meta["complete"] = True
-    meta["timestamps"] = {
-        "stereo": {"first": int(t_img[0]), "last": int(t_img[-1]), "count": int(len(t_img))},
-        "lms_front": {"first": int(t_lms[0]), "last": int(t_lms[-1]), "count": int(len(t_lms))},
-        "ins": {"first": int(t_ins[0]), "last": int(t_ins[-1]), "count": int(len(t_ins))},
-    }
-    meta["stationary_frames"] = int(np.sum(record.trajectory.speed(record.trajectory.seconds(t_img)) == 0.0))
-    meta["manifest"] = manifest
-    meta["manifest_hash"] = manifest_hash(manifest)
-    meta["calibration_manifest"] = build_manifest(root, CALIBRATION_FILES)  # relative to ROOT
-    atomic.write_json(meta_path, meta)
-    if progress:
-        print(f"synth robotcar: {sequence} ({'night' if night else 'day'}), {frames} frames, "
-              f"{len(t_lms)} scans, {len(t_ins)} INS rows in {time.perf_counter() - started:.1f} s -> {seq_dir}",
-              file=sys.stderr)
-    return root
+    span = {name: {"first": int(t[0]), "last": int(t[-1]), "count": int(len(t))}
+            for name, t in (("stereo", t_img), ("lms_front", t_lms), ("ins", t_ins))}
+    stationary = int(np.sum(record.trajectory.speed(record.trajectory.seconds(t_img)) == 0.0))
+    return {**meta, "complete": True, "timestamps": span, "stationary_frames": stationary, "manifest": manifest,
+            "manifest_hash": manifest_hash(manifest), "calibration_manifest": build_manifest(root, CALIBRATION_FILES)}
