@@ -31,15 +31,18 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "tests"))  # support.geometry, support.truthcheck
+
+from support.geometry import depth_image  # noqa: E402
 
 from nightbench.builders.robotcar import BuildOptions, build_robotcar  # noqa: E402
-from nightbench.builders.robotcar.frames import SelectionParams  # noqa: E402
 from nightbench.builders.robotcar.gt import GtParams, clear_scan_cache, frame_gt, scans_in_window  # noqa: E402
+from nightbench.builders.robotcar.selection import SelectionParams  # noqa: E402
 from nightbench.builders.robotcar.sequence import load_sequence  # noqa: E402
 from nightbench.builders.runner import Execution  # noqa: E402
-from nightbench.geometry.projection import depth_image, project_points  # noqa: E402
-from nightbench.builders.robotcar.selection import SelectionParams  # noqa: E402
+from nightbench.geometry.projection import project_points  # noqa: E402
 from nightbench.geometry.transforms import euler_to_matrix  # noqa: E402
 from nightbench.readers.robotcar import read_extrinsics  # noqa: E402
 from nightbench.synth import write_robotcar_logs  # noqa: E402
@@ -134,7 +137,8 @@ def _timed_cold_frame(seq, t_img: int) -> float:
 
 def accuracy(root: Path, step: int = 8) -> None:
     """Print the GT-vs-truth table for every sequence under a synthetic ROOT."""
-    from nightbench.builders.robotcar.truthcheck import check_frame, summarize
+    from support.truthcheck import check_frame, summarize
+
     from nightbench.synth import load_truth
 
     truth = load_truth(root)

@@ -25,9 +25,10 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))  # support.toy: the toy datasets that prepare() writes
+
 DOC = ROOT / "docs" / "baseline.md"
 START = "<!-- train_speed rows: written by benchmarks/train_speed.py --record -->"
 END = "<!-- end of train_speed rows -->"
@@ -53,13 +54,13 @@ def recipe_size(name: str) -> tuple[int, int]:
 def prepare(tmp: Path, recipe: str, batch: int) -> dict:
     """Toy day and night datasets at the recipe's input size and an untrained day model for PBR's references."""
     import torch
+    from support.toy import write_toy_dataset
 
     from nightbench.datasets.reader import open_dataset
     from nightbench.models.checkpoint import save_checkpoint
     from nightbench.train import distributed
     from nightbench.train.loop import Trainer
     from nightbench.train.recipes import resolve
-    from nightbench.train.toy import write_toy_dataset
 
     w, h = recipe_size(recipe)
     n = max(batch + 2, 6)

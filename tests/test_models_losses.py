@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from support.nets import receptive_field
 from torch import nn
 
 from nightbench.models.depth_net import disp_to_depth
@@ -14,7 +15,6 @@ from nightbench.models.discriminator import (
     coordinate_image,
     discriminator_input,
     mean_normalise,
-    receptive_field,
 )
 from nightbench.models.losses import (
     lsgan_d_loss,

@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from support.toy import render
 
 from nightbench.models.pose_net import pose_matrix
 from nightbench.models.warping import warp_source
-from nightbench.train.toy import render
 
 
 def _K(w: int, h: int) -> np.ndarray:

@@ -11,14 +11,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
+from support.geometry import depth_image, transform_points
 from support.nuscenes import VERSION, synthetic_dataroot, synthetic_nusc, synthetic_truth
 
 from nightbench.builders.nuscenes import frame_gt
 from nightbench.builders.nuscenes.gt import OCCLUSION, RNW_CROP, Crop, crop_intrinsics, project_sweeps, visible
 from nightbench.builders.nuscenes.plan import gt_sweeps, plan_build, planned_frame, resolve_test_split, table_counts
 from nightbench.errors import NightbenchError
-from nightbench.geometry.projection import depth_image
-from nightbench.geometry.transforms import inv_se3, transform_points
+from nightbench.geometry.transforms import inv_se3
 from nightbench.readers import nuscenes as nsr
 
 FULL = Crop(0, 0, 1600, 900)

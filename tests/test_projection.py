@@ -1,8 +1,9 @@
 """Projection and z-buffer against hand-computed pixels."""
 
 import numpy as np
+from support.geometry import depth_image
 
-from nightbench.geometry.projection import depth_image, project_points
+from nightbench.geometry.projection import project_points
 
 
 def test_project_points_pixels_and_filtering():

@@ -258,7 +258,7 @@ def test_mismatching_and_unsafe_checkpoints_are_refused(released, tmp_path):
 
 
 def test_predict_cli_records_the_checkpoint_hash(released, module_dir, tmp_path, small_tests):
-    from nightbench.train.toy import write_toy_dataset
+    from support.toy import write_toy_dataset
 
     _, path = released
     ds = write_toy_dataset(module_dir / "toy", 3, 64, 64, n_test=1)

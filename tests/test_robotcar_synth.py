@@ -15,13 +15,12 @@ import pytest
 from click.testing import CliRunner
 from nightbench.cli.main import cli
 from support.synth import synth_robotcar_root  # noqa: F401  (session fixture)
+from support.truthcheck import check_frame, summarize
 
 from nightbench.builders.robotcar import PRESETS, BuildOptions, build_robotcar
-from nightbench.builders.robotcar.frames import SelectionParams
 from nightbench.builders.robotcar.gt import GtParams
 from nightbench.builders.robotcar.selection import SelectionParams
 from nightbench.builders.robotcar.sequence import load_sequence
-from nightbench.builders.robotcar.truthcheck import check_frame, summarize
 from nightbench.datasets import open_dataset
 from nightbench.errors import NightbenchError
 from nightbench.synth import load_truth

@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from nightbench.cli.main import cli
+from support.toy import write_toy_dataset
 
 from nightbench.datasets.reader import open_dataset
 from nightbench.models.checkpoint import load_checkpoint
 from nightbench.models.inference import predictor_from_checkpoint
-from nightbench.train.toy import write_toy_dataset
 
 TINY = ["--set", "width=64", "--set", "height=64", "--set", "batch_size=2", "--set", "encoder_layers=18",
         "--set", "num_workers=0", "--set", "log_every=1", "--set", "checkpoint_every=0", "--set", "max_steps=2",

@@ -11,11 +11,11 @@ from pathlib import Path
 
 import pytest
 import torch
+from support.toy import write_toy_dataset
 
 from nightbench.models.checkpoint import load_checkpoint
 from nightbench.train.loop import train
 from nightbench.train.recipes import resolve
-from nightbench.train.toy import write_toy_dataset
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -10,6 +10,7 @@ import torch
 import torch.nn.functional as F
 from click.testing import CliRunner
 from nightbench.cli.main import cli
+from support.toy import write_toy_dataset
 
 from nightbench.datasets.reader import open_dataset
 from nightbench.models.checkpoint import load_checkpoint
@@ -21,7 +22,6 @@ from nightbench.train import distributed as dist_
 from nightbench.train.data import collate
 from nightbench.train.loop import Trainer
 from nightbench.train.recipes import resolve
-from nightbench.train.toy import write_toy_dataset
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

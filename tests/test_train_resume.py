@@ -7,12 +7,12 @@ import csv
 
 import pytest
 import torch
+from support.toy import write_toy_dataset
 
 from nightbench.errors import NightbenchError
 from nightbench.models.checkpoint import load_checkpoint
 from nightbench.train.loop import train
 from nightbench.train.recipes import resolve
-from nightbench.train.toy import write_toy_dataset
 
 TINY = ["width=64", "height=64", "batch_size=2", "encoder_layers=18", "num_workers=0", "log_every=1",
         "preview_every=0", "checkpoint_every=0", "pool_size=3", "pretrained=none", "pose_pretrained=none"]

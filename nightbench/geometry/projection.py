@@ -87,8 +87,3 @@ def pixel_image(pixels: np.ndarray, values: np.ndarray, width: int, height: int)
     img = np.zeros(height * width, dtype=np.float32)
     img[pixels] = values
     return img.reshape(height, width)
-
-
-def depth_image(col: np.ndarray, row: np.ndarray, depth: np.ndarray, width: int, height: int) -> np.ndarray:
-    """Sparse depth image (height, width) float32 in metres, 0 where no point lands; the nearest point wins."""
-    return pixel_image(*nearest_depths(col, row, depth, width), width, height)

@@ -112,15 +112,6 @@ def se3_from_quat(translation, rotation_wxyz) -> np.ndarray:
     return T
 
 
-def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Apply one 4x4 transform to points (N, 3) -> (N, 3), in float64, element by element: IEEE products and sums
-    in a fixed order, where a BLAS product's kernel (and so its rounding) is chosen per CPU."""
-    T = np.asarray(T, dtype=np.float64)
-    p = np.asarray(points, dtype=np.float64)
-    x, y, z = p[:, 0], p[:, 1], p[:, 2]
-    return np.column_stack([T[i, 0] * x + T[i, 1] * y + T[i, 2] * z + T[i, 3] for i in range(3)])
-
-
 def slerp_quat(q0: np.ndarray, q1: np.ndarray, alpha: np.ndarray) -> np.ndarray:
     """Spherical linear interpolation of quaternions (N, 4) with weights alpha (N,) in [0, 1]."""
     q0 = np.asarray(q0, dtype=np.float64)

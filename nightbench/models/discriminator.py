@@ -56,16 +56,6 @@ def discriminator_input(disp: torch.Tensor, use_coords: bool = True) -> torch.Te
     return torch.cat([coordinate_image(disp), x], 1) if use_coords else x
 
 
-def receptive_field(net: nn.Module) -> int:
-    """Receptive field in input pixels of a chain of convolutions (kernel k, stride s): r += (k - 1) * jump."""
-    r, jump = 1, 1
-    for m in net.modules():
-        if isinstance(m, nn.Conv2d):
-            r += (m.kernel_size[0] - 1) * jump
-            jump *= m.stride[0]
-    return r
-
-
 class ImagePool:
     """Pool of the last ``size`` generated maps (pix2pix): each query returns, per map, either the new map or
     (with probability 1/2, once the pool is full) a stored one that the new map replaces. Own RNG, saved in

@@ -11,7 +11,7 @@ from nightbench.models.checkpoint import save_checkpoint
 from nightbench.train import distributed as dist_
 from nightbench.train.loop import Trainer
 from nightbench.train.recipes import resolve
-from nightbench.train.toy import write_toy_dataset
+from support.toy import write_toy_dataset
 
 SMALL = ["width=64", "height=64", "batch_size=2", "encoder_layers=18", "num_workers=0", "log_every=1",
          "preview_every=0", "checkpoint_every=0", "pool_size=2", "pretrained=none", "pose_pretrained=none"]

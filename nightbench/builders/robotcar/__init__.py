@@ -2,8 +2,7 @@
 
 ``sequence`` loads one sequence and its calibration, ``selection`` selects frames and cuts training segments, ``gt``
 accumulates LMS scans into GT depth, ``build`` runs the frames on the shared runner and finishes the layout,
-``truthcheck`` compares a build with the synthetic world's analytic depth, ``md4all`` holds md4all's sequences,
-crop and split-file format.
+``md4all`` holds md4all's sequences, crop and split-file format.
 """
 
 from nightbench.builders.robotcar.build import (
