@@ -153,7 +153,8 @@ def accuracy(root: Path, step: int = 8) -> None:
                   f"{100 * s['median_rel_err_centre']:.3f} %  (p95 {100 * s['p95_rel_err_centre']:.2f} %)")
 
 
-def main() -> None:
+def parse_args() -> argparse.Namespace:
+    """The command line (see the module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--frames", type=int, default=32, help="stereo frames of the synthetic sequence")
     ap.add_argument("--gt-frames", type=int, default=16, help="frames timed in the GT stage")
@@ -161,61 +162,71 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds; the best of each is reported")
     ap.add_argument("--keep", type=Path, help="keep the synthetic data in this directory")
     ap.add_argument("--accuracy", type=Path, help="check GT against the truth of this synthetic ROOT and exit")
-    args = ap.parse_args()
-    if args.accuracy:
-        accuracy(args.accuracy)
+    return ap.parse_args()
+
+
+def write_sequence(root: Path, frames: int) -> None:
+    """The synthetic night sequence under ``root`` with its INS log stretched (skipped when already there)."""
+    if (root / SEQ / "synth_world.json").is_file():
         return
-    work = args.keep or Path(tempfile.mkdtemp(prefix="nightbench_bench_rc_"))
-    root = work / "raw"
-    if not (root / SEQ / "synth_world.json").is_file():
-        t = time.perf_counter()
-        write_robotcar_logs(root, night=True, frames=args.frames, seed=0, progress=False)
-        rows = stretch_ins(root / SEQ / "gps" / "ins.csv")
-        print(f"synthetic sequence: {args.frames} frames, INS log stretched to {rows} rows "
-              f"({rows * INS_PERIOD_US / 60e6:.1f} min at 50 Hz), written in {time.perf_counter() - t:.1f} s")
     t = time.perf_counter()
-    seq = load_sequence(root, root, SEQ)
-    print(f"load sequence once (timestamps, {len(seq.poses.timestamps)} INS rows, calibration, LUT maps): "
-          f"{time.perf_counter() - t:.2f} s")
-    frames = [int(x) for x in seq.stereo_t[np.linspace(0, len(seq.stereo_t) - 1, args.gt_frames).astype(int)]]
+    write_robotcar_logs(root, night=True, frames=frames, seed=0, progress=False)
+    rows = stretch_ins(root / SEQ / "gps" / "ins.csv")
+    print(f"synthetic sequence: {frames} frames, INS log stretched to {rows} rows "
+          f"({rows * INS_PERIOD_US / 60e6:.1f} min at 50 Hz), written in {time.perf_counter() - t:.1f} s")
 
-    def gt_stage(workers: int) -> float:
-        """Seconds for the GT of every timed frame, in time order, each scan read once (the cache starts empty)."""
-        clear_scan_cache()
-        t = time.perf_counter()
-        if workers == 1:
-            _init(seq)
-            [_gt_task(f) for f in frames]
-        else:
-            with multiprocessing.get_context("fork").Pool(workers, initializer=_init, initargs=(seq,)) as pool:
-                pool.map(_gt_task, frames, chunksize=4)
-        return time.perf_counter() - t
 
-    def sdk_frame(f: int) -> float:
-        t = time.perf_counter()
-        sdk_style_frame(seq, root, f, 4.0)
-        return time.perf_counter() - t
+def gt_stage_seconds(seq, frames: list[int], workers: int) -> float:
+    """Seconds for the GT of every timed frame, in time order, each scan read once (the cache starts empty)."""
+    clear_scan_cache()
+    t = time.perf_counter()
+    if workers == 1:
+        _init(seq)
+        [_gt_task(f) for f in frames]
+    else:
+        with multiprocessing.get_context("fork").Pool(workers, initializer=_init, initargs=(seq,)) as pool:
+            pool.map(_gt_task, frames, chunksize=4)
+    return time.perf_counter() - t
 
-    # Interleaved rounds (GT stage with 1 and 2 workers, then one SDK-style frame), best of each: the machine's
-    # speed drifts by tens of percent between minutes, and both sides of the ratio must see the same machine.
+
+def sdk_frame_seconds(seq, root: Path, t_img: int) -> float:
+    """Seconds for one GT frame the SDK way."""
+    t = time.perf_counter()
+    sdk_style_frame(seq, root, t_img, 4.0)
+    return time.perf_counter() - t
+
+
+def best_times(seq, root: Path, frames: list[int], rounds: int, sdk_frames: int) -> dict[str, float]:
+    """Best seconds of the GT stage with 1 ("1") and 2 ("2") workers and of one SDK-style frame ("sdk").
+
+    Interleaved rounds (GT stage with 1 and 2 workers, then one SDK-style frame), best of each: the machine's
+    speed drifts by tens of percent between minutes, and both sides of the ratio must see the same machine."""
     best: dict[str, float] = {}
-    for k in range(args.rounds):
-        for name, seconds in (("1", gt_stage(1)), ("2", gt_stage(2)),
-                              ("sdk", sdk_frame(frames[-1 - k % max(1, args.sdk_frames)]))):
+    for k in range(rounds):
+        for name, seconds in (("1", gt_stage_seconds(seq, frames, 1)), ("2", gt_stage_seconds(seq, frames, 2)),
+                              ("sdk", sdk_frame_seconds(seq, root, frames[-1 - k % max(1, sdk_frames)]))):
             best[name] = min(best.get(name, np.inf), seconds)
+    return best
+
+
+def report_gt_speed(seq, frames: list[int], best: dict[str, float], rounds: int) -> None:
+    """Print the GT stage's frames/s, one cold frame, the SDK-style frame and the speed-ups."""
     gt_fps = {w: len(frames) / best[str(w)] for w in (1, 2)}
     for w in (1, 2):
         print(f"GT stage (+-4 s, 400 scans/frame), --workers {w}: {gt_fps[w]:.2f} frames/s "
-              f"({1000 / gt_fps[w]:.0f} ms/frame, best of {args.rounds})")
+              f"({1000 / gt_fps[w]:.0f} ms/frame, best of {rounds})")
     clear_scan_cache()
     cold = min(_timed_cold_frame(seq, frames[-1]) for _ in range(3))
     print(f"one GT frame with the scan cache cleared: {1000 * cold:.0f} ms")
     sdk = best["sdk"]
     print(f"SDK-style GT frame (INS re-parsed per frame, per-row matrices): {sdk:.2f} s/frame "
-          f"({1 / sdk:.3f} frames/s, best of {args.rounds})")
+          f"({1 / sdk:.3f} frames/s, best of {rounds})")
     print(f"speed-up of the GT stage over the SDK approach: {gt_fps[1] * sdk:.0f}x (1 worker), "
           f"{gt_fps[2] * sdk:.0f}x (2 workers)")
 
+
+def time_whole_builds(root: Path, work: Path) -> None:
+    """Print the frames/s of the whole `nightbench build robotcar` with 1 and 2 workers."""
     sel = SelectionParams(min_speed=0.1, test_fraction=0.5, gap_s=0.0, spacing=0.0)
     for workers in (1, 2):
         out = work / f"build_w{workers}"
@@ -227,6 +238,25 @@ def main() -> None:
         n = res["train"] + res["test"]
         print(f"whole build --workers {workers}: {n} frames ({res['test']} with GT) in {dt:.1f} s = "
               f"{n / dt:.2f} frames/s (including the one-off sequence load)")
+
+
+def main() -> None:
+    """Time the GT stage against the SDK way and the whole build, or (--accuracy) check GT against the truth."""
+    args = parse_args()
+    if args.accuracy:
+        accuracy(args.accuracy)
+        return
+    work = args.keep or Path(tempfile.mkdtemp(prefix="nightbench_bench_rc_"))
+    root = work / "raw"
+    write_sequence(root, args.frames)
+    t = time.perf_counter()
+    seq = load_sequence(root, root, SEQ)
+    print(f"load sequence once (timestamps, {len(seq.poses.timestamps)} INS rows, calibration, LUT maps): "
+          f"{time.perf_counter() - t:.2f} s")
+    frames = [int(x) for x in seq.stereo_t[np.linspace(0, len(seq.stereo_t) - 1, args.gt_frames).astype(int)]]
+    best = best_times(seq, root, frames, args.rounds, args.sdk_frames)
+    report_gt_speed(seq, frames, best, args.rounds)
+    time_whole_builds(root, work)
     if args.keep is None:
         shutil.rmtree(work, ignore_errors=True)
 

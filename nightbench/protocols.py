@@ -214,11 +214,42 @@ def _choice(d: dict, key: str, choices: tuple[str, ...], path: Path | str) -> st
 
 def protocol_from_dict(d: Any, path: Path | str = "<protocol>") -> Protocol:
     """Validate a parsed YAML mapping and build a :class:`Protocol`; one-line errors naming the field."""
+    _check_fields(d, path)
+    _check_identity(d, path)
+    crop = _checked_crop(d["gt_crop"], path)
+    rs = _checked_resize(d["resize"], path)
+    _check_rules(d, path)
+    kind = d.get("dataset_kind")
+    _check(kind in (None, "robotcar", "nuscenes"), "'dataset_kind' must be robotcar, nuscenes or absent", path)
+    ncw = d.get("not_comparable_with") or []
+    _check(isinstance(ncw, list) and all(isinstance(x, str) for x in ncw),
+           "'not_comparable_with' must be a list of protocol names", path)
+    min_d, max_d = float(d["min_depth"]), float(d["max_depth"])
+    bins, lum = _checked_bins(d, min_d, max_d, path)
+    for k in ("description", "citation", "notes", "superseded_by"):
+        _check(isinstance(d.get(k, ""), str), f"'{k}' must be text", path)
+    extra = _optional_rules(d, min_d, max_d, path)
+    return Protocol(
+        name=d["name"], version=int(d["version"]), description=" ".join(d["description"].split()), gt_crop=crop,
+        resize_method=rs["method"], resize_domain=rs["domain"], min_depth=min_d, max_depth=max_d,
+        scaling=d["scaling"],
+        clip_after_scaling=d["clip_after_scaling"], aggregation=d["aggregation"], dataset_kind=kind,
+        citation=" ".join(str(d.get("citation", "")).split()), notes=" ".join(str(d.get("notes", "")).split()),
+        not_comparable_with=tuple(ncw), depth_bins=tuple(float(e) for e in bins),
+        luminance_bins=tuple(float(e) for e in lum), superseded_by=str(d.get("superseded_by", "")), **extra)
+
+
+def _check_fields(d: Any, path: Path | str) -> None:
+    """A mapping with every required field and no field a protocol does not know."""
     _check(isinstance(d, dict), "the file must hold a YAML mapping", path)
     unknown = sorted(set(d) - set(REQUIRED) - set(OPTIONAL))
     _check(not unknown, f"unknown field(s) {', '.join(unknown)}", path)
     missing = [k for k in REQUIRED if k not in d]
     _check(not missing, f"missing field(s) {', '.join(missing)}", path)
+
+
+def _check_identity(d: dict, path: Path | str) -> None:
+    """The name (no '@', no surrounding spaces), the version (an integer >= 1) and the valid GT depth range."""
     name = d["name"]
     _check(isinstance(name, str) and name and "@" not in name and name.strip() == name,
            "'name' must be a non-empty string without '@' (the version goes in 'version')", path)
@@ -226,53 +257,54 @@ def protocol_from_dict(d: Any, path: Path | str = "<protocol>") -> Protocol:
            "'version' must be an integer >= 1", path)
     _check(_number(d["min_depth"]) and _number(d["max_depth"]) and 0 <= d["min_depth"] < d["max_depth"],
            "'min_depth' and 'max_depth' must be numbers with 0 <= min_depth < max_depth", path)
-    crop = d["gt_crop"]
-    if crop is not None:
-        _check(isinstance(crop, dict), "'gt_crop' must be null or a mapping", path)
-        bad = sorted(set(crop) - set(CROP_FIELDS))
-        _check(not bad, f"unknown gt_crop field(s) {', '.join(bad)}", path)
-        _check(crop.get("mode") in CROP_MODES, f"gt_crop.mode must be one of {', '.join(CROP_MODES)}", path)
-        for k in ("width", "height"):
-            _check(_integer(crop.get(k)) and crop[k] > 0, f"gt_crop.{k} must be a positive integer", path)
-        for k in ("expect_width", "expect_height"):
-            _check(crop.get(k) is None or (_integer(crop[k]) and crop[k] > 0),
-                   f"gt_crop.{k} must be a positive integer", path)
-        box = crop["mode"] == "box"
-        for k in ("x", "y"):
-            _check((_integer(crop.get(k)) and crop[k] >= 0) if box else k not in crop,
-                   f"gt_crop.{k} must be an integer >= 0 with mode box (and absent with mode centre)", path)
-        crop = {k: crop[k] for k in CROP_FIELDS if k in crop}
-    rs = d["resize"]
+
+
+def _checked_crop(crop: Any, path: Path | str) -> dict | None:
+    """``gt_crop`` validated (null, or centre / box with positive sizes), its fields in ``CROP_FIELDS`` order."""
+    if crop is None:
+        return None
+    _check(isinstance(crop, dict), "'gt_crop' must be null or a mapping", path)
+    bad = sorted(set(crop) - set(CROP_FIELDS))
+    _check(not bad, f"unknown gt_crop field(s) {', '.join(bad)}", path)
+    _check(crop.get("mode") in CROP_MODES, f"gt_crop.mode must be one of {', '.join(CROP_MODES)}", path)
+    for k in ("width", "height"):
+        _check(_integer(crop.get(k)) and crop[k] > 0, f"gt_crop.{k} must be a positive integer", path)
+    for k in ("expect_width", "expect_height"):
+        _check(crop.get(k) is None or (_integer(crop[k]) and crop[k] > 0),
+               f"gt_crop.{k} must be a positive integer", path)
+    box = crop["mode"] == "box"
+    for k in ("x", "y"):
+        _check((_integer(crop.get(k)) and crop[k] >= 0) if box else k not in crop,
+               f"gt_crop.{k} must be an integer >= 0 with mode box (and absent with mode centre)", path)
+    return {k: crop[k] for k in CROP_FIELDS if k in crop}
+
+
+def _checked_resize(rs: Any, path: Path | str) -> dict:
+    """``resize`` validated: exactly a known method and a known domain."""
     _check(isinstance(rs, dict) and set(rs) == {"method", "domain"},
            "'resize' must be {method: nearest|bilinear, domain: depth|disparity}", path)
     _check(rs["method"] in RESIZE_METHODS, f"resize.method must be one of {', '.join(RESIZE_METHODS)}", path)
     _check(rs["domain"] in RESIZE_ON, f"resize.domain must be one of {', '.join(RESIZE_ON)}", path)
+    return rs
+
+
+def _check_rules(d: dict, path: Path | str) -> None:
+    """The scaling, the clip switch and the aggregation are known values."""
     _check(d["scaling"] in SCALINGS, f"'scaling' must be one of {', '.join(SCALINGS)}", path)
     _check(isinstance(d["clip_after_scaling"], bool), "'clip_after_scaling' must be true or false", path)
     _check(d["aggregation"] in AGGREGATIONS, f"'aggregation' must be one of {', '.join(AGGREGATIONS)}", path)
-    kind = d.get("dataset_kind")
-    _check(kind in (None, "robotcar", "nuscenes"), "'dataset_kind' must be robotcar, nuscenes or absent", path)
-    ncw = d.get("not_comparable_with") or []
-    _check(isinstance(ncw, list) and all(isinstance(x, str) for x in ncw),
-           "'not_comparable_with' must be a list of protocol names", path)
-    min_d, max_d = float(d["min_depth"]), float(d["max_depth"])
+
+
+def _checked_bins(d: dict, min_d: float, max_d: float, path: Path | str) -> tuple[list, list]:
+    """The depth and luminance bin edges (the defaults when absent), each an increasing list of two numbers or
+    more."""
     bins = d.get("depth_bins") or default_depth_bins(min_d, max_d)
     lum = d.get("luminance_bins") or DEFAULT_LUMINANCE_BINS
     for key, edges in (("depth_bins", bins), ("luminance_bins", lum)):
         _check(isinstance(edges, list) and len(edges) >= 2 and all(_number(e) for e in edges)
                and all(a < b for a, b in zip(edges, edges[1:])),
                f"'{key}' must be an increasing list of at least two numbers", path)
-    for k in ("description", "citation", "notes", "superseded_by"):
-        _check(isinstance(d.get(k, ""), str), f"'{k}' must be text", path)
-    extra = _optional_rules(d, min_d, max_d, path)
-    return Protocol(
-        name=name, version=int(d["version"]), description=" ".join(d["description"].split()), gt_crop=crop,
-        resize_method=rs["method"], resize_domain=rs["domain"], min_depth=min_d, max_depth=max_d,
-        scaling=d["scaling"],
-        clip_after_scaling=d["clip_after_scaling"], aggregation=d["aggregation"], dataset_kind=kind,
-        citation=" ".join(str(d.get("citation", "")).split()), notes=" ".join(str(d.get("notes", "")).split()),
-        not_comparable_with=tuple(ncw), depth_bins=tuple(float(e) for e in bins),
-        luminance_bins=tuple(float(e) for e in lum), superseded_by=str(d.get("superseded_by", "")), **extra)
+    return bins, lum
 
 
 def _optional_rules(d: dict, min_d: float, max_d: float, path: Path | str) -> dict[str, Any]:

@@ -185,65 +185,18 @@ def build_report(results_dir: str | Path, dataset_dir: str | Path | None = None,
 
 
 def _page(res: Results, results_sha, dataset, pred_path, pred_type, per_image, panels, lb, board_path) -> str:
-    ds_info, proto, counts, res_path = res.dataset, res.protocol_definition, res.counts, res.path
+    """The whole HTML page: summary, metrics, frames, plots, breakdowns, protocol and leaderboard."""
+    ds_info, proto = res.dataset, res.protocol_definition
     kind = dataset.kind
-    prov = res.data.get("provenance") or {}
     title = f"nightbench report — {ds_info['name']} / {proto['name']}"
-    summary = _info_table([
-        ("dataset", f"{_e(ds_info['name'])} ({_e(ds_info.get('kind', ''))}, {_e(ds_info.get('layout', ''))} layout)"),
-        ("dataset root", f"<code>{_e(dataset.root)}</code>"),
-        ("manifest sha256", f"<code>{_e(ds_info['manifest_hash'])}</code>"),
-        ("split", _e(res.split)),
-        ("images", f"{counts.get('images', '?')} ({counts.get('images_scored', counts.get('images', '?'))} scored, "
-                   f"{counts.get('images_without_valid_gt', 0)} without a valid GT pixel), "
-                   f"{counts.get('valid_pixels', '?')} valid GT pixels"),
-        ("predictions", f"<code>{_e(pred_path)}</code> ({_e(pred_type)})"),
-        ("predictions sha256", f"<code>{_e(res.predictions.get('sha256', ''))}</code>"),
-        ("results", f"<code>{_e(res_path)}</code>"),
-        ("results sha256", f"<code>{_e(results_sha)}</code>"),
-        ("written by", f"{_e(prov.get('tool', 'nightbench eval'))} {_e(res.data.get('nightbench_version', ''))}; "
-                       f"report by nightbench {_e(__version__)}"),
-    ])
-    p = res.protocol
-    crop = p.gt_crop
-    box = "" if not crop else (f"box {crop['width']}x{crop['height']} at ({crop['x']}, {crop['y']})"
-                               if crop["mode"] == "box" else f"centre {crop['width']}x{crop['height']}")
-    protocol_rows = [
-        ("name", f"<b>{_e(p.id)}</b>"),
-        ("description", _e(p.description)),
-        ("GT crop", "none" if not crop else box),
-        ("resize", _e(f"{p.resize_method} on {p.resize_domain}")),
-        ("valid GT", f"({_e(p.min_depth)}, {_e(p.max_depth)}{']' if p.max_inclusive else ')'} m"),
-        ("scaling", _e(p.scaling if p.scaling == "none" else f"median ({p.median}, over {p.median_pixels} pixels)")),
-        ("clip after scaling", _e("no" if p.clip is None else f"[{p.clip[0]:g}, {p.clip[1]:g}] m")),
-        ("arithmetic", _e(p.arithmetic)),
-        ("aggregation", _e(p.aggregation)),
-    ]
-    if proto.get("not_comparable_with"):
-        protocol_rows.append(("not comparable with", _e(", ".join(proto["not_comparable_with"]))))
-    if proto.get("citation"):
-        protocol_rows.append(("citation", _e(proto["citation"])))
-    excluded = (res.data.get("images_without_valid_gt") or {}).get("ids") or []
-    warn = ""
-    if excluded:
-        warn = (f'<p class="warn">{len(excluded)} image(s) without a valid GT pixel were excluded from every mean: '
-                f"{_e(', '.join(excluded[:10]))}{' …' if len(excluded) > 10 else ''}</p>")
+    summary = _summary_table(res, results_sha, dataset, pred_path, pred_type)
+    warn = _excluded_warning(res)
     scaling = str(proto.get("scaling", ""))
     frames_html = "".join(_frame_html(p, kind, scaling) for p in panels) or "<p>No scored image to show.</p>"
-    abs_rel = np.array([r.metrics["abs_rel"] if r.metrics else np.nan for r in per_image.rows], dtype=np.float64)
-    plots = [
-        (plot_bins(res.data.get("by_depth_range") or [], "AbsRel by GT depth range", "GT depth"),
-         "error by depth range"),
-        (plot_bins(res.data.get("by_darkness") or [], "AbsRel by image darkness", "mean luminance (0-255)"),
-         "error by darkness"),
-        (plot_abs_rel_distribution(abs_rel), "distribution of per-image AbsRel"),
-    ]
-    plots_html = "".join(f'<img alt="{_e(alt)}" src="{_b64(png, "image/png")}">' for png, alt in plots)
+    plots_html = _plots_html(res, per_image)
     lb_html = html_tables(lb, highlight_sha256=results_sha) if len(lb) else \
         "<p>No leaderboard rows for this dataset and protocol.</p>"
-    board_note = (f"Board file <code>{_e(board_path)}</code>" + ("" if Path(board_path).exists() else " (not found: "
-                  "only the published rows are shown)") + ". This result's row, once added with "
-                  "<code>nightbench leaderboard add</code>, is highlighted.")
+    board_note = _board_note(board_path)
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{_e(title)}</title><style>{CSS}</style></head>
 <body>
@@ -265,9 +218,84 @@ def _page(res: Results, results_sha, dataset, pred_path, pred_type, per_image, p
 <h3>By image darkness (mean luminance)</h3>
 {_breakdown_table(res.data.get("by_darkness") or [], "luminance")}
 <h2>Protocol</h2>
-{_info_table(protocol_rows)}
+{_protocol_table(res)}
 <h2>Leaderboard: {_e(ds_info['name'])} / {_e(proto['name'])}</h2>
 <p class="note">{board_note}</p>
 {lb_html}
 </body></html>
 """
+
+
+def _summary_table(res: Results, results_sha: str, dataset, pred_path, pred_type: str) -> str:
+    """The table at the top: dataset, split, image counts, predictions and results with their hashes, versions."""
+    ds_info, counts = res.dataset, res.counts
+    prov = res.data.get("provenance") or {}
+    return _info_table([
+        ("dataset", f"{_e(ds_info['name'])} ({_e(ds_info.get('kind', ''))}, {_e(ds_info.get('layout', ''))} layout)"),
+        ("dataset root", f"<code>{_e(dataset.root)}</code>"),
+        ("manifest sha256", f"<code>{_e(ds_info['manifest_hash'])}</code>"),
+        ("split", _e(res.split)),
+        ("images", f"{counts.get('images', '?')} ({counts.get('images_scored', counts.get('images', '?'))} scored, "
+                   f"{counts.get('images_without_valid_gt', 0)} without a valid GT pixel), "
+                   f"{counts.get('valid_pixels', '?')} valid GT pixels"),
+        ("predictions", f"<code>{_e(pred_path)}</code> ({_e(pred_type)})"),
+        ("predictions sha256", f"<code>{_e(res.predictions.get('sha256', ''))}</code>"),
+        ("results", f"<code>{_e(res.path)}</code>"),
+        ("results sha256", f"<code>{_e(results_sha)}</code>"),
+        ("written by", f"{_e(prov.get('tool', 'nightbench eval'))} {_e(res.data.get('nightbench_version', ''))}; "
+                       f"report by nightbench {_e(__version__)}"),
+    ])
+
+
+def _protocol_table(res: Results) -> str:
+    """The protocol's rules as a table (crop, resize, valid GT range, scaling, clip, arithmetic, aggregation), with
+    the definition's "not comparable with" and citation when it has them."""
+    p, proto = res.protocol, res.protocol_definition
+    crop = p.gt_crop
+    box = "" if not crop else (f"box {crop['width']}x{crop['height']} at ({crop['x']}, {crop['y']})"
+                               if crop["mode"] == "box" else f"centre {crop['width']}x{crop['height']}")
+    rows = [
+        ("name", f"<b>{_e(p.id)}</b>"),
+        ("description", _e(p.description)),
+        ("GT crop", "none" if not crop else box),
+        ("resize", _e(f"{p.resize_method} on {p.resize_domain}")),
+        ("valid GT", f"({_e(p.min_depth)}, {_e(p.max_depth)}{']' if p.max_inclusive else ')'} m"),
+        ("scaling", _e(p.scaling if p.scaling == "none" else f"median ({p.median}, over {p.median_pixels} pixels)")),
+        ("clip after scaling", _e("no" if p.clip is None else f"[{p.clip[0]:g}, {p.clip[1]:g}] m")),
+        ("arithmetic", _e(p.arithmetic)),
+        ("aggregation", _e(p.aggregation)),
+    ]
+    if proto.get("not_comparable_with"):
+        rows.append(("not comparable with", _e(", ".join(proto["not_comparable_with"]))))
+    if proto.get("citation"):
+        rows.append(("citation", _e(proto["citation"])))
+    return _info_table(rows)
+
+
+def _excluded_warning(res: Results) -> str:
+    """A warning naming (the first ten of) the images without a valid GT pixel, or "" when there are none."""
+    excluded = (res.data.get("images_without_valid_gt") or {}).get("ids") or []
+    if not excluded:
+        return ""
+    return (f'<p class="warn">{len(excluded)} image(s) without a valid GT pixel were excluded from every mean: '
+            f"{_e(', '.join(excluded[:10]))}{' …' if len(excluded) > 10 else ''}</p>")
+
+
+def _plots_html(res: Results, per_image) -> str:
+    """The three plots as embedded PNGs: AbsRel by depth range, by darkness, and the per-image distribution."""
+    abs_rel = np.array([r.metrics["abs_rel"] if r.metrics else np.nan for r in per_image.rows], dtype=np.float64)
+    plots = [
+        (plot_bins(res.data.get("by_depth_range") or [], "AbsRel by GT depth range", "GT depth"),
+         "error by depth range"),
+        (plot_bins(res.data.get("by_darkness") or [], "AbsRel by image darkness", "mean luminance (0-255)"),
+         "error by darkness"),
+        (plot_abs_rel_distribution(abs_rel), "distribution of per-image AbsRel"),
+    ]
+    return "".join(f'<img alt="{_e(alt)}" src="{_b64(png, "image/png")}">' for png, alt in plots)
+
+
+def _board_note(board_path) -> str:
+    """The note above the leaderboard: which board file it shows (or that it is missing) and the highlight rule."""
+    return (f"Board file <code>{_e(board_path)}</code>" + ("" if Path(board_path).exists() else " (not found: "
+            "only the published rows are shown)") + ". This result's row, once added with "
+            "<code>nightbench leaderboard add</code>, is highlighted.")
