@@ -235,8 +235,8 @@ def time_whole_builds(root: Path, work: Path) -> None:
                                           execution=Execution(workers=workers),
                                           force=True, selection=sel))
         dt = time.perf_counter() - t
-        n = res["train"] + res["test"]
-        print(f"whole build --workers {workers}: {n} frames ({res['test']} with GT) in {dt:.1f} s = "
+        n = res.train_frames + res.test_frames
+        print(f"whole build --workers {workers}: {n} frames ({res.test_frames} with GT) in {dt:.1f} s = "
               f"{n / dt:.2f} frames/s (including the one-off sequence load)")
 
 
