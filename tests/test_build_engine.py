@@ -232,7 +232,8 @@ def test_force_resume_and_lock_protect_out(tmp_path):
     ours = tmp_path / "ours"
     with BuildDir(ours, layouts.NIGHTBENCH, resume=False, force=False, parameters=params, inputs=inputs):
         (ours / "gt").mkdir()
-        with pytest.raises(NightbenchError, match=r"another nightbench process is writing into this directory \(pid "), \
+        with pytest.raises(NightbenchError, match=r"another nightbench process is writing into this directory "
+                                                  r"\(pid "), \
                 BuildDir(ours, layouts.NIGHTBENCH, resume=True, force=False, parameters=params, inputs=inputs):
             pass
     assert not (ours / layouts.LOCK_FILE).exists()
@@ -271,7 +272,8 @@ def test_two_concurrent_builds_into_one_out_exactly_one_succeeds(synth_robotcar_
     codes = sorted(os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1]) for pid in children)
     assert codes == [0, 2]
     (error,) = [p.read_text() for p in tmp_path.glob("error*.txt")]
-    assert "another nightbench process is writing into this directory" in error or "finished dataset is already here" in error
+    assert "another nightbench process is writing into this directory" in error or \
+        "finished dataset is already here" in error
     assert open_dataset(out).split_ids("test")
 
 
