@@ -37,15 +37,21 @@ flip_average_option = click.option(
 @click.option("--split", default="test", show_default=True)
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Prediction directory.")
 @click.option("--device", default="cpu", show_default=True)
-@click.option("--force", is_flag=True, help="Replace predictions of another model in --out.")
+@click.option("--force", is_flag=True, help="Delete what nightbench wrote in --out (e.g. another model's "
+              "predictions) and predict again; an interrupted run of the same model is continued without it.")
 @resize_to_option
 @flip_average_option
 def predict(model, pred_type, dataset, split, out, device, force, resize_to, flip_average) -> None:
     """Predict depth (float32 metres, the model's resolution or --resize-to) for every frame of a split."""
     from nightbench.datasets.reader import open_dataset
-    from nightbench.predictors.run import predict_split
+    from nightbench.predictors.files import MARKER
+    from nightbench.predictors.run import predict_into
 
     ds = open_dataset(dataset)
-    out_dir = predict_split(model, ds, split, out, device=device, force=force, resize_to=resize_to,
-                            flip_average=flip_average, pred_type=pred_type)
-    click.echo(f"wrote {len(ds.split_ids(split))} predictions to {out_dir}")
+    run = predict_into(model, ds, split, out, device=device, force=force, resize_to=resize_to,
+                       flip_average=flip_average, pred_type=pred_type)
+    if run.kept:
+        click.echo(f"{run.out}: already complete ({MARKER}): these predictions were finished with the same "
+                   "model, dataset, split and options; nothing to do")
+    else:
+        click.echo(f"wrote {len(ds.split_ids(split))} predictions to {run.out}")

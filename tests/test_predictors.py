@@ -65,12 +65,12 @@ def test_predict_split_writes_resumes_and_guards_the_directory(tmp_path):
     predict_split(SPEC, ds, "test", out, progress=False)
     assert (out / f"{ids[0]}.npy").is_file() and np.load(out / f"{ids[1]}.npy")[0, 0] == 99.0
     # another model into the same directory: refused unless force
-    with pytest.raises(NightbenchError, match="written for another model"):
+    with pytest.raises(NightbenchError, match=r"written with other parameters \(model\); use --force to start over"):
         predict_split("numpy:ones_like", ds, "test", out, progress=False)
     # unknown .npy files: refused too
     (tmp_path / "other").mkdir()
     np.save(tmp_path / "other" / "x.npy", np.ones(2))
-    with pytest.raises(NightbenchError, match="unknown origin"):
+    with pytest.raises(NightbenchError, match="files nightbench did not write"):
         predict_split(SPEC, ds, "test", tmp_path / "other", progress=False)
 
 
@@ -124,7 +124,7 @@ def test_resize_to_scores_a_squeezed_network_as_the_protocol_would_score_its_own
                       progress=False)
     assert resized["metrics"] == direct.metrics
     # the size is part of the prediction directory's identity; --resize-to needs --model; a bad size is one line
-    with pytest.raises(NightbenchError, match="written for another model"):
+    with pytest.raises(NightbenchError, match=r"written with other parameters \(resize_to\); use --force to start over"):
         predict_split(SQUEEZED, ds, "test", tmp_path / "o" / "pred", progress=False, resize_to=(64, 48))
     with pytest.raises(NightbenchError, match="--resize-to and --flip-average apply to the predictions of --model"):
         run_eval(tmp_path / "ds", "rnw-nuscenes", pred=tmp_path / "raw_pred", resize_to=(32, 24), progress=False)

@@ -6,15 +6,19 @@ through ``nightbench.models.inference.predictor_from_checkpoint(path, device)``,
 (``rnw-checkpoint:robotcar:PATH`` / ``rnw-checkpoint:nuscenes:PATH`` to fix the test script): one of the RNW
 authors' released Lightning checkpoints, predicted with RNW's test-time path
 (``nightbench.models.rnw_release``).
-Writing is resumable: files already written are kept (atomic writes never leave partial ones), and
-``.predict.json`` records the spec so that a directory is never silently filled by two different models.
+The prediction folder follows the one output-folder policy (``nightbench.io.outdir``, docs/architecture.md):
+writing is resumable (files already written are kept; atomic writes never leave partial ones), and
+``.predict.json``, written last, records the model, dataset, split and options, so that a folder is never silently
+filled by two different models.
 """
 
 from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -22,7 +26,8 @@ from nightbench.datasets.reader import Dataset
 from nightbench.errors import NightbenchError
 from nightbench.io import atomic
 from nightbench.io.hashing import sha256_file
-from nightbench.predictors.files import MARKER, as_2d_prediction, read_marker
+from nightbench.io.outdir import Flags, OutputDir, OutputSpec
+from nightbench.predictors.files import MARKER, as_2d_prediction
 from nightbench.provenance import provenance
 
 Predictor = Callable[[np.ndarray], np.ndarray]
@@ -151,50 +156,81 @@ def flip_averaged(predictor: Predictor) -> Predictor:
     return run
 
 
+@dataclass(frozen=True)
+class PredictionRun:
+    """What :func:`predict_into` did: the prediction folder, how many files it wrote, and whether it found the same
+    predictions finished and kept them (:attr:`nightbench.io.outdir.OutputDir.kept`)."""
+
+    out: Path
+    written: int
+    kept: bool
+
+
+def _prediction_output(out: Path, ids: list[str]) -> OutputSpec:
+    """The prediction folder under the one output-folder policy: ``.predict.json`` (the model, dataset, split and
+    options) is the record, written last; finished when every id of the split has its file."""
+    return OutputSpec(what="set of predictions", record=MARKER, owned=("*.npy",),
+                      finished=lambda record: all((out / f"{i}.npy").is_file() for i in ids),
+                      parameters_of=lambda record: {k: v for k, v in record.items() if k != "provenance"})
+
+
 def predict_split(spec: str, dataset: Dataset, split: str, out_dir: str | Path, device: str = "cpu",
                   force: bool = False, progress: bool = True, resize_to: tuple[int, int] | None = None,
                   flip_average: bool = False, pred_type: str | None = None) -> Path:
+    """:func:`predict_into`, returning the prediction folder."""
+    return predict_into(spec, dataset, split, out_dir, device, force, progress, resize_to, flip_average,
+                        pred_type).out
+
+
+def predict_into(spec: str, dataset: Dataset, split: str, out_dir: str | Path, device: str = "cpu",
+                 force: bool = False, progress: bool = True, resize_to: tuple[int, int] | None = None,
+                 flip_average: bool = False, pred_type: str | None = None) -> PredictionRun:
     """Predict depth for every frame of ``split`` into ``out_dir/<id>.npy`` (float32 (h, w) metres), at the model's
     resolution or resized to ``resize_to`` = (width, height) (:func:`resize_depth`; e.g. to the GT crop for a network
     trained on the crop squeezed to another aspect, which the protocols' aspect check would refuse as it is).
 
-    ``flip_average``: :func:`flip_averaged` (at the model's resolution, before any resize). Resumes an interrupted
-    run of the same model (existing files kept); refuses a directory filled by another model unless ``force`` (then
-    its prediction files are replaced). Returns ``out_dir``.
+    ``flip_average``: :func:`flip_averaged` (at the model's resolution, before any resize). The folder follows the
+    one output-folder policy (docs/architecture.md) with ``--resume`` always on: an interrupted run of the same
+    model, dataset, split and options is continued (files already written are kept), a finished one is kept as it
+    is; another model's is refused unless ``force`` (then what nightbench wrote there is deleted first), and a
+    folder of files nightbench did not write is refused.
     """
-    from tqdm import tqdm
-
     out = Path(out_dir)
     ids = dataset.split_ids(split)
-    resize_to = None if resize_to is None else [int(v) for v in resize_to]
-    # A model source (hf:, monodepth2:) predicts on what it is given: it gets the dataset's train crop (RobotCar's
-    # protocol crop), so that its output covers the scored GT crop; the bundled and released RNW models crop
-    # themselves, entry points get the stored image.
+    ident = _identity(spec, dataset, split, resize_to, flip_average, pred_type)
+    flags = Flags(resume=True, force=force, resume_flag=None)
+    with OutputDir(out, _prediction_output(out, ids), ident, flags) as folder:
+        if folder.kept:  # the caller reports it (nightbench predict prints one line)
+            return PredictionRun(out, 0, True)
+        predictor = load_predictor(spec, device, pred_type)
+        if flip_average:
+            predictor = flip_averaged(predictor)
+        todo = [i for i in ids if not (out / f"{i}.npy").is_file()]
+        _predict_files(predictor, spec, dataset, todo, out, ident.get("input_crop"), ident["resize_to"], progress)
+        folder.write_record({**ident, "provenance": provenance("nightbench predict", {
+            "spec": spec, "split": split, "resize_to": ident["resize_to"], "flip_average": bool(flip_average)})})
+    return PredictionRun(out, len(todo), False)
+
+
+def _identity(spec: str, dataset: Dataset, split: str, resize_to: tuple[int, int] | None, flip_average: bool,
+              pred_type: str | None) -> dict[str, Any]:
+    """What ``.predict.json`` records and a continued run must match: the model's identity, the dataset's, the
+    split and the options. A model source (hf:, monodepth2:) predicts on what it is given: it gets the dataset's
+    train crop (RobotCar's protocol crop), so that its output covers the scored GT crop; the bundled and released
+    RNW models crop themselves, entry points get the stored image."""
     crop = dataset.train_crop if _model_source(spec) is not None else None
-    ident = {**_spec_identity(spec, pred_type), "dataset": dataset.identity(), "split": split, "resize_to": resize_to,
-             **({"input_crop": crop} if crop else {}),
-             **({"flip_average": True} if flip_average else {})}  # absent when off: earlier markers stay valid
-    marker = out / MARKER
-    if marker.is_file():
-        previous = read_marker(out)
-        same = previous is not None and {k: previous.get(k) for k in ident} == ident
-        if not same and not force:
-            raise NightbenchError("prediction directory was written for another model, dataset or split; use "
-                                  "--force to replace its predictions", out)
-        if not same:
-            for i in ids:
-                (out / f"{i}.npy").unlink(missing_ok=True)
-    elif out.is_dir() and any(out.glob("*.npy")) and not force:
-        raise NightbenchError("prediction directory already holds .npy files of unknown origin; use --force to "
-                              "replace them", out)
-    predictor = load_predictor(spec, device, pred_type)
-    if flip_average:
-        predictor = flip_averaged(predictor)
-    out.mkdir(parents=True, exist_ok=True)
-    atomic.write_json(marker, {**ident, "provenance": provenance("nightbench predict", {
-        "spec": spec, "split": split, "resize_to": resize_to, "flip_average": bool(flip_average)})})
-    todo = [i for i in ids if not (out / f"{i}.npy").is_file() or force]
-    for fid in tqdm(todo, desc="predict", unit="img", disable=not progress, file=None):
+    return {**_spec_identity(spec, pred_type), "dataset": dataset.identity(), "split": split,
+            "resize_to": None if resize_to is None else [int(v) for v in resize_to],
+            **({"input_crop": crop} if crop else {}),
+            **({"flip_average": True} if flip_average else {})}  # absent when off: earlier markers stay valid
+
+
+def _predict_files(predictor: Predictor, spec: str, dataset: Dataset, ids: list[str], out: Path,
+                   crop: dict[str, int] | None, resize_to: list[int] | None, progress: bool) -> None:
+    """One ``<id>.npy`` per id, each written atomically."""
+    from tqdm import tqdm
+
+    for fid in tqdm(ids, desc="predict", unit="img", disable=not progress, file=None):
         rgb = dataset.load_image(fid)
         if crop:
             rgb = np.ascontiguousarray(rgb[crop["y"]:crop["y"] + crop["height"], crop["x"]:crop["x"] + crop["width"]])
@@ -206,6 +242,5 @@ def predict_split(spec: str, dataset: Dataset, split: str, out_dir: str | Path, 
             raise NightbenchError(f"predictor failed on '{fid}' ({type(exc).__name__}: {exc})", spec) from exc
         depth = as_2d_prediction(depth, fid, spec)
         if resize_to is not None:
-            depth = resize_depth(depth, resize_to)
+            depth = resize_depth(depth, tuple(resize_to))
         atomic.write_npy(out / f"{fid}.npy", depth.astype(np.float32))
-    return out
