@@ -269,11 +269,14 @@ def test_bad_input(env, case):
 
 def test_existing_results_refused_without_force(env):
     before = (env / "out" / "results.json").read_bytes()
-    with pytest.raises(NightbenchError, match=r"already holds results \(results.json, per_image.csv\); use --force"):
+    with pytest.raises(NightbenchError, match=r"a finished evaluation is already here \(results.json\); use --force "
+                                              "to start over"):
         run_eval(env / "ds", "rnw-nuscenes", pred=env / "pred", out_dir=env / "out", progress=False)
-    (env / "out" / "results.json").unlink()  # a lone per_image.csv also counts as results
-    with pytest.raises(NightbenchError, match=r"already holds results \(per_image.csv\)"):
-        run_eval(env / "ds", "rnw-nuscenes", pred=env / "pred", out_dir=env / "out", progress=False)
+    (env / "out" / "results.json").unlink()  # a lone per_image.csv: no record says whose it is; even --force
+    for force in (False, True):  # leaves it alone
+        with pytest.raises(NightbenchError, match=r"files nightbench did not write \(first: per_image.csv\)"):
+            run_eval(env / "ds", "rnw-nuscenes", pred=env / "pred", out_dir=env / "out", force=force,
+                     progress=False)
     (env / "out" / "results.json").write_bytes(before)
 
 

@@ -1,7 +1,8 @@
 """The one owner of eval's output files, ``results.json`` and ``per_image.csv`` (docs/evaluation.md): their names,
 building, writing (atomically), reading and validation, as the typed :class:`Results` and :class:`PerImage`.
 
-results.json is written last, so its presence marks a finished evaluation; per_image.csv holds one row per test image
+results.json is written last, so its presence marks a finished evaluation (the record of the one output-folder policy,
+:func:`results_dir`); per_image.csv holds one row per test image
 (metrics blank for images without a valid GT pixel), with floats written at full precision so that the means in
 results.json can be recomputed from it exactly. Every other module (compare, leaderboard, report, demo) reads them
 through :func:`read_results` / :meth:`Results.per_image`.
@@ -23,6 +24,7 @@ from nightbench import __version__
 from nightbench.datasets.reader import Dataset
 from nightbench.errors import NightbenchError
 from nightbench.io import atomic
+from nightbench.io.outdir import Flags, OutputDir, OutputSpec
 from nightbench.io.structured import read_json
 from nightbench.metrics.bootstrap import CI_RESAMPLES, DEFAULT_SEED, bootstrap_ci
 from nightbench.metrics.breakdown import by_condition, by_darkness, by_depth_range
@@ -33,11 +35,15 @@ from nightbench.provenance import provenance
 
 RESULTS_NAME = "results.json"
 PER_IMAGE_NAME = "per_image.csv"
+PREDICTIONS_DIR = "pred"  # where ``eval --model`` writes the model's predictions, inside a single protocol's OUT
 FORMAT = "nightbench-results"
 FORMAT_VERSION = 1
 PER_IMAGE_COLUMNS = ["id", *METRIC_NAMES, "valid_pixels", "scale", "shift", "mean_luminance", "condition"]
 # Columns a per_image.csv must have (those of nightbench 0.1 files, which had no shift and condition columns).
 REQUIRED_PER_IMAGE = [c for c in PER_IMAGE_COLUMNS if c not in ("shift", "condition")]
+# An eval's OUT under the one output-folder policy: results.json is the record, written last.
+RESULTS_OUTPUT = OutputSpec(what="evaluation", record=RESULTS_NAME, owned=(PER_IMAGE_NAME,),
+                            nested=(PREDICTIONS_DIR,))
 
 
 def results_path(path: str | Path) -> Path:
@@ -195,20 +201,17 @@ def per_image_csv(ev: Evaluation) -> str:
     return buf.getvalue()
 
 
-def check_out_dir(out_dir: str | Path, force: bool) -> Path:
-    """Refuse an output directory that already holds results unless ``force``."""
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise NightbenchError("output path exists and is not a directory", out)
-    found = [p for p in (out / RESULTS_NAME, out / PER_IMAGE_NAME) if p.exists()]
-    if found and not force:
-        raise NightbenchError(f"already holds results ({', '.join(p.name for p in found)}); use --force to "
-                              "overwrite them", out)
-    return out
+def results_dir(out_dir: str | Path, parameters: dict[str, Any], force: bool) -> OutputDir:
+    """One protocol's results folder under the one output-folder policy (docs/architecture.md), with eval's one
+    flag, ``--force``: a missing or empty folder is used; a finished evaluation (results.json) or an unfinished one
+    is refused unless ``force``, which deletes them first; files nightbench did not write are refused. The
+    ``pred/`` folder of ``eval --model`` is a prediction folder under its own policy, left to it. Call
+    :meth:`~nightbench.io.outdir.OutputDir.check` before the evaluation and write the results inside ``with``."""
+    return OutputDir(out_dir, RESULTS_OUTPUT, parameters, Flags(force=force, resume_flag=None))
 
 
 def write_results(out_dir: str | Path, results: dict[str, Any], ev: Evaluation) -> Results:
-    """Write per_image.csv then results.json (each atomically)."""
+    """Write per_image.csv then results.json, the record, last (each atomically)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     atomic.write_text(out / PER_IMAGE_NAME, per_image_csv(ev))

@@ -1,6 +1,8 @@
 """The ``nightbench eval`` job: open the dataset and protocol, (optionally predict), score, write results, format.
 
-Every check that can fail on the user's input runs before anything is written; results.json is written last.
+Every check that can fail on the user's input runs before anything is written; results.json is written last. OUT
+follows the one output-folder policy (``nightbench.io.outdir``, docs/architecture.md) with eval's one flag,
+``--force``.
 """
 
 from __future__ import annotations
@@ -10,9 +12,10 @@ from typing import Any
 
 from nightbench.datasets.reader import open_dataset
 from nightbench.errors import NightbenchError
+from nightbench.io.outdir import OutputDir
 from nightbench.metrics.core import HIGHER_IS_BETTER, METRIC_NAMES, PAPER_METRICS
-from nightbench.metrics.evaluate import check_protocol_fits, evaluate
-from nightbench.metrics.results import Results, build_results, check_out_dir, write_results
+from nightbench.metrics.evaluate import Evaluation, check_protocol_fits, evaluate
+from nightbench.metrics.results import PREDICTIONS_DIR, Results, build_results, results_dir, write_results
 from nightbench.protocols import load_protocol
 
 
@@ -45,6 +48,36 @@ def run_eval_many(dataset_dir: str | Path, protocols: list[str], pred: str | Pat
     one results folder per protocol, OUT/<protocol> when ``out_dir`` is given (OUT itself for a single protocol),
     else the default folder of each. ``pred_type``: what the prediction files hold (default depth), or with
     ``model`` what a model source outputs when its config does not say (the files it writes hold depth)."""
+    _check_options(pred, model, resize_to, flip_average, workers, protocols)
+    protos = [load_protocol(p) for p in protocols]
+    dataset = open_dataset(dataset_dir)
+    for proto in protos:
+        check_protocol_fits(dataset, proto)
+    dataset.split_ids(split)  # unknown split -> error before anything else
+    outs = [_out_dir(out_dir, dataset.name, proto.id, split, len(protos)) for proto in protos]
+    pred_dir = (Path(out_dir) if out_dir is not None and len(protos) > 1 else outs[0]) / PREDICTIONS_DIR
+    model_pred_type = pred_type
+    pred, pred_type = (pred_dir, "depth") if model is not None else (pred, pred_type or "depth")
+    parameters = _parameters(dataset_dir, split, pred, pred_type, model, pred_scale, allow_modified, resize_to,
+                             pred_order, flip_average, pack)
+    folders = [results_dir(out, {"protocol": proto.id, **parameters}, force) for out, proto in zip(outs, protos)]
+    for folder in folders:
+        folder.check()  # an OUT that is refused is refused before the work
+    if model is not None:
+        from nightbench.predictors.run import predict_split
+
+        predict_split(model, dataset, split, pred_dir, device=device, force=force, progress=progress,
+                      resize_to=resize_to, flip_average=flip_average, pred_type=model_pred_type)
+    evs = evaluate(dataset, split, pred, protos, pred_type=pred_type, workers=workers, progress=progress,
+                   pred_scale=pred_scale, allow_modified=allow_modified, pred_order=pred_order, pack=pack)
+    built = [build_results(ev, proto, dataset, split, pred, pred_type, {"protocol": proto.id, **parameters})
+             for ev, proto in zip(evs, protos)]  # every check before the first write
+    return [_write(folder, res, ev) for folder, res, ev in zip(folders, built, evs)]
+
+
+def _check_options(pred: str | Path | None, model: str | None, resize_to: tuple[int, int] | None,
+                   flip_average: bool, workers: int, protocols: list[str]) -> None:
+    """The option combinations eval refuses, before anything is opened."""
     if (pred is None) == (model is None):
         raise NightbenchError("give exactly one of --pred (prediction files) or --model (a predictor to run)")
     if (resize_to is not None or flip_average) and model is None:
@@ -54,23 +87,13 @@ def run_eval_many(dataset_dir: str | Path, protocols: list[str], pred: str | Pat
         raise NightbenchError(f"--workers must be >= 1, got {workers}")
     if not protocols or len(set(protocols)) != len(protocols):
         raise NightbenchError("name each --protocol once")
-    protos = [load_protocol(p) for p in protocols]
-    dataset = open_dataset(dataset_dir)
-    for proto in protos:
-        check_protocol_fits(dataset, proto)
-    dataset.split_ids(split)  # unknown split -> error before anything else
-    outs = [check_out_dir(_out_dir(out_dir, dataset.name, proto.id, split, len(protos)), force) for proto in protos]
-    model_pred_type, pred_type = pred_type, pred_type or "depth"
-    if model is not None:
-        from nightbench.predictors.run import predict_split
 
-        pred = predict_split(model, dataset, split, (Path(out_dir) if out_dir is not None and len(protos) > 1
-                                                     else outs[0]) / "pred", device=device, force=force,
-                             progress=progress, resize_to=resize_to, flip_average=flip_average,
-                             pred_type=model_pred_type)
-        pred_type = "depth"
-    evs = evaluate(dataset, split, pred, protos, pred_type=pred_type, workers=workers, progress=progress,
-                   pred_scale=pred_scale, allow_modified=allow_modified, pred_order=pred_order, pack=pack)
+
+def _parameters(dataset_dir: str | Path, split: str, pred: str | Path, pred_type: str, model: str | None,
+                pred_scale: float | None, allow_modified: bool, resize_to: tuple[int, int] | None,
+                pred_order: str | None, flip_average: bool, pack: str | Path | bool | None) -> dict[str, Any]:
+    """The parameters results.json records (options at their defaults are left out where earlier files had
+    no key for them)."""
     parameters = {"dataset": str(Path(dataset_dir)), "split": split, "predictions": str(pred),
                   "pred_type": pred_type, "model": model, "pred_scale": pred_scale, "allow_modified": allow_modified,
                   "resize_to": None if resize_to is None else list(resize_to)}
@@ -80,9 +103,16 @@ def run_eval_many(dataset_dir: str | Path, protocols: list[str], pred: str | Pat
         parameters["flip_average"] = True
     if pack is False:
         parameters["no_pack"] = True
-    built = [build_results(ev, proto, dataset, split, pred, pred_type, {"protocol": proto.id, **parameters})
-             for ev, proto in zip(evs, protos)]  # every check before the first write
-    return [write_results(out, res, ev) for out, res, ev in zip(outs, built, evs)]
+    return parameters
+
+
+def _write(folder: OutputDir, results: dict[str, Any], ev: Evaluation) -> Results:
+    """Write one protocol's results under its folder's lock, record last (``--force`` deletes the earlier ones
+    first)."""
+    with folder:
+        written = write_results(folder.root, results, ev)
+        folder.complete()
+    return written
 
 
 def _out_dir(out_dir: str | Path | None, dataset_name: str, protocol_id: str, split: str, n: int) -> Path:
