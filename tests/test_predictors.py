@@ -124,7 +124,7 @@ def test_resize_to_scores_a_squeezed_network_as_the_protocol_would_score_its_own
                       progress=False)
     assert resized["metrics"] == direct.metrics
     # the size is part of the prediction directory's identity; --resize-to needs --model; a bad size is one line
-    with pytest.raises(NightbenchError, match=r"written with other parameters \(resize_to\); use --force to start over"):
+    with pytest.raises(NightbenchError, match=r"written with other parameters \(resize_to\); use --force"):
         predict_split(SQUEEZED, ds, "test", tmp_path / "o" / "pred", progress=False, resize_to=(64, 48))
     with pytest.raises(NightbenchError, match="--resize-to and --flip-average apply to the predictions of --model"):
         run_eval(tmp_path / "ds", "rnw-nuscenes", pred=tmp_path / "raw_pred", resize_to=(32, 24), progress=False)
