@@ -6,20 +6,24 @@ upsampled to full resolution, photometric loss with minimum reprojection, auto-m
 on the (enhanced) target, and with PBR the LSGAN generator term; then one discriminator step on the day model's
 disparities of daytime frames vs pooled night disparities.
 Outputs in RUN_DIR: recipe.yaml, scalars.csv, previews/step_<n>.png, last.pt (periodic), epoch_<NNN>.pt (every
-``epoch_checkpoint_every`` epochs, 0-based NNN as the released checkpoints), best.pt and run.json.
+``epoch_checkpoint_every`` epochs, 0-based NNN as the released checkpoints), best.pt and run.json (the record,
+written last: RUN_DIR follows the one output-folder policy of ``nightbench.io.outdir``).
 ``best.pt`` is the final model (self-supervised training has no ground truth to select on; the paper reports the
 model after the last epoch).
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import sys
 import time
+from collections.abc import Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -32,6 +36,7 @@ from nightbench.datasets.reader import Dataset, open_dataset, read_rgb
 from nightbench.errors import NightbenchError
 from nightbench.io import atomic
 from nightbench.io.hashing import sha256_file
+from nightbench.io.outdir import Flags, OutputDir, OutputSpec, Plan
 from nightbench.models.checkpoint import (
     BEST_NAME,
     LAST_NAME,
@@ -73,8 +78,20 @@ from nightbench.train.recipes import Recipe
 SCALAR_COLUMNS = ["step", "epoch", "lr", "loss", "photometric", "smoothness", "g_loss", "d_loss",
                   "sbm_threshold", "mask_share", "seconds"]
 DAY_BN_MODES = ("batch", "frozen")  # recipe day_model_bn: the release's behaviour first (the default)
-RUN_CONTROL_KEYS = {"max_steps", "epochs", "log_every", "preview_every", "checkpoint_every", "num_workers",
-                    "image_cache_mb", "epoch_checkpoint_every", "reference_step"}
+RUN_CONTROL_KEYS = frozenset({"max_steps", "epochs", "log_every", "preview_every", "checkpoint_every", "num_workers",
+                              "image_cache_mb", "epoch_checkpoint_every", "reference_step"})
+RUN_RECORD = "run.json"  # written last: the run finished (its record under the one output-folder policy)
+
+
+class Preview(NamedTuple):
+    """What a preview image shows of one step (the batch's first sample): the input (3, H, W), the input as the
+    losses see it (MCIE-enhanced when on), the pixels a reprojection term won at scale 0 (1, H, W) and the
+    scale-0 disparity (1, h, w)."""
+
+    image: torch.Tensor
+    enhanced: torch.Tensor
+    mask: torch.Tensor
+    disparity: torch.Tensor
 
 
 def grad_scaler(enabled: bool) -> torch.cuda.amp.GradScaler:
@@ -93,6 +110,12 @@ def adam(params: list[torch.nn.Parameter], lr: float) -> torch.optim.Adam:
         return torch.optim.Adam(params, lr=lr, fused=True)
     except RuntimeError:
         return torch.optim.Adam(params, lr=lr, foreach=True)
+
+
+def check_pbr_inputs(day_dataset: Dataset | None, day_model: str | Path | None) -> None:
+    """PBR's real samples need a daytime dataset and a day model."""
+    if day_dataset is None or day_model is None:
+        raise NightbenchError("PBR needs --day-dataset and --day-model (or switch it off: --set pbr=false)")
 
 
 def learning_rate(recipe: Recipe, step: int, epoch: int) -> float:
@@ -134,8 +157,7 @@ class Trainer:
             raise NightbenchError(f"unknown day_model_bn '{self.day_bn}' (choose {' or '.join(DAY_BN_MODES)})")
         self.day_model_path = str(day_model) if day_model else None
         if self.pbr:  # checked before anything costly (ImageNet weights) happens
-            if day_dataset is None or day_model is None:
-                raise NightbenchError("PBR needs --day-dataset and --day-model (or switch it off: --set pbr=false)")
+            check_pbr_inputs(day_dataset, day_model)
             self.day_net = self._load_day_model(day_model)
             set_subpixel(self.day_net, self.fast)
         depth, pose = build_depth_net(self.recipe), build_pose_net(self.recipe)
@@ -160,6 +182,7 @@ class Trainer:
             self.day_pending: tuple[tuple[int, int, int], Future] | None = None
         self.step = self.epoch = self.batch_in_epoch = 0
         self.rows: list[dict[str, Any]] = []
+        self.last_preview: Preview | None = None  # the latest step's, for previews/step_<n>.png
         self.input_spec = {"crop": self.data.crop, "width": self.width, "height": self.height,
                            "source_size": _source_size(dataset, self.data.items[0][1])}
         published = r.published_world_size
@@ -261,7 +284,7 @@ class Trainer:
         """One generator step (depth + pose, and L_G with PBR) and, with PBR, one discriminator step.
 
         batch: ``images`` (B, 3, 3, H, W) frames (t-1, t, t+1) RGB in [0, 1], ``K`` (B, 3, 3) pixels. Returns the
-        logged scalars and ``_preview`` tensors."""
+        logged scalars; the step's preview tensors are kept in :attr:`last_preview`."""
         r, dev = self.cfg, self.dev
         lr = learning_rate(r, self.step, self.epoch)
         for opt in [self.optim_g] + ([self.optim_d] if self.pbr else []):
@@ -300,7 +323,7 @@ class Trainer:
         if self.pbr:
             out["d_loss"] = self._discriminator_step(ref, disp0.detach())
         out["loss"] = float(loss.detach())
-        out["_preview"] = (cur[0], terms["enhanced"][0], terms["won"][0], disps[0][0].detach())
+        self.last_preview = Preview(cur[0], terms["enhanced"][0], terms["won"][0], disps[0][0].detach())
         return out
 
     def _view_synthesis_losses(self, cur: torch.Tensor, sources: list[torch.Tensor], disps: dict[int, torch.Tensor],
@@ -411,7 +434,7 @@ class Trainer:
                 if self.step % r.log_every == 0 or self.step == total:
                     self._log(out, time.perf_counter() - t0)
                 if ctx.is_main and r.preview_every > 0 and self.step % r.preview_every == 0:
-                    self._preview(out["_preview"])
+                    self._preview(self.last_preview)
                 if r.checkpoint_every > 0 and self.step % r.checkpoint_every == 0:
                     self._save(LAST_NAME)
                 if self.step >= total:
@@ -431,7 +454,7 @@ class Trainer:
         self._save(LAST_NAME)
         if ctx.is_main:
             save_checkpoint(self.out / BEST_NAME, self.model_state())
-            atomic.write_json(self.out / "run.json", {
+            atomic.write_json(self.out / RUN_RECORD, {
                 "format": "nightbench-run", "mode": self.mode,
                 "provenance": provenance(f"nightbench train {self.mode}", {"recipe": self.recipe}),
                 "dataset": self.dataset.identity(), "day_model": self.day_model_path,
@@ -458,8 +481,9 @@ class Trainer:
                 w.writerow({k: (repr(float(v)) if isinstance(v, float) else v) for k, v in rr.items()})
             atomic.write_text(self.out / "scalars.csv", buf.getvalue())
 
-    def _preview(self, parts: tuple[torch.Tensor, ...]) -> None:
-        atomic.write_image(self.out / "previews" / f"step_{self.step:07d}.png", preview_image(*parts))
+    def _preview(self, preview: Preview | None) -> None:
+        if preview is not None:
+            atomic.write_image(self.out / "previews" / f"step_{self.step:07d}.png", preview_image(*preview))
 
 
 def preview_image(image: torch.Tensor, enhanced: torch.Tensor, mask: torch.Tensor, disp: torch.Tensor) -> np.ndarray:
@@ -501,54 +525,114 @@ def require_training_part(dataset: Dataset, condition: str) -> None:
                               dataset.root)
 
 
+def _policy_parameters(recipe: dict[str, Any]) -> dict[str, Any]:
+    """What the output-folder policy compares for a run: its mode and run-control keys. The rest of the recipe
+    cannot change on ``--resume`` (:func:`train` refuses other overrides before), and an older run's recipe gains
+    later keys at their defaults, so comparing it whole would refuse old runs for keys they never had."""
+    return {"mode": recipe.get("mode"), **{k: recipe.get(k) for k in sorted(RUN_CONTROL_KEYS)}}
+
+
+def _recorded_run(record: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The policy's parameters of a finished run, from the recipe run.json records (None when unreadable)."""
+    recipe = ((record.get("provenance") or {}).get("parameters") or {}).get("recipe")
+    try:
+        return _policy_parameters(Recipe.from_mapping(recipe).as_dict())
+    except (NightbenchError, TypeError, ValueError, AttributeError):
+        return None
+
+
+# RUN_DIR under the one output-folder policy (nightbench.io.outdir): run.json is the record, written last; train has
+# --resume and no --force. A finished run resumed with other run-control keys (e.g. a larger max_steps) trains on;
+# last.pt alone marks a run of a nightbench that wrote no state file.
+RUN_OUTPUT = OutputSpec(what="training run", record=RUN_RECORD, marks=(LAST_NAME,), may_change=RUN_CONTROL_KEYS,
+                        owned=("recipe.yaml", "scalars.csv", "previews/*.png", LAST_NAME, BEST_NAME, "epoch_*.pt"),
+                        parameters_of=_recorded_run)
+
+
+@dataclass
+class _RunInputs:
+    """What a run trains with, resolved and checked before its folder is touched."""
+
+    recipe: dict[str, Any]
+    dataset: Dataset
+    day_dataset: Dataset | None
+    day_model: str | Path | None
+    state: dict[str, Any] | None  # last.pt of a resumed run
+
+
+def _resumed(mode: str, out: Path, overrides: Sequence[str]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(last.pt, the recipe it continues with): the checkpoint's recipe (an older one gains the keys added since,
+    at their defaults) with ``overrides`` of run-control keys only."""
+    from nightbench.train.recipes import apply_overrides
+
+    state = load_checkpoint(out / LAST_NAME)
+    if state["mode"] != mode:
+        raise NightbenchError(f"this run trains '{state['mode']}', not '{mode}'", out / LAST_NAME)
+    bad = [o.split("=", 1)[0] for o in overrides if o.split("=", 1)[0] not in RUN_CONTROL_KEYS]
+    if bad:
+        keys = ", ".join(sorted(RUN_CONTROL_KEYS))
+        raise NightbenchError(f"on --resume only run-control keys can change ({keys}), not {', '.join(bad)}", out)
+    return state, apply_overrides(Recipe.from_mapping(state["recipe"], out / LAST_NAME).as_dict(), overrides)
+
+
+def _run_inputs(mode: str, dataset: str | Path | None, out: Path, recipe: dict[str, Any] | None,
+                day_dataset: str | Path | None, day_model: str | Path | None, resume: bool,
+                overrides: Sequence[str]) -> _RunInputs:
+    """The recipe, datasets and day model of a run (of a resumed one: from its last.pt unless given), every key,
+    type and dataset checked."""
+    state = None
+    if resume:
+        state, recipe = _resumed(mode, out, overrides)
+        dataset = dataset or state["dataset"]["root"]
+        day_dataset = day_dataset or state.get("day_dataset")
+        day_model = day_model or state.get("day_model")
+    elif recipe is None:
+        raise NightbenchError("no recipe given")
+    cfg = Recipe.from_mapping(recipe)
+    if dataset is None:
+        raise NightbenchError("no dataset given (--dataset)")
+    ds = open_dataset(dataset)
+    require_training_part(ds, "night" if cfg.mode == "rnw" else "day")
+    day_ds = open_dataset(day_dataset) if (cfg.pbr and day_dataset) else None
+    if day_ds is not None:
+        require_training_part(day_ds, "day")
+    if cfg.pbr:
+        check_pbr_inputs(day_ds, day_model)
+    return _RunInputs(recipe, ds, day_ds, day_model if cfg.pbr else None, state)
+
+
 def train(mode: str, dataset: str | Path | None, out: str | Path, recipe: dict[str, Any] | None = None,
           day_dataset: str | Path | None = None, day_model: str | Path | None = None, resume: bool = False,
           overrides: list[str] | tuple[str, ...] = (), device: str | None = None, progress: bool = True) -> Path:
     """Train the day model or RNW into ``out`` (RUN_DIR); with ``resume`` continue RUN_DIR/last.pt exactly.
 
     ``recipe`` is a resolved recipe (``nightbench.train.recipes.resolve``); on resume it comes from the
-    checkpoint and ``overrides`` may change only run-control keys (max_steps, epochs, log_every, ...).
+    checkpoint and ``overrides`` may change only run-control keys (max_steps, epochs, log_every, ...). RUN_DIR
+    follows the one output-folder policy (docs/architecture.md, :data:`RUN_OUTPUT`): a new run needs a missing or
+    empty folder; ``resume`` of a run that finished with the same run-control keys changes nothing (reported on
+    stderr), with other ones it trains on. Under DDP every process checks the folder and the first one writes.
     """
-    from nightbench.train.recipes import apply_overrides
-
     out = Path(out)
     ctx = dist_.setup(device)
     try:
-        state = None
-        if resume:
-            state = load_checkpoint(out / LAST_NAME)
-            if state["mode"] != mode:
-                raise NightbenchError(f"this run trains '{state['mode']}', not '{mode}'", out / LAST_NAME)
-            bad = [o.split("=", 1)[0] for o in overrides if o.split("=", 1)[0] not in RUN_CONTROL_KEYS]
-            if bad:
-                keys = ", ".join(sorted(RUN_CONTROL_KEYS))
-                raise NightbenchError(f"on --resume only run-control keys can change ({keys}), not "
-                                      f"{', '.join(bad)}", out)
-            # an older run's recipe gains the keys added since, at their defaults
-            recipe = apply_overrides(Recipe.from_mapping(state["recipe"], out / LAST_NAME).as_dict(), overrides)
-            dataset = dataset or state["dataset"]["root"]
-            day_dataset = day_dataset or state.get("day_dataset")
-            day_model = day_model or state.get("day_model")
-        else:
-            if recipe is None:
-                raise NightbenchError("no recipe given")
-            if (out / LAST_NAME).exists():
-                raise NightbenchError("a run is already here (last.pt); use --resume to continue it", out)
-        cfg = Recipe.from_mapping(recipe)  # every key and type checked before the run folder is touched
-        if dataset is None:
-            raise NightbenchError("no dataset given (--dataset)")
-        ds = open_dataset(dataset)
-        require_training_part(ds, "night" if cfg.mode == "rnw" else "day")
-        day_ds = open_dataset(day_dataset) if (cfg.pbr and day_dataset) else None
-        if day_ds is not None:
-            require_training_part(day_ds, "day")
-        if ctx.is_main:
-            out.mkdir(parents=True, exist_ok=True)
-            atomic.write_text(out / "recipe.yaml", yaml.safe_dump(recipe, sort_keys=True))
-        trainer = Trainer(recipe, ds, out, ctx, day_ds, day_model if cfg.pbr else None, progress,
-                          initialise=state is None)
-        if state is not None:
-            trainer.load_state_dict(state)
-        return trainer.run()
+        run = _run_inputs(mode, dataset, out, recipe, day_dataset, day_model, resume, overrides)
+        folder = OutputDir(out, RUN_OUTPUT, _policy_parameters(run.recipe), Flags(resume=resume, force_flag=None))
+        plan = folder.check()  # in every process, before the first one writes
+        dist_.barrier(ctx)
+        if plan is Plan.KEEP:
+            if progress and ctx.is_main:
+                print(folder.kept_message(), file=sys.stderr)
+            return out
+        with folder if ctx.is_main else contextlib.nullcontext():
+            trainer = Trainer(run.recipe, run.dataset, out, ctx, run.day_dataset, run.day_model, progress,
+                              initialise=run.state is None)
+            if run.state is not None:
+                trainer.load_state_dict(run.state)
+            if ctx.is_main:
+                atomic.write_text(out / "recipe.yaml", yaml.safe_dump(run.recipe, sort_keys=True))
+            trainer.run()  # run.json, the record, last
+            if ctx.is_main:
+                folder.complete()
+        return out
     finally:
         dist_.teardown(ctx)
