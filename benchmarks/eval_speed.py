@@ -82,8 +82,8 @@ def write_nightbench(root: Path, ids, gts, jpgs) -> None:
                            gt=layouts.nightbench_gt(fid)))
     packed = frames_of_files(root, [(f["id"], root / f["gt"]) for f in frames])
     wr.write_bytes(pack_name("test"), pack_bytes(packed, lum))
-    wr.finalize(name="ns-bench", kind="nuscenes", tool="benchmark", parameters={}, frames=frames,
-                splits={"test": ids}, extra={"luminance": lum, "train_crop": None})
+    wr.finish_nightbench(name="ns-bench", kind="nuscenes", tool="benchmark", parameters={}, frames=frames,
+                         splits={"test": ids}, extra={"luminance": lum, "train_crop": None})
 
 
 def write_rnw(root: Path, ids, gts, jpgs) -> None:

@@ -27,8 +27,8 @@ def _write_tiny(root):
                            height=8, fx=10.0, fy=10.0, cx=6.0, cy=4.0, segment=0 if split == "train" else -1,
                            split=split, gt=gt))
     splits = {s: [f["id"] for f in frames if f["split"] == s] for s in ("train", "test")}
-    return w.finalize(name="tiny", kind="robotcar", tool="test", parameters={"a": 1}, frames=frames, splits=splits,
-                      extra={"train_crop": None})
+    return w.finish_nightbench(name="tiny", kind="robotcar", tool="test", parameters={"a": 1}, frames=frames,
+                               splits=splits, extra={"train_crop": None})
 
 
 def test_round_trip(tmp_path):

@@ -37,8 +37,8 @@ def _two_run_dataset(root, crop=None, size=(96, 64)):
                        "width": w, "height": h, "fx": 50.0, "fy": 50.0, "cx": 47.5, "cy": 31.5,
                        "segment": seg, "split": "train", "gt": ""})
         ids.append(fid)
-    wr.finalize(name="t", kind="robotcar", tool="test", parameters={}, frames=frames, splits={"train": ids},
-                extra={"train_crop": crop})
+    wr.finish_nightbench(name="t", kind="robotcar", tool="test", parameters={}, frames=frames, splits={"train": ids},
+                         extra={"train_crop": crop})
     return open_dataset(root)
 
 

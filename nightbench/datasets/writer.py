@@ -1,7 +1,7 @@
 """Write the files of a dataset in any layout (:mod:`nightbench.datasets.layouts`) and finish it.
 
 Every file is written atomically (temp name, fsync, rename; or the fsync later, for a batch) and hashed from the
-bytes written, so the manifest of a fresh build never reads a file back. :meth:`DatasetWriter.finish` is the one
+bytes written, so the manifest of a fresh build never reads a file back. :meth:`DatasetWriter.write_record` is the one
 place that finishes a layout: it writes the layout's record (``dataset.json`` or RNW's ``nightbench_*.json``) last,
 with the provenance, the parameters and the SHA-256 manifest of every other file; its presence means the build
 finished.
@@ -107,17 +107,17 @@ class DatasetWriter:
         for split, ids in splits.items():
             self.write_text(layouts.nightbench_split(split), "".join(f"{i}\n" for i in ids))
 
-    def finalize(self, *, name: str, kind: str, tool: str, parameters: dict[str, Any],
-                 frames: list[dict[str, Any]], splits: dict[str, list[str]],
-                 extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    def finish_nightbench(self, *, name: str, kind: str, tool: str, parameters: dict[str, Any],
+                          frames: list[dict[str, Any]], splits: dict[str, list[str]],
+                          extra: dict[str, Any] | None = None) -> dict[str, Any]:
         """Finish a dataset in nightbench's layout: its tables, then ``dataset.json``."""
         self.write_nightbench_tables(frames, splits)
-        return self.finish(layouts.NIGHTBENCH, name=name, kind=kind, tool=tool, parameters=parameters,
-                           splits={k: len(v) for k, v in splits.items()}, extra=extra)
+        return self.write_record(layouts.NIGHTBENCH, name=name, kind=kind, tool=tool, parameters=parameters,
+                                 splits={k: len(v) for k, v in splits.items()}, extra=extra)
 
-    def finish(self, layout: Layout, *, name: str, kind: str, tool: str, parameters: dict[str, Any],
-               splits: dict[str, int], extra: dict[str, Any] | None = None,
-               exclude: frozenset[str] | set[str] = frozenset()) -> dict[str, Any]:
+    def write_record(self, layout: Layout, *, name: str, kind: str, tool: str, parameters: dict[str, Any],
+                     splits: dict[str, int], extra: dict[str, Any] | None = None,
+                     exclude: frozenset[str] | set[str] = frozenset()) -> dict[str, Any]:
         """Write the layout's record last: provenance, split sizes, the manifest of every data file except
         ``exclude`` (another preset's files in a shared root; hashes of files written through this writer are
         reused, others are read) and ``extra``. Returns the record."""

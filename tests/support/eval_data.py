@@ -44,8 +44,8 @@ def make_nightbench(root: Path, n: int = 4, h: int = 24, w: int = 32, kind: str 
         wr.write_npy(f"gt/{fid}.npy", gt)
         frames.append(dict(id=fid, sequence="seq", timestamp=k, image=f"images/seq/{fid}.png", width=gw, height=gh,
                            fx=10.0, fy=10.0, cx=gw / 2, cy=gh / 2, segment=-1, split="test", gt=f"gt/{fid}.npy"))
-    wr.finalize(name=name, kind=kind, tool="test", parameters={}, frames=frames, splits={"test": ids},
-                extra={"train_crop": train_crop})
+    wr.finish_nightbench(name=name, kind=kind, tool="test", parameters={}, frames=frames, splits={"test": ids},
+                         extra={"train_crop": train_crop})
     return ids, gts
 
 

@@ -80,8 +80,8 @@ def make_scene_dataset(root: Path, n: int = 5, w: int = 256, h: int = 128, kind:
         depths.append(depth)
         labels.append(label)
         gts.append(gt)
-    wr.finalize(name=name, kind=kind, tool="test", parameters={}, frames=frames, splits={"test": ids},
-                extra={"train_crop": None})
+    wr.finish_nightbench(name=name, kind=kind, tool="test", parameters={}, frames=frames, splits={"test": ids},
+                         extra={"train_crop": None})
     K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
     return {"ids": ids, "depths": depths, "labels": labels, "gts": gts, "K": K, "root": root}
 

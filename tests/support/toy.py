@@ -87,8 +87,8 @@ def write_toy_dataset(root: str | Path, n_frames: int = 24, width: int = 128, he
                        "width": width, "height": height, "fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2],
                        "cy": K[1, 2], "segment": -1 if is_test else 0, "split": "test" if is_test else "train",
                        "gt": gt})
-    writer.finalize(name=name or ("toy-night" if night else "toy-day"), kind="robotcar",
-                    tool="tests/support/toy.py", parameters={"n_frames": n_frames, "width": width, "height": height,
-                                                             "night": night, "seed": seed},
-                    frames=frames, splits={"train": train, "test": test}, extra={"train_crop": None})
+    parameters = {"n_frames": n_frames, "width": width, "height": height, "night": night, "seed": seed}
+    writer.finish_nightbench(name=name or ("toy-night" if night else "toy-day"), kind="robotcar",
+                             tool="tests/support/toy.py", parameters=parameters, frames=frames,
+                             splits={"train": train, "test": test}, extra={"train_crop": None})
     return root

@@ -426,7 +426,7 @@ def _finish_nightbench(writer: DatasetWriter, plan: BuildPlan, train_jobs: list[
     splits = {"train": [j.frame.id for j in train_jobs], "test": [j.frame.id for j in test_jobs]}
     if not plan.training:
         del splits["train"]
-    writer.finalize(name=plan.preset, kind="nuscenes", tool=TOOL, parameters=parameters, frames=rows,
+    writer.finish_nightbench(name=plan.preset, kind="nuscenes", tool=TOOL, parameters=parameters, frames=rows,
                     splits=splits, extra=extra)
 
 
@@ -454,8 +454,8 @@ def _finish_rnw(writer: DatasetWriter, plan: BuildPlan, train_jobs: list[FrameJo
     else:
         del splits[f"{cond}_train"]
     writer.write_text(layouts.ns_split(cond, "test"), "".join(f"{j.frame.id}\n" for j in test_jobs))
-    writer.finish(layouts.rnw_nuscenes(cond), name=plan.preset, kind="nuscenes", tool=TOOL, parameters=parameters,
-                  splits=splits, extra=extra, exclude=others)
+    writer.write_record(layouts.rnw_nuscenes(cond), name=plan.preset, kind="nuscenes", tool=TOOL,
+                        parameters=parameters, splits=splits, extra=extra, exclude=others)
 
 
 def summarize_record(record: dict, root: Path) -> BuildSummary:

@@ -588,13 +588,13 @@ def _finish(parts: list[_Part], opts: BuildOptions, out: Path, gt_params: GtPara
                                   for seq in [p.seq.name] for i in a["test_ids"]], luminance)
     if opts.layout == "rnw":
         _write_rnw_tables(writer, parts[0].seq, done[0]["seg"], done[0]["train_idx"], test_ids, opts.only is None)
-        writer.finish(layouts.RNW_ROBOTCAR, name=name, kind="robotcar", tool=TOOL, parameters=parameters,
-                      splits={"train": len(train_ids), "test": len(test_ids)}, extra=extra)
+        writer.write_record(layouts.RNW_ROBOTCAR, name=name, kind="robotcar", tool=TOOL, parameters=parameters,
+                            splits={"train": len(train_ids), "test": len(test_ids)}, extra=extra)
     else:
         rows = [r for p, a in zip(parts, done) for r in _frame_rows(p, a["train_idx"], a["seg"], a["test_ids"])]
-        writer.finalize(name=name, kind="robotcar", tool=TOOL, parameters=parameters, frames=rows,
-                        splits={"train": train_ids, "test": test_ids} if opts.only is None else {"test": test_ids},
-                        extra=extra)
+        splits = {"train": train_ids, "test": test_ids} if opts.only is None else {"test": test_ids}
+        writer.finish_nightbench(name=name, kind="robotcar", tool=TOOL, parameters=parameters, frames=rows,
+                                 splits=splits, extra=extra)
 
 
 def _record_extra(parts: list[_Part], done: list[dict], opts: BuildOptions, inputs: dict, gt_params: GtParams,
