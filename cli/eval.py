@@ -41,7 +41,8 @@ from nightbench.cli.predict import flip_average_option, resize_to_option
 @click.option("--device", default="cpu", show_default=True, help="Device for --model checkpoints.")
 @resize_to_option
 @flip_average_option
-@click.option("--force", is_flag=True, help="Overwrite results already in OUT.")
+@click.option("--force", is_flag=True, help="Delete the results nightbench wrote in OUT (and, with --model, its "
+              "predictions) and write them again; files nightbench did not write are never deleted.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def eval_cmd(dataset_dir, pred, model, protocols, split, out_dir, workers, pred_type, pred_scale, allow_modified,
              pred_order, pack, no_pack, device, resize_to, flip_average, force, quiet):

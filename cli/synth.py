@@ -24,8 +24,9 @@ RENDER_SCALE = click.option("--render-scale", default=1.0, show_default=True,
 @click.option("--sequence", default=None, help="Sequence folder name (YYYY-MM-DD-HH-MM-SS).")
 @click.option("--moving-car", is_flag=True, help="Add an oncoming car (truth follows it per timestamp).")
 @RENDER_SCALE
-@click.option("--resume", is_flag=True, help="Continue an interrupted run, keeping written frames.")
-@click.option("--force", is_flag=True, help="Rewrite an existing synthetic sequence.")
+@click.option("--resume", is_flag=True, help="Continue an interrupted run with the same parameters, keeping written "
+              "frames (a finished one: nothing to do).")
+@click.option("--force", is_flag=True, help="Delete the synthetic sequence nightbench wrote there and write it again.")
 def synth_robotcar(out, night, frames, seed, sequence, moving_car, render_scale, resume, force) -> None:
     """Write ROOT/<sequence>/ (stereo/left, lms_front, gps/ins.csv, vo/vo.csv) plus extrinsics/ and models/."""
     from nightbench.synth.robotcar import write_robotcar_logs
@@ -51,8 +52,9 @@ def synth_robotcar(out, night, frames, seed, sequence, moving_car, render_scale,
                    "scenes, e.g. --scene scene-0916 night 'Night, parking lot' (the devkit's mini_val names).")
 @click.option("--moving-car", is_flag=True, help="Add an oncoming car in every scene.")
 @RENDER_SCALE
-@click.option("--resume", is_flag=True, help="Continue an interrupted run, keeping written files.")
-@click.option("--force", is_flag=True, help="Rewrite an existing synthetic dataroot.")
+@click.option("--resume", is_flag=True, help="Continue an interrupted run with the same parameters, keeping written "
+              "files (a finished one: nothing to do).")
+@click.option("--force", is_flag=True, help="Delete the synthetic dataroot nightbench wrote there and write it again.")
 def synth_nuscenes(out, night, frames, seed, version, day_scenes, night_scenes, rain_scenes, scenes, moving_car,
                    render_scale, resume, force) -> None:
     """Write DATAROOT/<version>/ (13 tables), samples/, sweeps/ and maps/ for CAM_FRONT and LIDAR_TOP."""

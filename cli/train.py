@@ -15,7 +15,8 @@ _common = [
     click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
                  help="Override a recipe key, e.g. --set width=192 --set epochs=1 (repeatable)."),
     click.option("--resume", "resume_dir", type=click.Path(file_okay=False), default=None,
-                 help="Continue the run in this directory from its last.pt, exactly."),
+                 help="Continue the run in this directory from its last.pt, exactly (a finished run: nothing to do, "
+                      "unless --set changes a run-control key such as max_steps)."),
     click.option("--pretrained", default=None, metavar="imagenet|none|FILE",
                  help="Depth encoder initialisation: imagenet (the recipes' default; torchvision's weights through the "
                       "torch hub cache, downloaded once), none (from scratch, with a warning) or a local torchvision "

@@ -29,6 +29,7 @@ import contextlib
 import fnmatch
 import json
 import os
+import re
 import socket
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -349,7 +350,8 @@ def _owned(rel: str, record: str, patterns: Sequence[str]) -> bool:
     """A file of ours: the record, the state file, a temporary file, or one matching an owned pattern; an empty
     folder (``path/``) is ours when owned files may lie in it."""
     if rel.endswith("/"):
-        return any(p.startswith(rel) or fnmatch.fnmatchcase(rel, p) for p in patterns)
+        heads = (re.split(r"[*?\[]", p, maxsplit=1)[0] for p in patterns)  # what precedes a pattern's wildcards
+        return any(rel.startswith(h) or h.startswith(rel) for h in heads)
     return rel in (record, STATE_NAME) or is_temporary(rel) or any(fnmatch.fnmatchcase(rel, p) for p in patterns)
 
 
@@ -357,7 +359,7 @@ def _compare(kind: Kind, before: Mapping[str, Any] | None, now: Mapping[str, Any
              clearing: bool) -> tuple[str | None, bool]:
     """(:attr:`Found.changed`, :attr:`Found.extend`). Unknown earlier parameters: an unfinished output of a
     nightbench that recorded none is continued as it is; a finished one cannot be confirmed."""
-    if clearing:
+    if clearing and kind is Kind.UNFINISHED:  # with the record still there, nothing was deleted yet
         return CLEARING, False
     if before is None:
         return (None if kind is Kind.UNFINISHED else "parameters it did not record"), False
