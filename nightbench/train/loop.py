@@ -130,6 +130,8 @@ def learning_rate(recipe: Recipe, step: int, epoch: int) -> float:
 class Trainer:
     """Holds networks, optimisers and running state; ``run()`` trains until epochs or max_steps are done."""
 
+    last_preview: Preview | None = None  # the latest step's preview tensors (previews/step_<n>.png), by train_step
+
     def __init__(self, recipe: dict[str, Any], dataset: Dataset, out: Path, ctx: dist_.Context,
                  day_dataset: Dataset | None = None, day_model: str | Path | None = None, progress: bool = True,
                  initialise: bool = True):
@@ -182,7 +184,6 @@ class Trainer:
             self.day_pending: tuple[tuple[int, int, int], Future] | None = None
         self.step = self.epoch = self.batch_in_epoch = 0
         self.rows: list[dict[str, Any]] = []
-        self.last_preview: Preview | None = None  # the latest step's, for previews/step_<n>.png
         self.input_spec = {"crop": self.data.crop, "width": self.width, "height": self.height,
                            "source_size": _source_size(dataset, self.data.items[0][1])}
         published = r.published_world_size
