@@ -34,6 +34,7 @@ from nightbench.builders.robotcar.selection import SelectionParams  # noqa: E402
 from nightbench.builders.robotcar.sequence import load_sequence  # noqa: E402
 from nightbench.builders.runner import Execution  # noqa: E402
 from nightbench.datasets import open_dataset  # noqa: E402
+from nightbench.geometry.crops import Crop  # noqa: E402
 from nightbench.synth import write_nuscenes_logs, write_robotcar_logs  # noqa: E402
 
 SEQ = "2014-12-16-18-44-24"
@@ -77,13 +78,13 @@ def nuscenes_floor(ds_dir: Path, scratch: Path) -> tuple[int, float]:
     nusc = open_nuscenes(params["dataroot"], params["version"])
     plan = plan_build(nusc, params["preset"], params["train_scenes"]["path"], None, params["lidar_sweeps"])
     frames = {f.id: f for fs in plan.train_frames.values() for f in fs} | {f.id: f for f in plan.test_frames}
-    crop = ds.meta["crop"]
+    crop = Crop.from_box(ds.meta["crop"])
     scratch.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     for frame in ds.frames():
         src = frames[frame.id]
         img = cv2.imread(str(src.image), cv2.IMREAD_COLOR)
-        img = np.ascontiguousarray(img[crop["y"]:crop["y"] + crop["height"], crop["x"]:crop["x"] + crop["width"]])
+        img = np.ascontiguousarray(crop.apply(img))
         ok, jpg = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 95])
         (scratch / f"{frame.id}.jpg").write_bytes(jpg.tobytes())
         if frame.gt_path is not None:

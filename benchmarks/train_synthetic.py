@@ -23,11 +23,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from nightbench.geometry.crops import Crop  # noqa: E402
 
-def abs_rel(pred: np.ndarray, gt: np.ndarray, crop: dict) -> float:
+
+def abs_rel(pred: np.ndarray, gt: np.ndarray, crop: Crop) -> float:
     import cv2
 
-    gt = gt[crop["y"]:crop["y"] + crop["height"], crop["x"]:crop["x"] + crop["width"]]
+    gt = crop.apply(gt)
     pred = cv2.resize(pred, (gt.shape[1], gt.shape[0]), interpolation=cv2.INTER_NEAREST)
     m = (gt > 1e-5) & (gt < 40)
     p = np.clip(pred[m] * np.median(gt[m]) / np.median(pred[m]), 1e-5, 40)

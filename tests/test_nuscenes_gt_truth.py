@@ -15,9 +15,10 @@ from support.geometry import depth_image, transform_points
 from support.nuscenes import VERSION, synthetic_dataroot, synthetic_nusc, synthetic_truth
 
 from nightbench.builders.nuscenes import frame_gt
-from nightbench.builders.nuscenes.gt import OCCLUSION, RNW_CROP, Crop, crop_intrinsics, project_sweeps, visible
+from nightbench.builders.nuscenes.gt import OCCLUSION, RNW_CROP, project_sweeps, visible
 from nightbench.builders.nuscenes.plan import gt_sweeps, plan_build, planned_frame, resolve_test_split, table_counts
 from nightbench.errors import NightbenchError
+from nightbench.geometry.crops import Crop
 from nightbench.geometry.transforms import inv_se3
 from nightbench.readers import nuscenes as nsr
 
@@ -235,7 +236,7 @@ def test_multisweep_is_denser_and_occlusion_removes_hidden_points(nusc, truth):
         assert stats["sweeps"] == 9
         assert (multi > 0).sum() > 2.0 * (single > 0).sum()
         # per point: is it the camera's visible surface (analytic depth) or hidden behind it?
-        K_full = crop_intrinsics(f.K, FULL)
+        K_full = FULL.intrinsics(f.K)
         sweeps = [(nsr.read_lidar_points(s.path), s.T_cam_lidar) for s in f.sweeps]
         proj = project_sweeps(sweeps, K_full, 1600, 900, 1.0)
         true = truth.camera_depth(scene["name"], f.timestamp)[proj.row, proj.col]

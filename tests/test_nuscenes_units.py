@@ -8,13 +8,12 @@ import pytest
 
 from nightbench.builders.nuscenes.gt import (
     RNW_CROP,
-    Crop,
-    crop_intrinsics,
     project_sweeps,
     remove_close,
     value_stats,
 )
 from nightbench.errors import NightbenchError
+from nightbench.geometry.crops import Crop
 from nightbench.geometry.projection import scale_intrinsics
 from nightbench.readers.nuscenes import open_nuscenes, read_lidar_points, scene_condition, sweeps_nearest
 
@@ -43,7 +42,7 @@ def test_crop_intrinsics_moves_projection_by_the_offset():
     p = np.array([3.0, -1.2, 17.0])
     u, v, _ = K @ p / p[2]
     crop = Crop(32, 132, 1536, 768)
-    u2, v2, _ = crop_intrinsics(K, crop) @ p / p[2]
+    u2, v2, _ = crop.intrinsics(K) @ p / p[2]
     assert u2 == pytest.approx(u - 32) and v2 == pytest.approx(v - 132)
 
 

@@ -27,6 +27,7 @@ from nightbench.builders.robotcar.selection import SelectionParams
 from nightbench.builders.runner import Execution
 from nightbench.datasets import open_dataset
 from nightbench.errors import NightbenchError
+from nightbench.geometry.crops import Crop
 from nightbench.geometry.transforms import inv_se3, se3_from_xyzrpy, xyzrpy_from_se3
 from nightbench.readers.robotcar import INS_COLUMNS, VO_COLUMNS
 
@@ -174,7 +175,7 @@ def opts(tiny, out, **kw):
 def test_build_nightbench_layout_gt_static_segments(own):
     res, root = own
     ds = open_dataset(root)
-    assert ds.kind == "robotcar" and ds.train_crop == {"x": 64, "y": 160, "width": 1152, "height": 640}
+    assert ds.kind == "robotcar" and ds.train_crop == Crop(64, 160, 1152, 640)
     test = ds.split_ids("test")
     assert len(test) >= 3 and res.test_frames == len(test)
     # Every GT value lies on the analytic surface inside its pixel's footprint (to 0.02 %: the 50 Hz INS log is

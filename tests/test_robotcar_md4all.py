@@ -160,7 +160,7 @@ def test_rc_md4all_with_split_files(md4all_robotcar_root, synth_robotcar_root): 
     splits = root.parent / MD4ALL_SPLITS
     assert meta["frame_list"] == "md4all split files"
     assert meta["md4all_split_files"] == {f"{n}_test.txt": sha256_file(split_file(splits, n)) for n in SEQUENCES}
-    assert meta["train_crop"] == CROP == {"x": 0, "y": 0, "width": 1280, "height": 768}
+    assert meta["train_crop"] == CROP.as_dict() == {"x": 0, "y": 0, "width": 1280, "height": 768}
     params = meta["provenance"]["parameters"]
     assert params["pose"] == "ins" and params["pose_interp"] == "sdk-legacy" and params["window"] == 4.0
     assert {k: params["gt"][k] for k in ("pixel_rule", "bounds", "min_depth", "min_range", "occlusion",

@@ -9,6 +9,7 @@ import torch
 from nightbench.datasets.reader import open_dataset
 from nightbench.datasets.writer import DatasetWriter
 from nightbench.errors import NightbenchError
+from nightbench.geometry.crops import Crop
 from nightbench.train.data import (
     FrameDataset,
     TripletDataset,
@@ -57,7 +58,7 @@ def test_crop_resize_flip_intrinsics_as_released():
     point c * s), RandomHorizontalFlipWithIntrinsic cx -> W - cx."""
     K = np.array([[100.0, 0, 60.0], [0, 100.0, 40.0], [0, 0, 1]])
     rgb = np.zeros((90, 130, 3), np.uint8)
-    _, K2 = prepare_image(rgb, K, {"x": 10, "y": 5, "width": 120, "height": 80}, 60, 40)
+    _, K2 = prepare_image(rgb, K, Crop(10, 5, 120, 80), 60, 40)
     np.testing.assert_array_equal(K2, [[50.0, 0, 25.0], [0, 50.0, 17.5], [0, 0, 1]])  # (60 - 10) / 2, (40 - 5) / 2
     np.testing.assert_array_equal(flip_intrinsics(K2, 60), [[50.0, 0, 35.0], [0, 50.0, 17.5], [0, 0, 1]])
     _, K3 = prepare_image(rgb, K, None, 65, 30)  # 130x90 -> 65x30: sx = 0.5, sy = 1/3
@@ -89,7 +90,7 @@ def test_crop_resize_intrinsics_follow_the_pixels():
     X = np.array([0.3, -0.1, 2.0])
     u, v = (K @ X)[:2] / X[2]
     rgb[int(round(v)) - 1:int(round(v)) + 2, int(round(u)) - 1:int(round(u)) + 2] = 255
-    crop = {"x": 10, "y": 5, "width": 120, "height": 80}
+    crop = Crop(10, 5, 120, 80)
     img, K2 = prepare_image(rgb, K, crop, 60, 40, rule="pixel-centre")
     assert img.shape == (40, 60, 3)
     u2, v2 = (K2 @ X)[:2] / X[2]
@@ -196,7 +197,7 @@ def test_rnw_robotcar_layout_runs_and_crop(tmp_path):
     np.save(root / "intrinsic.npy", K)
     ds = open_dataset(root)
     assert train_split_name(ds, "night") == "train"
-    assert training_crop(ds) == {"x": 64, "y": 160, "width": 1152, "height": 640}
+    assert training_crop(ds) == Crop(64, 160, 1152, 640)
     data = TripletDataset(ds, "train", 576, 320, flip=False)
     assert len(data) == 1  # runs [1000 1001 1002] and [1003 1004]: one triplet, none across the dash line
     item = data[0]

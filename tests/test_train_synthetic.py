@@ -19,6 +19,7 @@ from click.testing import CliRunner
 from nightbench.cli.main import cli
 
 from nightbench.datasets.reader import open_dataset
+from nightbench.geometry.crops import Crop
 from nightbench.models.inference import predictor_from_checkpoint
 
 pytestmark = [pytest.mark.slow, pytest.mark.usefixtures("one_torch_thread")]
@@ -71,8 +72,7 @@ def _truth_warp_errors(raw, ds, flip: bool, rule: str = "pixel-centre") -> tuple
     T_vc = truth.T_vehicle_camera(key)
     T_world_cam = truth.T_world_vehicle(key, [cur.timestamp, nxt.timestamp]) @ T_vc
     T_next_cur = inv_se3(T_world_cam[1]) @ T_world_cam[0]
-    c = data.crop
-    depth = truth.camera_depth(key, cur.timestamp)[c["y"]:c["y"] + c["height"], c["x"]:c["x"] + c["width"]]
+    depth = data.crop.apply(truth.camera_depth(key, cur.timestamp))
     depth = cv2.resize(depth.astype(np.float32), (SYN_W, SYN_H), interpolation=cv2.INTER_NEAREST)
     valid = np.isfinite(depth)
     depth[~valid] = 1e3
@@ -119,7 +119,7 @@ def test_training_inputs_agree_with_the_analytic_world(synthetic_day):
     W - c on flip: 0.375 px and 0.625 px off at this 1/4 scale) still reconstructs, a little worse."""
     raw, day = synthetic_day
     ds = open_dataset(day)
-    assert ds.train_crop == {"x": 64, "y": 160, "width": 1152, "height": 640}
+    assert ds.train_crop == Crop(64, 160, 1152, 640)
     assert len(ds.train_segments("train")[0]) >= 10 and ds.split_ids("test")
     errors = [_truth_warp_errors(raw, ds, flip) for flip in (False, True)]
     released = [_truth_warp_errors(raw, ds, flip, "release") for flip in (False, True)]
@@ -157,11 +157,10 @@ def test_train_day_learns_the_synthetic_world(synthetic_day, learned):
 
     ds = open_dataset(day)
     truth = load_truth(raw)
-    c = ds.train_crop
     frames = ds.frames("test")
     gts = []
     for f in frames:  # analytic depth of each test frame over the training crop, at the network's resolution
-        depth = truth.camera_depth(f.sequence, f.timestamp)[c["y"]:c["y"] + c["height"], c["x"]:c["x"] + c["width"]]
+        depth = ds.train_crop.apply(truth.camera_depth(f.sequence, f.timestamp))
         gts.append(cv2.resize(depth.astype(np.float32), (LEARN_W, LEARN_H), interpolation=cv2.INTER_NEAREST))
     score = {}
     for name in ("run", "untrained"):

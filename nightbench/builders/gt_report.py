@@ -8,10 +8,12 @@ from typing import Any
 
 import numpy as np
 
+from nightbench.geometry.crops import Crop
 
-def depth_stats(depth: np.ndarray, crop: dict | None = None) -> dict[str, float | int]:
+
+def depth_stats(depth: np.ndarray, crop: Crop | None = None) -> dict[str, float | int]:
     """Statistics of a sparse GT map (H, W) float metres (0 = none): valid pixels, coverage of the image (and of
-    ``crop`` {x, y, width, height} when given), depth min/median/max (0 when empty)."""
+    ``crop`` when given), depth min/median/max (0 when empty)."""
     valid = depth > 0
     n = int(np.count_nonzero(valid))
     v = depth[valid]
@@ -23,7 +25,7 @@ def depth_stats(depth: np.ndarray, crop: dict | None = None) -> dict[str, float 
         "depth_max": float(v.max()) if n else 0.0,
     }
     if crop is not None:
-        c = valid[crop["y"]:crop["y"] + crop["height"], crop["x"]:crop["x"] + crop["width"]]
+        c = crop.apply(valid)
         n_crop = int(np.count_nonzero(c))
         out["valid_pixels_crop"] = n_crop
         out["coverage_crop"] = n_crop / c.size if c.size else float("nan")

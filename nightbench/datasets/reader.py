@@ -21,6 +21,7 @@ import numpy as np
 from nightbench.datasets import layouts
 from nightbench.datasets.splits import read_id_lines, read_robotcar_split
 from nightbench.errors import NightbenchError
+from nightbench.geometry.crops import Crop
 from nightbench.io.arrays import npy_view, read_gt_bytes
 from nightbench.io.hashing import manifest_hash, sha256_file
 from nightbench.io.structured import read_json, read_text
@@ -66,9 +67,9 @@ class Dataset:
         return self.meta.get("name") or self.root.name
 
     @property
-    def train_crop(self) -> dict | None:
-        """Crop ``{x, y, width, height}`` (pixels of the stored image) that training applies, or None."""
-        return self.meta.get("train_crop")
+    def train_crop(self) -> Crop | None:
+        """The crop (pixels of the stored image) that training applies, or None."""
+        return Crop.from_box(self.meta.get("train_crop"))
 
     @cached_property
     def manifest_hash(self) -> str:

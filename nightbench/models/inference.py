@@ -9,22 +9,22 @@ import numpy as np
 import torch
 
 from nightbench.errors import NightbenchError
+from nightbench.geometry.crops import Crop
 from nightbench.models.checkpoint import load_checkpoint, load_depth_net
 
 
-def crop_and_resize(rgb: np.ndarray, crop: dict | None, width: int, height: int, interpolation: int,
+def crop_and_resize(rgb: np.ndarray, crop: Crop | None, width: int, height: int, interpolation: int,
                     path: object = None) -> np.ndarray:
-    """An RGB uint8 image cropped to ``crop`` ({x, y, width, height} of the stored image, or None) and resized to
+    """An RGB uint8 image cropped to ``crop`` (pixels of the stored image, or None) and resized to
     ``width`` x ``height`` with OpenCV's ``interpolation``; a one-line error when the image is smaller than the
     crop."""
     import cv2
 
     if crop is not None:
-        x, y, cw, ch = int(crop["x"]), int(crop["y"]), int(crop["width"]), int(crop["height"])
-        if rgb.shape[0] < y + ch or rgb.shape[1] < x + cw:
+        if not crop.fits(rgb.shape[1], rgb.shape[0]):
             raise NightbenchError(f"image is {rgb.shape[1]}x{rgb.shape[0]}, smaller than the training crop "
-                                  f"{cw}x{ch}+{x}+{y}", path)
-        rgb = rgb[y:y + ch, x:x + cw]
+                                  f"{crop.width}x{crop.height}+{crop.x}+{crop.y}", path)
+        rgb = crop.apply(rgb)
     if rgb.shape[:2] != (height, width):
         rgb = cv2.resize(rgb, (width, height), interpolation=interpolation)
     return np.ascontiguousarray(rgb)
@@ -43,7 +43,7 @@ class CheckpointPredictor:
         self.recipe = state["recipe"]
         self.input = state["input"]
         self.width, self.height = int(self.input["width"]), int(self.input["height"])
-        self.crop = self.input.get("crop")
+        self.crop = Crop.from_box(self.input.get("crop"))
         self.source_size = self.input.get("source_size")
         self.device = torch.device(device)
         self.net = load_depth_net(state, path).to(self.device)

@@ -24,6 +24,7 @@ import numpy as np
 
 from nightbench.datasets.reader import Dataset
 from nightbench.errors import NightbenchError
+from nightbench.geometry.crops import Crop
 from nightbench.io import atomic
 from nightbench.io.hashing import sha256_file
 from nightbench.io.outdir import Flags, OutputDir, OutputSpec
@@ -206,7 +207,8 @@ def predict_into(spec: str, dataset: Dataset, split: str, out_dir: str | Path, d
         if flip_average:
             predictor = flip_averaged(predictor)
         todo = [i for i in ids if not (out / f"{i}.npy").is_file()]
-        _predict_files(predictor, spec, dataset, todo, out, ident.get("input_crop"), ident["resize_to"], progress)
+        _predict_files(predictor, spec, dataset, todo, out, Crop.from_box(ident.get("input_crop")), ident["resize_to"],
+                       progress)
         folder.write_record({**ident, "provenance": provenance("nightbench predict", {
             "spec": spec, "split": split, "resize_to": ident["resize_to"], "flip_average": bool(flip_average)})})
     return PredictionRun(out, len(todo), False)
@@ -221,19 +223,19 @@ def _identity(spec: str, dataset: Dataset, split: str, resize_to: tuple[int, int
     crop = dataset.train_crop if _model_source(spec) is not None else None
     return {**_spec_identity(spec, pred_type), "dataset": dataset.identity(), "split": split,
             "resize_to": None if resize_to is None else [int(v) for v in resize_to],
-            **({"input_crop": crop} if crop else {}),
+            **({"input_crop": crop.as_dict()} if crop else {}),
             **({"flip_average": True} if flip_average else {})}  # absent when off: earlier markers stay valid
 
 
 def _predict_files(predictor: Predictor, spec: str, dataset: Dataset, ids: list[str], out: Path,
-                   crop: dict[str, int] | None, resize_to: list[int] | None, progress: bool) -> None:
+                   crop: Crop | None, resize_to: list[int] | None, progress: bool) -> None:
     """One ``<id>.npy`` per id, each written atomically."""
     from tqdm import tqdm
 
     for fid in tqdm(ids, desc="predict", unit="img", disable=not progress, file=None):
         rgb = dataset.load_image(fid)
         if crop:
-            rgb = np.ascontiguousarray(rgb[crop["y"]:crop["y"] + crop["height"], crop["x"]:crop["x"] + crop["width"]])
+            rgb = np.ascontiguousarray(crop.apply(rgb))
         try:
             depth = predictor(rgb)
         except NightbenchError:

@@ -23,6 +23,7 @@ from torch.utils.data import Dataset as TorchDataset
 from nightbench import facts
 from nightbench.datasets.reader import Dataset, Frame, read_rgb
 from nightbench.errors import NightbenchError
+from nightbench.geometry.crops import Crop
 from nightbench.models.inference import crop_and_resize
 
 RELEASE, PIXEL_CENTRE = "release", "pixel-centre"
@@ -36,18 +37,15 @@ def check_intrinsics_rule(rule: str) -> str:
     return rule
 
 
-def prepare_image(rgb: np.ndarray, K: np.ndarray, crop: dict | None, width: int, height: int,
+def prepare_image(rgb: np.ndarray, K: np.ndarray, crop: Crop | None, width: int, height: int,
                   path: object = None, interpolation: int = cv2.INTER_AREA,
                   rule: str = RELEASE) -> tuple[np.ndarray, np.ndarray]:
-    """Crop (x, y, width, height of the stored image) then resize an RGB uint8 image (OpenCV ``interpolation``:
+    """Crop (pixels of the stored image) then resize an RGB uint8 image (OpenCV ``interpolation``:
     area for training, bilinear for prediction as RNW's test scripts); returns (image (height, width, 3) uint8,
     K (3, 3) float64 of the result, principal point by ``rule``: see the module docstring)."""
     check_intrinsics_rule(rule)
-    K = np.array(K, dtype=np.float64, copy=True)
-    if crop is not None:
-        K[0, 2] -= int(crop["x"])
-        K[1, 2] -= int(crop["y"])
-    h0, w0 = (int(crop["height"]), int(crop["width"])) if crop is not None else rgb.shape[:2]
+    K = crop.intrinsics(K) if crop is not None else np.array(K, dtype=np.float64, copy=True)
+    h0, w0 = (crop.height, crop.width) if crop is not None else rgb.shape[:2]
     rgb = crop_and_resize(rgb, crop, width, height, interpolation, path)
     if (w0, h0) != (width, height):
         sx, sy = width / w0, height / h0
@@ -70,10 +68,7 @@ def flip_intrinsics(K: np.ndarray, width: int, rule: str = RELEASE) -> np.ndarra
     return K
 
 
-ROBOTCAR_CROP = dict(facts.RNW_ROBOTCAR_CROP)
-
-
-def training_crop(dataset: Dataset) -> dict | None:
+def training_crop(dataset: Dataset) -> Crop | None:
     """The crop training applies: ``Dataset.train_crop``; for RobotCar in RNW's layout (no dataset.json to
     carry it) RNW's 1152x640 crop when the stored images are the full 1280x960 frames."""
     if dataset.train_crop is not None or dataset.kind != "robotcar" or not dataset.layout.startswith("rnw"):
@@ -82,7 +77,7 @@ def training_crop(dataset: Dataset) -> dict | None:
     if frames and frames[0].image_path.is_file():
         h, w = read_rgb(frames[0].image_path).shape[:2]
         if (w, h) == facts.ROBOTCAR_IMAGE_SIZE:
-            return dict(ROBOTCAR_CROP)
+            return facts.RNW_ROBOTCAR_CROP
     return None
 
 

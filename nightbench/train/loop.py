@@ -184,7 +184,8 @@ class Trainer:
             self.day_pending: tuple[tuple[int, int, int], Future] | None = None
         self.step = self.epoch = self.batch_in_epoch = 0
         self.rows: list[dict[str, Any]] = []
-        self.input_spec = {"crop": self.data.crop, "width": self.width, "height": self.height,
+        crop = None if self.data.crop is None else self.data.crop.as_dict()  # as the checkpoint stores it
+        self.input_spec = {"crop": crop, "width": self.width, "height": self.height,
                            "source_size": _source_size(dataset, self.data.items[0][1])}
         published = r.published_world_size
         if ctx.is_main and published and int(published) != ctx.world:
@@ -215,7 +216,7 @@ class Trainer:
                                   f"'{state.get('mode')}' model", path)
         spec = state.get("input") or {}
         have = (spec.get("width"), spec.get("height"), spec.get("crop"))
-        want = (self.width, self.height, self.data.crop)
+        want = (self.width, self.height, None if self.data.crop is None else self.data.crop.as_dict())
         if have != want:
             raise NightbenchError(f"day model was trained at {have[0]}x{have[1]} with crop {have[2]}, this run trains "
                                   f"at {want[0]}x{want[1]} with crop {want[2]}: train the day model with the same "

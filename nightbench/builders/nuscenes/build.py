@@ -22,8 +22,6 @@ from nightbench.builders.gt_report import gt_counts, summarize_report
 from nightbench.builders.nuscenes.gt import (
     OCCLUSION,
     RNW_CROP,
-    Crop,
-    crop_intrinsics,
     gt_from_sweeps,
 )
 from nightbench.builders.nuscenes.gt_md4all import md4all_gt
@@ -42,6 +40,7 @@ from nightbench.datasets import layouts
 from nightbench.datasets.luminance import luminance_of_encoded, split_luminance
 from nightbench.datasets.writer import JPEG_QUALITY, DatasetWriter
 from nightbench.errors import NightbenchError
+from nightbench.geometry.crops import Crop
 from nightbench.geometry.projection import scale_intrinsics
 from nightbench.io.images import read_image_strict
 from nightbench.readers import nuscenes as nsr
@@ -83,9 +82,9 @@ def load_cropped_image(path: Path, expected_wh: tuple[int, int], crop: Crop, sca
     if (img.shape[1], img.shape[0]) != tuple(expected_wh):
         raise NightbenchError(f"image is {img.shape[1]}x{img.shape[0]}, the tables say "
                               f"{expected_wh[0]}x{expected_wh[1]}", path)
-    if crop.x + crop.width > img.shape[1] or crop.y + crop.height > img.shape[0]:
+    if not crop.fits(img.shape[1], img.shape[0]):
         raise NightbenchError(f"image {img.shape[1]}x{img.shape[0]} is too small for the crop {crop.as_dict()}", path)
-    img = img[crop.y:crop.y + crop.height, crop.x:crop.x + crop.width]
+    img = crop.apply(img)
     if scale != 1.0:
         img = cv2.resize(img, scaled_size(crop, scale), interpolation=cv2.INTER_AREA)
     return np.ascontiguousarray(img)
@@ -98,7 +97,7 @@ def scaled_size(crop: Crop, scale: float) -> tuple[int, int]:
 
 def frame_intrinsics(job: FrameJob) -> np.ndarray:
     """3x3 K of the stored image of a job (crop, then scale)."""
-    K = crop_intrinsics(job.frame.K, job.crop)
+    K = job.crop.intrinsics(job.frame.K)
     return scale_intrinsics(K, job.scale) if job.scale != 1.0 else K
 
 
@@ -110,7 +109,7 @@ def frame_gt(frame: PlannedFrame, crop: Crop, min_dist: float, occlusion: bool |
     sweeps = [(nsr.read_lidar_points(s.path), s.T_cam_lidar) for s in frame.sweeps]
     if not sweeps:
         raise NightbenchError(f"frame '{frame.id}' (scene {frame.scene_name}) has no LIDAR_TOP sweep")
-    depth, stats = gt_from_sweeps(sweeps, crop_intrinsics(frame.K, crop), crop.width, crop.height, min_dist,
+    depth, stats = gt_from_sweeps(sweeps, crop.intrinsics(frame.K), crop.width, crop.height, min_dist,
                                   occlusion=occlusion, camera_height=frame.camera_height)
     return depth, _frame_stats(frame, stats)
 

@@ -2,7 +2,7 @@
 
 The single-sweep path is the devkit's ``map_pointcloud_to_image`` (sensor -> ego at LiDAR time -> global -> ego at
 camera time -> camera, keep depth > ``min_dist``) but with the four transforms fused into one float64 4x4 and no
-image decoding; points are projected straight into the cropped image (``crop_intrinsics``), and the nearest point
+image decoding; points are projected straight into the cropped image (``Crop.intrinsics``), and the nearest point
 wins each pixel. With several sweeps, every sweep goes through its own ``T_cam_lidar`` (ego motion compensated
 through the global frame) and an occlusion test drops background points seen past foreground edges.
 """
@@ -16,32 +16,10 @@ import numpy as np
 from nightbench import facts
 from nightbench.geometry.projection import nearest_depths, pixel_image, project_xyz
 
-
-@dataclass(frozen=True)
-class Crop:
-    """A crop of the 1600x900 CAM_FRONT image: top-left corner (x, y) and size, in pixels."""
-
-    x: int
-    y: int
-    width: int
-    height: int
-
-    def as_dict(self) -> dict:
-        return {"x": self.x, "y": self.y, "width": self.width, "height": self.height}
-
-
 # 1600x900 -> 1536x768: centred horizontally (32 px off each side); vertically the bottom 768 rows are kept, i.e.
 # the top 132 rows (sky, above the LIDAR_TOP's +10 degree field of view, so never any GT) are dropped and the
 # near road, where the LiDAR is densest, is kept. docs/builder_nuscenes.md gives the numbers.
-RNW_CROP = Crop(**facts.RNW_NUSCENES_CROP)
-
-
-def crop_intrinsics(K: np.ndarray, crop: Crop) -> np.ndarray:
-    """3x3 intrinsics of the cropped image: the principal point moves by the crop's corner."""
-    K2 = np.array(K, dtype=np.float64)
-    K2[0, 2] -= crop.x
-    K2[1, 2] -= crop.y
-    return K2
+RNW_CROP = facts.RNW_NUSCENES_CROP
 
 
 def remove_close(points: np.ndarray, radius: float) -> np.ndarray:

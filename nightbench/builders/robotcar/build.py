@@ -43,12 +43,13 @@ from nightbench.datasets.luminance import luminance_of_png_image, split_luminanc
 from nightbench.datasets.splits import format_rnw_test_split, format_rnw_train_split, read_robotcar_split
 from nightbench.datasets.writer import DatasetWriter
 from nightbench.errors import NightbenchError
+from nightbench.geometry.crops import Crop
 from nightbench.geometry.poses import INTERP_MODES
 from nightbench.io.hashing import sha256_file
 from nightbench.readers.robotcar import read_image
 
 TOOL = "nightbench build robotcar"
-TRAIN_CROP = dict(facts.RNW_ROBOTCAR_CROP)
+TRAIN_CROP = facts.RNW_ROBOTCAR_CROP
 # A preset names its sequence (or, with ``sequences``, several sequences with the condition label of each frame)
 # and may change the defaults of _PRESET_DEFAULTS.
 PRESETS: dict[str, dict[str, Any]] = {
@@ -147,7 +148,7 @@ class _FrameContext:
     layout: str
     explicit_test: bool
     token: str
-    crop: tuple[int, int, int, int]
+    crop: Crop
 
 
 _LOADED: dict[tuple[str, str], RobotCarSequence] = {}  # (build token, sequence) -> loaded once per worker process
@@ -179,8 +180,7 @@ def _frame_work(ctx: _FrameContext, task: tuple[str, str, int]) -> tuple[dict[st
     record: dict[str, Any] = {"id": str(t), "timestamp": t, "kind": kind, "status": "ok"}
     if kind == "test":
         gt, cloud_stats = frame_gt(seq, t, ctx.gt)
-        x, y, w, h = ctx.crop
-        stats = {**cloud_stats, **depth_stats(gt, {"x": x, "y": y, "width": w, "height": h})}
+        stats = {**cloud_stats, **depth_stats(gt, ctx.crop)}
         checks = quality_status(stats, ctx.selection)
         record.update(stats, checks=checks)
         if checks != "ok" and not ctx.explicit_test:
@@ -190,7 +190,7 @@ def _frame_work(ctx: _FrameContext, task: tuple[str, str, int]) -> tuple[dict[st
             writer.write_image(image_rel, image)
             writer.write_gt(gt_rel, gt)
             record["luminance"] = luminance_of_png_image(image, gt.shape, [(0, 0, gt.shape[1], gt.shape[0]),
-                                                                           ctx.crop])
+                                                                           ctx.crop.box])
     else:
         writer.write_image(image_rel, read_image(seq.image_path(t), seq.camera))
     return record, writer.hashes
@@ -506,8 +506,7 @@ class RobotCarBuilder:
         """The jobs' context; the sequences loaded for planning are kept for this process and forked workers."""
         opts, crop = self.opts, preset_default(self.opts.preset, "crop")
         ctx = _FrameContext(str(opts.raw), str(opts.calib), opts.pose, self.gt_params, opts.selection,
-                            str(build.root), opts.layout, self.parts[0].splits.test is not None, build.token,
-                            (crop["x"], crop["y"], crop["width"], crop["height"]))
+                            str(build.root), opts.layout, self.parts[0].splits.test is not None, build.token, crop)
         _LOADED.clear()
         _LOADED.update({(ctx.token, p.seq.name): p.seq for p in self.parts})
         return ctx
@@ -609,7 +608,7 @@ def _record_extra(parts: list[_Part], done: list[dict], opts: BuildOptions, inpu
     used = [p.seq.stereo_t[np.concatenate([a["train_idx"], _idx_of(p.seq.stereo_t, a["test_ids"])]).astype(np.int64)]
             for p, a in zip(parts, done)]
     extra = {
-        **_sequence_record(parts, opts), "train_crop": preset_default(opts.preset, "crop"),
+        **_sequence_record(parts, opts), "train_crop": preset_default(opts.preset, "crop").as_dict(),
         "sources": _source_files(parts, opts, inputs, used, scans_used),
         "gt_method": {"lidar": "lms_front", "pose_source": opts.pose, **gt_params.as_dict()},
         **_frame_list(parts, opts), "skipped_frames": dict(sorted(errors.items())), "intrinsics": _intrinsics(parts),

@@ -19,7 +19,7 @@ DAY, NIGHT = facts.ROBOTCAR_DAY_SEQUENCE, facts.ROBOTCAR_NIGHT_SEQUENCE
 # robotcar_dataset.py:22 ``scenes_to_weather``: the order is md4all's (day first), the labels its weather labels.
 SEQUENCES: dict[str, str] = {DAY: "day-clear", NIGHT: "night-clear"}
 # md4all's crop of the 1280x960 images and GT: the top 1280x768, the car's hood removed (nightbench.facts).
-CROP = dict(facts.MD4ALL_ROBOTCAR_CROP)
+CROP = facts.MD4ALL_ROBOTCAR_CROP
 
 
 def split_file(splits_dir: str | Path, sequence: str) -> Path:
