@@ -30,7 +30,7 @@ def main() -> None:
     args = common_arguments(__doc__, frames=96, batch_size=4).parse_args()
     import torch
 
-    from nightbench.datasets.reader import open_dataset
+    from nightbench.datasets.dataset import open_dataset
 
     torch.set_num_threads(args.threads)
     run = run_cli

@@ -56,7 +56,7 @@ def prepare(tmp: Path, recipe: str, batch: int) -> dict:
     import torch
     from support.toy import write_toy_dataset
 
-    from nightbench.datasets.reader import open_dataset
+    from nightbench.datasets.dataset import open_dataset
     from nightbench.models.checkpoint import save_checkpoint
     from nightbench.train import distributed
     from nightbench.train.loop import Trainer
@@ -77,7 +77,7 @@ def child(spec: dict) -> dict:
     import torch
 
     torch.set_num_threads(spec["threads"])
-    from nightbench.datasets.reader import open_dataset
+    from nightbench.datasets.dataset import open_dataset
     from nightbench.train import distributed
     from nightbench.train.data import collate
     from nightbench.train.loop import Trainer

@@ -85,7 +85,7 @@ def main() -> None:
     args = ap.parse_args()
     import torch
 
-    from nightbench.datasets.reader import open_dataset
+    from nightbench.datasets.dataset import open_dataset
 
     torch.set_num_threads(args.threads)
     run = run_cli

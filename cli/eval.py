@@ -48,8 +48,8 @@ def eval_cmd(dataset_dir, pred, model, protocols, split, out_dir, workers, pred_
              pred_order, pack, no_pack, device, resize_to, flip_average, force, quiet):
     """Score predictions: writes OUT/results.json and OUT/per_image.csv and prints the table."""
     from nightbench.errors import NightbenchError
+    from nightbench.metrics.eval_run import format_results, run_eval_many
     from nightbench.metrics.results import PER_IMAGE_NAME
-    from nightbench.metrics.run import format_results, run_eval_many
 
     if pack is not None and no_pack:
         raise NightbenchError("give --pack or --no-pack, not both")

@@ -43,9 +43,9 @@ flip_average_option = click.option(
 @flip_average_option
 def predict(model, pred_type, dataset, split, out, device, force, resize_to, flip_average) -> None:
     """Predict depth (float32 metres, the model's resolution or --resize-to) for every frame of a split."""
-    from nightbench.datasets.reader import open_dataset
+    from nightbench.datasets.dataset import open_dataset
     from nightbench.predictors.files import MARKER
-    from nightbench.predictors.run import predict_into
+    from nightbench.predictors.predict import predict_into
 
     ds = open_dataset(dataset)
     run = predict_into(model, ds, split, out, device=device, force=force, resize_to=resize_to,

@@ -157,7 +157,7 @@ def _score_benchmark(run: _DemoRun, dataset: str, protocol: str, bench: str) -> 
     """The rows of ``REFERENCE_ROWS`` on one night benchmark: evaluated (or read back), added to the board when
     missing there, printed; returns model key -> AbsRel."""
     from nightbench.leaderboard.board import add_result
-    from nightbench.metrics.run import format_results
+    from nightbench.metrics.eval_run import format_results
 
     resize_to = _protocol_crop(protocol)
     dataset_dir = run.summary["datasets"][dataset]
@@ -300,7 +300,7 @@ def _train(mode: str, recipe: str, dataset: str, run_dir: Path, overrides: list[
 
 def _evaluate(dataset: str, protocol: str, res_dir: Path, progress: bool, model: str | None = None,
               pred: Path | None = None, resize_to: tuple[int, int] | None = None) -> Results:
-    from nightbench.metrics.run import run_eval
+    from nightbench.metrics.eval_run import run_eval
 
     if results_path(res_dir).is_file():
         return read_results(res_dir)
@@ -333,7 +333,7 @@ def _constant_predictions(dataset: str, out: Path, size: tuple[int, int]) -> Pat
     reference, i.e. every pixel predicted at the image's median GT depth."""
     import numpy as np
 
-    from nightbench.datasets.reader import open_dataset
+    from nightbench.datasets.dataset import open_dataset
     from nightbench.io.atomic import write_npy
 
     ones = np.ones((size[1], size[0]), np.float32)

@@ -13,7 +13,7 @@ from support.eval_data import make_nightbench, write_preds
 
 from nightbench.errors import NightbenchError
 from nightbench.metrics.compare import compare_results
-from nightbench.metrics.run import run_eval
+from nightbench.metrics.eval_run import run_eval
 from nightbench.protocols import protocol_dir
 
 

@@ -107,7 +107,7 @@ def test_demo_scoring_of_a_prepared_output_says_whether_it_learned(tmp_path):
     from support.eval_data import make_nightbench, write_preds
 
     from nightbench.demo import _comparison_line, _significance
-    from nightbench.metrics.run import run_eval
+    from nightbench.metrics.eval_run import run_eval
 
     ids, gts = make_nightbench(tmp_path / "ds", n=12)
     rng = np.random.default_rng(0)

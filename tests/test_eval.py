@@ -16,8 +16,8 @@ from support.eval_data import dense_from, make_nightbench, sparse_gt, write_pred
 
 from nightbench.datasets import open_dataset
 from nightbench.metrics.core import METRIC_NAMES
+from nightbench.metrics.eval_run import run_eval
 from nightbench.metrics.evaluate import evaluate
-from nightbench.metrics.run import run_eval
 from nightbench.protocols import load_protocol
 
 

@@ -14,7 +14,7 @@ from nightbench.cli.main import cli
 from support.eval_data import make_nightbench, sparse_gt, write_preds
 
 from nightbench.errors import NightbenchError
-from nightbench.metrics.run import run_eval
+from nightbench.metrics.eval_run import run_eval
 
 
 @pytest.fixture

@@ -271,7 +271,7 @@ def test_every_build_writes_its_gt_pack_and_eval_scores_it_as_the_maps(rc, layou
     """Issue 23: a build writes gt_pack_test.npz (listed in its manifest); eval reads it, and scores the same as
     from the per-frame maps."""
     from nightbench.datasets.gtpack import pack_name, read_pack
-    from nightbench.metrics.run import run_eval
+    from nightbench.metrics.eval_run import run_eval
 
     full, _ = rc[layout]
     ds = open_dataset(full)

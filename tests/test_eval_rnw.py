@@ -11,7 +11,7 @@ from support.eval_data import make_rnw_nuscenes, make_rnw_robotcar
 
 from nightbench.errors import NightbenchError
 from nightbench.metrics.core import METRIC_NAMES
-from nightbench.metrics.run import run_eval
+from nightbench.metrics.eval_run import run_eval
 
 
 def blocky_gt(h2, w2, seed, hi, density, frame=None, offset=(0, 0)):

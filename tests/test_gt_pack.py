@@ -18,8 +18,8 @@ from support.eval_data import make_nightbench, make_rnw_nuscenes, sparse_gt, wri
 
 from nightbench.datasets.gtpack import SparseGT, pack_name, read_pack
 from nightbench.errors import NightbenchError
+from nightbench.metrics.eval_run import run_eval, run_eval_many
 from nightbench.metrics.pack import pack_dataset
-from nightbench.metrics.run import run_eval, run_eval_many
 
 PROTOCOLS = ["rnw-nuscenes@1", "md4all-nuscenes@2", "md4all-nuscenes-metric@2", "steps-nuscenes@1"]
 

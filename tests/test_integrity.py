@@ -12,7 +12,7 @@ from click.testing import CliRunner
 from nightbench.cli.main import cli
 from support.eval_data import make_nightbench, make_rnw_robotcar, sparse_gt, write_preds
 
-from nightbench.datasets.reader import open_dataset
+from nightbench.datasets.dataset import open_dataset
 
 
 @pytest.fixture

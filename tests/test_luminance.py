@@ -18,7 +18,7 @@ from nightbench.builders.robotcar.selection import SelectionParams
 from nightbench.builders.runner import Execution
 from nightbench.datasets import open_dataset
 from nightbench.datasets.luminance import luminance_of_file
-from nightbench.metrics.run import run_eval
+from nightbench.metrics.eval_run import run_eval
 from nightbench.protocols import load_protocol
 
 SEL = SelectionParams(min_speed=0.02, test_fraction=0.3, gap_s=0.05, spacing=0.0, min_gt_points=1000)

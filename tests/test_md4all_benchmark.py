@@ -15,8 +15,8 @@ from support.nuscenes import VERSION, md4all_mini_dataroot, md4all_mini_nusc, md
 from support.shared import made_once
 from support.synth import md4all_robotcar_root, synth_robotcar_root  # noqa: F401  (fixtures)
 
-from nightbench.datasets.reader import open_dataset
-from nightbench.metrics.run import run_eval
+from nightbench.datasets.dataset import open_dataset
+from nightbench.metrics.eval_run import run_eval
 from nightbench.protocols import load_protocol
 
 GROUPS = ["all", "day", "night", "clear", "rain", "day-clear", "day-rain", "night-clear", "night-rain"]
@@ -145,7 +145,7 @@ def test_leaderboard_ranks_each_condition_group_apart(md4all_robotcar_root, tmp_
 def test_flip_averaged_predictions_are_recorded_and_equal_the_blend(tmp_path):
     from support.eval_data import half_res_brightness_depth, make_nightbench
 
-    from nightbench.predictors.run import flip_average
+    from nightbench.predictors.predict import flip_average
 
     ids, _ = make_nightbench(tmp_path / "ds", n=2, h=24, w=48)
     spec = "support.eval_data:half_res_brightness_depth"
@@ -172,7 +172,7 @@ def test_zero_shot_and_monodepth2_models_on_the_synthetic_world(ns_md4all, tmp_p
     pytest.importorskip("transformers")
     from support.model_zoo import tiny_depth_anything, write_monodepth2
 
-    from nightbench.metrics.run import run_eval_many
+    from nightbench.metrics.eval_run import run_eval_many
 
     models = {"hf": f"hf:{tiny_depth_anything(tmp_path / 'da')}",
               "monodepth2": f"monodepth2:{write_monodepth2(tmp_path / 'md2', height=128, width=224)}"}  # 1.6 % off

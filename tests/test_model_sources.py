@@ -29,7 +29,7 @@ from nightbench.datasets import open_dataset
 from nightbench.errors import NightbenchError
 from nightbench.io import atomic
 from nightbench.io.hashing import sha256_file
-from nightbench.metrics.run import run_eval_many
+from nightbench.metrics.eval_run import run_eval_many
 from nightbench.predictors.files import MARKER
 from nightbench.predictors.monodepth2 import predictor_for as md2_predictor_for
 from nightbench.predictors.zoo import predictor_for as hf_predictor_for
@@ -301,7 +301,7 @@ def test_cli_eval_and_predict_take_the_model_sources(depth_anything, md2_dir, da
 def test_a_model_source_predicts_on_the_robotcar_crop_it_is_scored_on(depth_anything, module_dir):
     """A zero-shot model gets the dataset's train crop (RobotCar's protocol crop): its output covers the scored crop,
     so the RobotCar protocols, which refuse a 4:3 full frame, score it."""
-    from nightbench.metrics.run import run_eval
+    from nightbench.metrics.eval_run import run_eval
 
     crop = {"x": 64, "y": 160, "width": 1152, "height": 640}
     make_nightbench(module_dir / "rc", n=2, h=960, w=1280, kind="robotcar", train_crop=crop)

@@ -125,7 +125,7 @@ def test_rnw_layout_as_rnw_reads_it(built):
 
 @pytest.mark.parametrize("layout", ["nb", "rnw"])
 def test_eval_scores_a_prediction_in_both_layouts(built, layout, tmp_path):
-    from nightbench.metrics.run import run_eval
+    from nightbench.metrics.eval_run import run_eval
 
     truth = synthetic_truth()
     nusc = synthetic_nusc()

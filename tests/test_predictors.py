@@ -13,7 +13,7 @@ from support.eval_data import half_res_brightness_depth, make_nightbench, squeez
 
 from nightbench.datasets import open_dataset
 from nightbench.errors import NightbenchError
-from nightbench.metrics.run import run_eval
+from nightbench.metrics.eval_run import run_eval
 from nightbench.predictors import load_predictor, open_predictions, predict_split
 from nightbench.predictors.files import load_entry
 

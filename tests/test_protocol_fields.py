@@ -196,7 +196,7 @@ def test_stacked_prediction_order_split_sorted_and_ids_file(tmp_path):
 
 # --- flip average ----------------------------------------------------------------------------------------------
 def test_flip_average_ramp_and_blend_by_hand():
-    from nightbench.predictors.run import flip_average, flip_ramp
+    from nightbench.predictors.predict import flip_average, flip_ramp
 
     m = flip_ramp(21)  # x = 0, 0.05, ..., 1: m = 1 - clamp(20 (x - 0.05), 0, 1)
     assert m[:3].tolist() == [1.0, 1.0, 0.0] and not m[3:].any()
@@ -211,7 +211,7 @@ def test_flip_average_ramp_and_blend_by_hand():
 
 
 def test_flip_averaged_predictor_mirrors_the_image():
-    from nightbench.predictors.run import flip_averaged
+    from nightbench.predictors.predict import flip_averaged
 
     def model(rgb):  # depth from the red channel: a mirrored image gives the mirrored map
         return 1.0 + rgb[..., 0].astype(np.float32)
@@ -326,7 +326,7 @@ def test_least_squares_alignment_modes_by_hand():
 def test_zero_shot_protocols_fit_on_disparity_and_store_the_fit_per_image(tmp_path):
     from support.eval_data import make_nightbench, write_preds
 
-    from nightbench.metrics.run import run_eval
+    from nightbench.metrics.eval_run import run_eval
 
     ids, gts = make_nightbench(tmp_path / "ds", n=3, h=48, w=96)
     rel = [(3.0 / np.where(g > 0, g, 1.0) + 0.2).astype(np.float32) for g in gts]  # relative disparity: affine in 1/gt

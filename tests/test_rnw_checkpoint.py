@@ -25,7 +25,7 @@ from nightbench.errors import NightbenchError
 from nightbench.io.hashing import sha256_file
 from nightbench.models.resnet import ResNetEncoder
 from nightbench.models.rnw_release import load_released_depth_net, predictor_from_spec
-from nightbench.predictors.run import load_predictor
+from nightbench.predictors.predict import load_predictor
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from nightbench.datasets.reader import open_dataset
+from nightbench.datasets.dataset import open_dataset
 from nightbench.datasets.writer import DatasetWriter
 from nightbench.errors import NightbenchError
 from nightbench.geometry.crops import Crop

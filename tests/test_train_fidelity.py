@@ -12,7 +12,7 @@ from click.testing import CliRunner
 from nightbench.cli.main import cli
 from support.toy import write_toy_dataset
 
-from nightbench.datasets.reader import open_dataset
+from nightbench.datasets.dataset import open_dataset
 from nightbench.models.checkpoint import load_checkpoint
 from nightbench.models.losses import smoothness
 from nightbench.models.mcie import apply_mapping, mcie_mapping

@@ -20,7 +20,7 @@ import torch
 import torch.nn.functional as F
 from support.rnw_toy import SMALL, write_rnw_toy
 
-from nightbench.datasets.reader import open_dataset
+from nightbench.datasets.dataset import open_dataset
 from nightbench.errors import NightbenchError
 from nightbench.train import distributed as dist_
 from nightbench.train.data import collate, reference_batch

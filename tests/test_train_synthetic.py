@@ -18,7 +18,7 @@ import torch
 from click.testing import CliRunner
 from nightbench.cli.main import cli
 
-from nightbench.datasets.reader import open_dataset
+from nightbench.datasets.dataset import open_dataset
 from nightbench.geometry.crops import Crop
 from nightbench.models.inference import predictor_from_checkpoint
 

@@ -4,6 +4,6 @@
 The layouts are documented in docs/dataset_layout.md.
 """
 
-from nightbench.datasets.reader import Dataset, Frame, open_dataset
+from nightbench.datasets.dataset import Dataset, Frame, open_dataset
 
 __all__ = ["Dataset", "Frame", "open_dataset"]

@@ -16,8 +16,8 @@ from pathlib import Path
 from typing import Any
 
 from nightbench import __version__
+from nightbench.datasets.dataset import Dataset, open_dataset
 from nightbench.datasets.layouts import data_files
-from nightbench.datasets.reader import Dataset, open_dataset
 from nightbench.errors import NightbenchError
 from nightbench.io import atomic
 from nightbench.io.hashing import manifest_hash, sha256_file

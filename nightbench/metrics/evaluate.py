@@ -18,11 +18,11 @@ from pathlib import Path
 import numpy as np
 
 from nightbench.datasets import layouts
+from nightbench.datasets.dataset import Dataset, read_gt_bytes
 from nightbench.datasets.gtpack import GtPack, SparseGT, check_current, pack_name, read_pack, sparse_from_npy_bytes
 from nightbench.datasets.integrity import diff_manifests, recorded_manifest
 from nightbench.datasets.layouts import data_files
 from nightbench.datasets.luminance import crop_key, luminance_of_file
-from nightbench.datasets.reader import Dataset, read_gt_bytes
 from nightbench.errors import NightbenchError
 from nightbench.io.hashing import manifest_hash, sha256_bytes, sha256_file
 from nightbench.metrics.align import align

@@ -13,9 +13,9 @@ import functools
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from nightbench.datasets.dataset import Dataset, open_dataset
 from nightbench.datasets.gtpack import frames_of_files, pack_bytes, pack_name, write_pack
 from nightbench.datasets.luminance import crop_key, luminance_of_file_crops
-from nightbench.datasets.reader import Dataset, open_dataset
 from nightbench.errors import NightbenchError
 from nightbench.protocols import available_protocols
 

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from nightbench import __version__
-from nightbench.datasets.reader import Dataset
+from nightbench.datasets.dataset import Dataset
 from nightbench.errors import NightbenchError
 from nightbench.io import atomic
 from nightbench.io.outdir import Flags, OutputDir, OutputSpec

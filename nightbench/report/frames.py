@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nightbench import facts
-from nightbench.datasets.reader import Dataset
+from nightbench.datasets.dataset import Dataset
 from nightbench.errors import NightbenchError
 from nightbench.metrics.align import align, crop_gt, dense_prediction
 from nightbench.metrics.results import PerImage

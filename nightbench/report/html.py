@@ -17,7 +17,7 @@ import numpy as np
 from tqdm import tqdm
 
 from nightbench import __version__
-from nightbench.datasets.reader import open_dataset
+from nightbench.datasets.dataset import open_dataset
 from nightbench.errors import NightbenchError
 from nightbench.io.atomic import write_text
 from nightbench.io.hashing import sha256_file

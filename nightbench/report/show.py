@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from nightbench.datasets.reader import open_dataset
+from nightbench.datasets.dataset import open_dataset
 from nightbench.errors import NightbenchError
 from nightbench.io.atomic import write_image
 from nightbench.report.cloud import gt_cloud, write_ply

@@ -21,7 +21,7 @@ import torch
 from torch.utils.data import Dataset as TorchDataset
 
 from nightbench import facts
-from nightbench.datasets.reader import Dataset, Frame, read_rgb
+from nightbench.datasets.dataset import Dataset, Frame, read_rgb
 from nightbench.errors import NightbenchError
 from nightbench.geometry.crops import Crop
 from nightbench.models.inference import crop_and_resize

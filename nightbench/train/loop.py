@@ -32,7 +32,7 @@ import yaml
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
-from nightbench.datasets.reader import Dataset, open_dataset, read_rgb
+from nightbench.datasets.dataset import Dataset, open_dataset, read_rgb
 from nightbench.errors import NightbenchError
 from nightbench.io import atomic
 from nightbench.io.hashing import sha256_file

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import torch
 
-from nightbench.datasets.reader import open_dataset
+from nightbench.datasets.dataset import open_dataset
 from nightbench.models.checkpoint import save_checkpoint
 from nightbench.train import distributed as dist_
 from nightbench.train.loop import Trainer

@@ -114,7 +114,7 @@ def write_predictions(pred_dir: Path, scene: dict, factor: int = 2, scale: float
 def scored_scene(tmp: Path, protocol: str = "rnw-nuscenes", stacked: bool = False, pred_type: str = "depth",
                  **kw) -> dict:
     """Dataset + predictions + real `nightbench eval` output in ``tmp``; returns paths and the scene."""
-    from nightbench.metrics.run import run_eval
+    from nightbench.metrics.eval_run import run_eval
 
     scene = make_scene_dataset(tmp / "dataset", **kw)
     w, h = kw.get("w", 256), kw.get("h", 128)

@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from nightbench.datasets.reader import open_dataset
+from nightbench.datasets.dataset import open_dataset
 from nightbench.errors import NightbenchError
 from nightbench.io.outdir import OutputDir
 from nightbench.metrics.core import HIGHER_IS_BETTER, METRIC_NAMES, PAPER_METRICS
@@ -64,7 +64,7 @@ def run_eval_many(dataset_dir: str | Path, protocols: list[str], pred: str | Pat
     for folder in folders:
         folder.check()  # an OUT that is refused is refused before the work
     if model is not None:
-        from nightbench.predictors.run import predict_split
+        from nightbench.predictors.predict import predict_split
 
         predict_split(model, dataset, split, pred_dir, device=device, force=force, progress=progress,
                       resize_to=resize_to, flip_average=flip_average, pred_type=model_pred_type)

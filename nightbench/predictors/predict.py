@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from nightbench.datasets.reader import Dataset
+from nightbench.datasets.dataset import Dataset
 from nightbench.errors import NightbenchError
 from nightbench.geometry.crops import Crop
 from nightbench.io import atomic
