@@ -25,9 +25,11 @@ _OPTIONS = [
                  help="Record a frame that fails (skipped_frames.csv) and go on, instead of stopping."),
     click.option("--quiet", is_flag=True, help="No progress bar."),
     click.option("--resume", is_flag=True,
-                 help="Continue nightbench's own interrupted build in OUT (refused when an input changed)."),
+                 help="Continue nightbench's own interrupted build in OUT with the same options (refused when an "
+                      "input changed); a finished identical build: nothing to do."),
     click.option("--force", is_flag=True,
-                 help="Delete OUT first; only a directory nightbench wrote (or an empty one)."),
+                 help="Delete what nightbench wrote in OUT and build again; a folder holding files nightbench did "
+                      "not write is refused."),
 ]
 
 

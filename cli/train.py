@@ -17,6 +17,9 @@ _common = [
     click.option("--resume", "resume_dir", type=click.Path(file_okay=False), default=None,
                  help="Continue the run in this directory from its last.pt, exactly (a finished run: nothing to do, "
                       "unless --set changes a run-control key such as max_steps)."),
+    click.option("--force", is_flag=True,
+                 help="Delete what an earlier run wrote in --out (e.g. one killed before its first last.pt) and start "
+                      "over; a folder holding files nightbench did not write is refused."),
     click.option("--pretrained", default=None, metavar="imagenet|none|FILE",
                  help="Depth encoder initialisation: imagenet (the recipes' default; torchvision's weights through the "
                       "torch hub cache, downloaded once), none (from scratch, with a warning) or a local torchvision "
@@ -34,8 +37,8 @@ def _with_common(fn):
     return fn
 
 
-def _run(mode: str, dataset, out, recipe, overrides, resume_dir, pretrained, pose_pretrained, device, no_progress,
-         *, ablation=None, day_dataset=None, day_model=None) -> None:
+def _run(mode: str, dataset, out, recipe, overrides, resume_dir, force, pretrained, pose_pretrained, device,
+         no_progress, *, ablation=None, day_dataset=None, day_model=None) -> None:
     from nightbench.errors import NightbenchError
     from nightbench.train.loop import train as train_fn
     from nightbench.train.recipes import resolve
@@ -59,7 +62,7 @@ def _run(mode: str, dataset, out, recipe, overrides, resume_dir, pretrained, pos
         overrides = []
     run_dir = train_fn(mode, dataset, resume_dir or out, resolved, day_dataset=day_dataset, day_model=day_model,
                        resume=resume_dir is not None, overrides=overrides,
-                       device=None if device == "auto" else device, progress=not no_progress)
+                       device=None if device == "auto" else device, progress=not no_progress, force=force)
     import os
 
     from nightbench.models.checkpoint import BEST_NAME
@@ -76,9 +79,9 @@ def train() -> None:
 @train.command("day")
 @click.option("--dataset", type=click.Path(file_okay=False), default=None, help="Daytime dataset directory.")
 @_with_common
-def day(dataset, out, recipe, overrides, resume_dir, pretrained, pose_pretrained, device, no_progress) -> None:
+def day(dataset, out, recipe, overrides, resume_dir, force, pretrained, pose_pretrained, device, no_progress) -> None:
     """Train the day model (the released mono2_*_day recipe: photometric + smoothness with MCIE; no SBM or PBR)."""
-    _run("day", dataset, out, recipe, overrides, resume_dir, pretrained, pose_pretrained, device, no_progress)
+    _run("day", dataset, out, recipe, overrides, resume_dir, force, pretrained, pose_pretrained, device, no_progress)
 
 
 @train.command("rnw")
@@ -91,8 +94,8 @@ def day(dataset, out, recipe, overrides, resume_dir, pretrained, pose_pretrained
 @click.option("--ablation", type=click.Choice(list(ABLATIONS)), default=None,
               help="One of the paper's ablation rows (default: the recipe's switches, i.e. full).")
 @_with_common
-def rnw(dataset, day_dataset, day_model, ablation, out, recipe, overrides, resume_dir, pretrained, pose_pretrained,
-        device, no_progress) -> None:
+def rnw(dataset, day_dataset, day_model, ablation, out, recipe, overrides, resume_dir, force, pretrained,
+        pose_pretrained, device, no_progress) -> None:
     """Train RNW (PBR + MCIE + SBM, each switchable) on night data."""
-    _run("rnw", dataset, out, recipe, overrides, resume_dir, pretrained, pose_pretrained, device, no_progress,
+    _run("rnw", dataset, out, recipe, overrides, resume_dir, force, pretrained, pose_pretrained, device, no_progress,
          ablation=ablation, day_dataset=day_dataset, day_model=day_model)

@@ -322,8 +322,8 @@ def test_train_under_the_policy(tmp_path):
     train("day", day, run, recipe, progress=False)
     assert (run / "run.json").is_file() and not (run / STATE_NAME).exists()
     assert [p.name for p in (run / "previews").iterdir()] == ["step_0000001.png"]
-    with pytest.raises(NightbenchError, match=r"a finished training run is already here \(run.json\); use --resume "
-                                              "to keep it as it is$"):
+    with pytest.raises(NightbenchError, match=r"a finished training run is already here \(run.json\); use --force "
+                                              "to start over or --resume to keep it as it is$"):
         train("day", day, run, recipe, progress=False)
     done = _stamps(run)
     assert train("day", None, run, resume=True, progress=False) == run and _stamps(run) == done  # kept as it is
@@ -343,3 +343,13 @@ def test_train_under_the_policy(tmp_path):
     _lock(run, _pid_that_is_gone())  # a killed run's lock: --resume takes it over
     train("day", None, run, resume=True, overrides=["max_steps=3"], progress=False)
     assert json.loads((run / "run.json").read_text())["steps"] == 3 and not (run / LOCK_NAME).exists()
+    # a run killed before its first last.pt (state file only) cannot be resumed: --force starts it over
+    (run / "last.pt").unlink()
+    (run / "run.json").unlink()
+    (run / STATE_NAME).write_text("{}")
+    with pytest.raises(NightbenchError, match="--force"):
+        train("day", day, run, recipe, progress=False)
+    train("day", day, run, recipe, progress=False, force=True)
+    assert json.loads((run / "run.json").read_text())["steps"] == 1 and not (run / STATE_NAME).exists()
+    with pytest.raises(NightbenchError, match=r"files nightbench did not write \(first: data.csv\)"):
+        train("day", day, tmp_path / "mine", recipe, progress=False, force=True)  # never a user's files

@@ -543,9 +543,10 @@ def _recorded_run(record: Mapping[str, Any]) -> dict[str, Any] | None:
         return None
 
 
-# RUN_DIR under the one output-folder policy (nightbench.io.outdir): run.json is the record, written last; train has
-# --resume and no --force. A finished run resumed with other run-control keys (e.g. a larger max_steps) trains on;
-# last.pt alone marks a run of a nightbench that wrote no state file.
+# RUN_DIR under the one output-folder policy (nightbench.io.outdir): run.json is the record, written last; --force
+# deletes what a run wrote (a run killed before its first last.pt cannot be resumed) and starts over. A finished run
+# resumed with other run-control keys (e.g. a larger max_steps) trains on; last.pt alone marks a run of a nightbench
+# that wrote no state file.
 RUN_OUTPUT = OutputSpec(what="training run", record=RUN_RECORD, marks=(LAST_NAME,), may_change=RUN_CONTROL_KEYS,
                         owned=("recipe.yaml", "scalars.csv", "previews/*.png", LAST_NAME, BEST_NAME, "epoch_*.pt"),
                         parameters_of=_recorded_run)
@@ -605,8 +606,10 @@ def _run_inputs(mode: str, dataset: str | Path | None, out: Path, recipe: dict[s
 
 def train(mode: str, dataset: str | Path | None, out: str | Path, recipe: dict[str, Any] | None = None,
           day_dataset: str | Path | None = None, day_model: str | Path | None = None, resume: bool = False,
-          overrides: list[str] | tuple[str, ...] = (), device: str | None = None, progress: bool = True) -> Path:
-    """Train the day model or RNW into ``out`` (RUN_DIR); with ``resume`` continue RUN_DIR/last.pt exactly.
+          overrides: list[str] | tuple[str, ...] = (), device: str | None = None, progress: bool = True,
+          force: bool = False) -> Path:
+    """Train the day model or RNW into ``out`` (RUN_DIR); with ``resume`` continue RUN_DIR/last.pt exactly, with
+    ``force`` delete what an earlier run wrote there and start over.
 
     ``recipe`` is a resolved recipe (``nightbench.train.recipes.resolve``); on resume it comes from the
     checkpoint and ``overrides`` may change only run-control keys (max_steps, epochs, log_every, ...). RUN_DIR
@@ -618,7 +621,7 @@ def train(mode: str, dataset: str | Path | None, out: str | Path, recipe: dict[s
     ctx = dist_.setup(device)
     try:
         run = _run_inputs(mode, dataset, out, recipe, day_dataset, day_model, resume, overrides)
-        folder = OutputDir(out, RUN_OUTPUT, _policy_parameters(run.recipe), Flags(resume=resume, force_flag=None))
+        folder = OutputDir(out, RUN_OUTPUT, _policy_parameters(run.recipe), Flags(resume=resume, force=force))
         plan = folder.check()  # in every process, before the first one writes
         dist_.barrier(ctx)
         if plan is Plan.KEEP:
