@@ -56,6 +56,7 @@ REFERENCE_ROWS = (("rnw", "RNW"), ("day", "day model on night"), ("constant", "c
                   ("untrained", "untrained network (reference)"))
 RC_SEQUENCES = {"rc-day": (facts.ROBOTCAR_DAY_SEQUENCE, False), "rc-night": (facts.ROBOTCAR_NIGHT_SEQUENCE, True)}
 DEMO_NUSCENES_SCENES = {"day_scenes": 2, "night_scenes": 2, "rain_scenes": 0}  # scene-0001.. day, then night
+NIGHT_BENCHMARKS = (("robotcar", "rc-night"), ("nuscenes", "ns-night"))  # (dataset kind, night dataset)
 
 
 def run_demo(out: str | Path = "nightbench-demo", quick: bool = False, seed: int = 0, progress: bool = True,
@@ -126,7 +127,7 @@ def _stage_training(run: _DemoRun) -> None:
     from nightbench.models.checkpoint import BEST_NAME
 
     scale, progress, models = run.scale, run.progress, run.summary["models"]
-    for bench in ("rc", "ns"):
+    for bench in (facts.DEFAULT_RECIPE[kind] for kind, _ in NIGHT_BENCHMARKS):
         day_ds, night_ds = run.summary["datasets"][f"{bench}-day"], run.summary["datasets"][f"{bench}-night"]
         overrides = _overrides(scale, run.seed)
         day_run = _train("day", bench, day_ds, run.out / "runs" / f"{bench}-day",
@@ -145,8 +146,9 @@ def _stage_scores(run: _DemoRun) -> None:
     """Stage 4: every row of ``REFERENCE_ROWS`` predicted and evaluated on both night benchmarks and put on the
     board (``summary["results"]``), then one comparison line per benchmark (``summary["comparison"]``)."""
     comparison = []
-    for dataset, protocol, bench in (("rc-night", "rnw-robotcar", "rc"), ("ns-night", "rnw-nuscenes", "ns")):
-        abs_rel = _score_benchmark(run, dataset, protocol, bench)
+    for kind, dataset in NIGHT_BENCHMARKS:
+        bench = facts.DEFAULT_RECIPE[kind]
+        abs_rel = _score_benchmark(run, dataset, facts.DEFAULT_PROTOCOL[kind], bench)
         comparison.append(_comparison_line(dataset, abs_rel, _significance(run.summary["results"], dataset, bench,
                                                                            abs_rel)))
     run.summary["comparison"] = comparison
@@ -187,7 +189,8 @@ def _stage_reports(run: _DemoRun) -> None:
     for key, res_path in summary["results"].items():
         summary["reports"][key] = str(_report(Path(res_path).parent, run.board, run.progress))
     summary["leaderboard"] = {"csv": str(run.board)}
-    for dataset, protocol in (("rc-night", "rnw-robotcar"), ("ns-night", "rnw-nuscenes")):
+    for kind, dataset in NIGHT_BENCHMARKS:
+        protocol = facts.DEFAULT_PROTOCOL[kind]
         md = run.out / f"leaderboard_{dataset}.md"
         write_text(md, render_md(select(all_rows(run.board, published="all"), dataset=dataset,
                                         protocol=protocol), single=True))

@@ -20,5 +20,10 @@ MD4ALL_ROBOTCAR_CROP = Crop(x=0, y=0, width=1280, height=768)
 NUSCENES_IMAGE_SIZE = (1600, 900)  # (width, height)
 RNW_NUSCENES_CROP = Crop(x=32, y=132, width=1536, height=768)
 
+# Each benchmark's defaults, by dataset kind: the protocol its night test set is scored under (RNW's evaluation
+# scripts, splits/protocols/) and the bundled recipe that trains on it (RNW's released configs, train/recipes/).
+DEFAULT_PROTOCOL = {"robotcar": "rnw-robotcar", "nuscenes": "rnw-nuscenes"}
+DEFAULT_RECIPE = {"robotcar": "rc", "nuscenes": "ns"}
+
 # MCIE's sigma per benchmark as RNW sets it (paper Sec. 4; the released rnw_rc / rnw_ns configs).
 MCIE_SIGMA = {"robotcar": 0.008, "nuscenes": 0.004}
