@@ -209,16 +209,7 @@ class BuildDir:
 
     def finished_record(self) -> dict[str, Any]:
         """The layout's record of the dataset finished here ({} when it cannot be read)."""
-        try:
-            record = json.loads((self.root / self.layout.marker).read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-            return {}
-        return record if isinstance(record, dict) else {}
-
-    def already_complete_summary(self) -> dict[str, Any]:
-        """What a builder returns for a ``--resume`` of a build that had finished (:attr:`already_complete`): the
-        finished record, with ``already_complete: True`` and ``out``."""
-        return {**self.finished_record(), "already_complete": True, "out": self.root}
+        return outdir.read_json_object(self.root / self.layout.marker) or {}
 
     def _finished_changes(self) -> str | None:
         """How the dataset finished here differs from this build (:attr:`Found.changed`): None for the same build
@@ -239,7 +230,7 @@ class BuildDir:
         """How the interrupted build here differs from this one in layout or parameters (None: the same). A
         ``--resume`` whose inputs changed is refused here, naming the file (before the parameters: a changed split
         file changes both)."""
-        before = _read_object(self.state / RESUME_RECORD)
+        before = outdir.read_json_object(self.state / RESUME_RECORD)
         if before is None or before.get("layout") != self.record["layout"]:
             return "another layout (or its resume record is damaged)"
         if self.resume and not self.force:
@@ -297,11 +288,3 @@ def _repaired(old: object, new: object) -> bool:
 
     return absent(old) and not absent(new)
 
-
-def _read_object(path: Path) -> dict[str, Any] | None:
-    """The JSON object in ``path``; None when it is missing, unreadable or not an object."""
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, ValueError):
-        return None
-    return data if isinstance(data, dict) else None

@@ -31,6 +31,7 @@ import json
 import os
 import re
 import socket
+import sys
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from enum import Enum
@@ -186,7 +187,7 @@ class DirLock:
             try:
                 fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
             except FileExistsError:
-                owner = _read_json_object(self.path)
+                owner = read_json_object(self.path)
                 if owner and owner.get("host") == me["host"] and not _alive(owner.get("pid")):
                     self.path.unlink(missing_ok=True)  # left by a killed writer on this host
                     continue
@@ -224,7 +225,7 @@ def _alive(pid: object) -> bool:
     return True
 
 
-def _read_json_object(path: Path) -> dict[str, Any] | None:
+def read_json_object(path: Path) -> dict[str, Any] | None:
     """The JSON object in ``path``; None when it is missing, unreadable or not an object."""
     try:
         data = json.loads(path.read_text())
@@ -324,9 +325,9 @@ def survey(root: Path, spec: OutputSpec, parameters: Mapping[str, Any]) -> Found
     files = output_files(root, spec.nested)
     if not files:
         return Found(Kind.EMPTY, spec.what)
-    record = _read_json_object(root / spec.record)
+    record = read_json_object(root / spec.record)
     record = record if record is not None and is_ours(record) else None
-    state = _read_json_object(root / STATE_NAME) if (root / STATE_NAME).is_file() else None
+    state = read_json_object(root / STATE_NAME) if (root / STATE_NAME).is_file() else None
     if (root / STATE_NAME).is_file() and state is None:
         state = {}  # unreadable (a kill while it was written): ours, its parameters unknown
     if record is not None and spec.finished(record):
@@ -445,6 +446,12 @@ class OutputDir:
         return (f"{self.root}: already complete ({self.spec.record}): this {self.spec.what} was finished with the "
                 "same parameters; nothing to do")
 
+    def report_kept(self, echo: bool = True) -> bool:
+        """:attr:`kept`; when it is, its one line goes to stderr (``echo``), and the command returns at once."""
+        if self.kept and echo:
+            print(self.kept_message(), file=sys.stderr)
+        return self.kept
+
     # --- preparing ------------------------------------------------------------------------------------------
     def _prepare(self) -> None:
         if self.plan is Plan.KEEP:
@@ -488,9 +495,9 @@ class OutputDir:
 
 def _earlier_parameters(root: Path, spec: OutputSpec) -> Mapping[str, Any] | None:
     """The parameters of the output being replaced, from its record or state file (None when unknown)."""
-    record = _read_json_object(root / spec.record)
+    record = read_json_object(root / spec.record)
     if record is not None and is_ours(record):
         return spec.parameters_of(record)
-    state = _read_json_object(root / STATE_NAME) or {}
+    state = read_json_object(root / STATE_NAME) or {}
     params = state.get("parameters")
     return params if isinstance(params, dict) else None

@@ -412,9 +412,7 @@ def write_nuscenes_logs(out_dir: str | Path, version: str = "v1.0-mini", day_sce
     specs = _scene_specs(day_scenes, night_scenes, rain_scenes, scenes)
     params = _parameters(version, specs, seconds_per_scene, seed, moving_car, render_scale, scenes is not None)
     with OutputDir(root, DATAROOT_OUTPUT, params, Flags(resume=resume, force=force)) as out:
-        if out.kept:
-            if progress:
-                print(out.kept_message(), file=sys.stderr)
+        if out.report_kept(progress):
             return root
         keep_freed_memory()
         started = time.perf_counter()

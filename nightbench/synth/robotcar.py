@@ -274,9 +274,7 @@ def write_robotcar_logs(out_dir: str | Path, night: bool = False, frames: int = 
     sequence_start_us(sequence)  # a bad name is refused before anything is written
     params = _parameters(night, frames, seed, sequence, moving_car, render_scale)
     with OutputDir(root / sequence, SEQUENCE_OUTPUT, params, Flags(resume=resume, force=force)) as out:
-        if out.kept:
-            if progress:
-                print(out.kept_message(), file=sys.stderr)
+        if out.report_kept(progress):
             return root
         keep_freed_memory()
         started = time.perf_counter()
