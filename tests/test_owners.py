@@ -23,6 +23,7 @@ OWNERS = {
     ".predict.json": "nightbench/predictors/files.py",
     "predictions.npy": "nightbench/predictors/files.py",
     "leaderboard.csv": "nightbench/leaderboard/board.py",
+    "run.json": "nightbench/train/loop.py",
     "best.pt": "nightbench/models/checkpoint.py",
     "last.pt": "nightbench/models/checkpoint.py",
     "report.html": "nightbench/report/html.py",

@@ -21,7 +21,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from nightbench.datasets import layouts
+from nightbench.datasets import gtpack, layouts
 from nightbench.datasets.layouts import Layout
 from nightbench.errors import NightbenchError
 from nightbench.io import atomic, outdir
@@ -31,11 +31,7 @@ from nightbench.io.outdir import DirLock, Flags, Found, Kind, Plan
 RESUME_RECORD = "resume.json"
 FRAMES_DIR = "frames"
 WHAT = "dataset"  # how the policy's messages name a build's output
-# Top-level entries that the builders write in a layout of their own folder (besides the records): with the
-# records' manifests and the frame records they tell a build's files from a user's (``--force`` deletes only those).
-BUILD_ENTRIES = (layouts.FRAMES_CSV, layouts.GT_STATS_CSV, layouts.SKIPPED_CSV, layouts.SPLITS_DIR,
-                 layouts.NB_IMAGE_DIR, layouts.NB_GT_DIR, layouts.RC_INTRINSIC, layouts.RC_TRAIN_SPLIT,
-                 layouts.RC_TEST_SPLIT, layouts.RC_IMAGE_DIR, layouts.RC_GT_DIR, "gt_pack_*.npz")
+BUILD_ENTRIES = (*layouts.BUILD_ENTRIES, gtpack.pack_name("*"))  # what a build writes at the top of its folder
 
 
 def resolved(paths: Iterable[str | Path]) -> list[str]:

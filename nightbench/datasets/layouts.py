@@ -137,6 +137,13 @@ def ns_split(condition: str, part: str) -> str:
     return f"{SPLITS_DIR}/{condition}_{part}_split.txt"
 
 
+# Top-level entries that the builders write in a layout of their own folder (besides the records and the GT packs,
+# ``gtpack.pack_name``): with the records' manifests and the frame records they tell a build's files from a user's
+# (``--force`` deletes only those). A builder that writes a new top-level name adds it here.
+BUILD_ENTRIES = (FRAMES_CSV, GT_STATS_CSV, SKIPPED_CSV, SPLITS_DIR, NB_IMAGE_DIR, NB_GT_DIR, RC_INTRINSIC,
+                 RC_TRAIN_SPLIT, RC_TEST_SPLIT, RC_IMAGE_DIR, RC_GT_DIR)
+
+
 # --- detection and file lists ---------------------------------------------------------------------------------
 def detect(root: Path) -> str | None:
     """The layout name of a dataset directory, from its files (a finished nightbench build, or RNW's layouts made
