@@ -30,7 +30,6 @@ import fnmatch
 import json
 import os
 import re
-import socket
 import sys
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -182,6 +181,8 @@ class DirLock:
         self.held = False
 
     def acquire(self) -> None:
+        import socket  # here: a command that takes no lock does not pay for importing it
+
         me = {"pid": os.getpid(), "host": socket.gethostname()}
         for _ in range(2):
             try:

@@ -11,7 +11,7 @@ of workers.
 from __future__ import annotations
 
 import functools
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -199,8 +199,8 @@ CHUNK = 16  # frames per task: the metrics of a chunk are one vectorized pass pe
 
 def _run(fn, tasks: list, workers: int, bar, stacked: Path | None) -> tuple[list, str | None]:
     """(fn over chunks of the tasks, flattened to one item per task in order; the SHA-256 of the stacked predictions
-    file when ``stacked``). With workers the stacked file is hashed by a pool task queued first, beside the frames,
-    so no serial hashing follows the pool. ``bar``: a progress bar over the tasks."""
+    file when ``stacked``), hashed beside the frames (one worker: on a thread; with workers: a pool task queued first),
+    so no serial hashing follows the scoring. ``bar``: a progress bar over the tasks."""
     size = max(1, min(CHUNK, len(tasks) // (4 * workers))) if workers > 1 else CHUNK
     chunks = [tasks[i:i + size] for i in range(0, len(tasks), size)]
 
@@ -212,8 +212,13 @@ def _run(fn, tasks: list, workers: int, bar, stacked: Path | None) -> tuple[list
         bar.close()
         return done
 
-    if workers <= 1:
-        return collect(map(fn, chunks)), None if stacked is None else sha256_file(stacked)
+    if workers <= 1:  # the stacked file is hashed on a thread meanwhile (hashlib and file reads release the GIL)
+        with ThreadPoolExecutor(max_workers=1) as hasher:
+            digest = None if stacked is None else hasher.submit(sha256_file, stacked)
+            done = collect(map(fn, chunks))
+            return done, None if digest is None else digest.result()
+    from concurrent.futures import ProcessPoolExecutor  # here: a one-worker run does not import multiprocessing
+
     with ProcessPoolExecutor(max_workers=workers) as pool:
         try:
             digest = None if stacked is None else pool.submit(sha256_file, stacked)
@@ -238,8 +243,6 @@ def evaluate(dataset: Dataset, split: str, pred_path: str | Path, protocol: Prot
     agree).
     ``pack``: None uses the split's GT pack when one lies beside the data, a path names one, False reads the
     per-frame files."""
-    from tqdm import tqdm
-
     protocols = list(protocol) if isinstance(protocol, list | tuple) else [protocol]
     if pred_type not in ("depth", "disparity"):
         raise NightbenchError(f"prediction type must be depth or disparity, not '{pred_type}'")
@@ -259,7 +262,7 @@ def evaluate(dataset: Dataset, split: str, pred_path: str | Path, protocol: Prot
         _PACKS.clear()
         _PACKS[str(found.path)] = found  # forked workers inherit it
     desc = f"eval {protocols[0].id}" + (f" (+{len(protocols) - 1})" if len(protocols) > 1 else "")
-    bar = tqdm(total=len(frames), desc=desc, unit="img", disable=not progress)
+    bar = _progress_bar(len(frames), desc) if progress else _NoBar()
     stacked = pset.entries[0].path if pset.kind == "stacked" else None
     per_frame, stacked_sha = _run(functools.partial(score_frames, scoring=scoring),
                                   _tasks(dataset, frames, pset, found), workers, bar, stacked)
@@ -271,6 +274,22 @@ def evaluate(dataset: Dataset, split: str, pred_path: str | Path, protocol: Prot
     sha = stacked_sha or predictions_hash(pset, file_hashes)
     out = [Evaluation(r, pset, sha, integrity, identity, source) for r in results]
     return out if isinstance(protocol, list | tuple) else out[0]
+
+
+class _NoBar:
+    """The progress bar of a quiet run: nothing to draw, and tqdm is not even imported."""
+
+    def update(self, n: int = 1) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _progress_bar(total: int, desc: str):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="img")
 
 
 def _frames_with_gt(dataset: Dataset, split: str) -> list:
