@@ -6,6 +6,6 @@ depth (``gt_md4all``: md4all's GT in the devkit's own arithmetic), ``build`` run
 and finishes the layout.
 """
 
-from nightbench.builders.nuscenes.build import LAYOUTS, TOOL, build_nuscenes, frame_gt
+from nightbench.builders.nuscenes.build import LAYOUTS, TOOL, NuScenesBuilder, build_nuscenes, frame_gt
 
-__all__ = ["LAYOUTS", "TOOL", "build_nuscenes", "frame_gt"]
+__all__ = ["LAYOUTS", "TOOL", "NuScenesBuilder", "build_nuscenes", "frame_gt"]

@@ -10,11 +10,12 @@ from nightbench.builders.robotcar.build import (
     PRESETS,
     TOOL,
     BuildOptions,
+    RobotCarBuilder,
     build_robotcar,
     preset_default,
     preset_sequences,
     resolve_options,
 )
 
-__all__ = ["LAYOUTS", "PRESETS", "TOOL", "BuildOptions", "build_robotcar", "preset_default", "preset_sequences",
-           "resolve_options"]
+__all__ = ["LAYOUTS", "PRESETS", "TOOL", "BuildOptions", "RobotCarBuilder", "build_robotcar", "preset_default",
+           "preset_sequences", "resolve_options"]
