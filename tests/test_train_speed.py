@@ -19,7 +19,6 @@ import torch
 from support.rnw_toy import SMALL, write_rnw_toy
 
 from nightbench.datasets.dataset import open_dataset
-from nightbench.models import depth_net
 from nightbench.models.depth_net import UpConv, set_subpixel
 from nightbench.train import distributed as dist_
 from nightbench.train.data import collate
