@@ -66,7 +66,7 @@ def test_checkpoint_is_a_plain_dict(data):
 
 def test_resume_refusals(data, tmp_path):
     recipe = resolve("rc", TINY + ["max_steps=1"], mode="rnw")
-    with pytest.raises(NightbenchError, match="use --resume"):
+    with pytest.raises(NightbenchError, match="--resume to keep it as it is"):
         train("rnw", data["night"], data["root"] / "full", recipe, day_dataset=data["day"],
               day_model=data["day_model"], progress=False)
     with pytest.raises(NightbenchError, match="only run-control keys"):
