@@ -1,25 +1,28 @@
 """The training step's speed changes (docs/baseline.md "Training speed") compute what the step computed before them.
 
-- Bit for bit: the target's SSIM statistics and the SBM percentiles once per step, L_G's backward without the
-  discriminator's weight gradients, the daytime frames loaded ahead on a thread, glibc keeping freed memory: two
-  full RNW steps (PBR + MCIE + SBM) with ``reference_step: false`` and the sub-pixel up-convolution switched off
-  give the same losses, gradients, weights and BatchNorm buffers as ``reference_step: true``, exactly.
-- To float rounding: the sub-pixel up-convolution (4 instead of 9 multiply-adds per output) is the same function as
-  upsample-then-convolve; in float32 its outputs and gradients are no farther from a float64 evaluation than the
-  plain path's, and one full step with every change on keeps the losses to 1e-6 relative and each network's
-  gradient to 1e-5 relative L2 (measured 2e-6; the float32 sums of the two paths round differently, and at the rc
-  input a pixel whose reprojection terms tie to rounding can change winner, so there the difference is ~5e-4:
-  less than the 6e-3 by which the reference step itself differs between one and two threads).
+- Bit for bit: the target's SSIM statistics and the SBM percentiles once per step, SSIM's mean filters as shifted
+  slices, L_G's backward without the discriminator's weight gradients, the daytime frames loaded ahead on a
+  thread, glibc keeping freed memory: two full RNW steps (PBR + MCIE + SBM) with ``reference_step: false`` and the
+  sub-pixel up-convolution switched off give the same losses, gradients, weights and BatchNorm buffers as
+  ``reference_step: true``, exactly.
+- To float rounding: the sub-pixel up-convolution (4 instead of 9 multiply-adds per output) is the same
+  function as upsample-then-convolve; in float32 its outputs and gradients are no farther from a float64
+  evaluation than the plain path's, and one full step with every change on keeps the losses to 1e-6 relative and
+  each network's gradient to 1e-5 relative L2 (measured 2e-6; the float32 sums of the two paths round differently,
+  and at the rc input a pixel whose reprojection terms tie to rounding can change winner, so there the difference
+  is ~5e-4: less than the 6e-3 by which the reference step itself differs between one and two threads).
 """
 
 from __future__ import annotations
 
 import pytest
 import torch
+import torch.nn.functional as F
 from support.rnw_toy import SMALL, write_rnw_toy
 
 from nightbench.datasets.dataset import open_dataset
 from nightbench.models.depth_net import UpConv, set_subpixel
+from nightbench.models.losses import SSIMTarget, mean_filter3, ssim_distance
 from nightbench.train import distributed as dist_
 from nightbench.train.data import collate
 from nightbench.train.loop import Trainer
@@ -61,6 +64,33 @@ def test_subpixel_upconv_skips_small_maps():
     a = m(x)
     m.subpixel = False
     assert torch.equal(a, m(x))
+
+
+@pytest.mark.parametrize("shape", [(1, 3, 322, 578), (2, 3, 66, 66), (1, 1, 3, 3), (2, 5, 7, 40)])
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_sliced_mean_filter_is_avg_pool2d_bit_for_bit(shape, dtype):
+    """SSIM's 3x3 mean filter as nine shifted slices: avg_pool2d's floats, forward and backward (rc input first)."""
+    torch.manual_seed(shape[-1])
+    x = torch.rand(shape, dtype=dtype) * 3 - 1
+    a, b = x.clone().requires_grad_(), x.clone().requires_grad_()
+    ya, yb = F.avg_pool2d(a, 3, 1), mean_filter3(b)
+    g = torch.randn_like(ya)
+    ya.backward(g)
+    yb.backward(g)
+    assert torch.equal(ya, yb)
+    assert torch.equal(a.grad, b.grad)
+
+
+def test_ssim_target_takes_the_sliced_filter_with_the_same_numbers():
+    torch.manual_seed(3)
+    x, y = torch.rand(2, 3, 40, 56), torch.rand(2, 3, 40, 56)
+    a, b = x.clone().requires_grad_(), x.clone().requires_grad_()
+    d_plain, d_fast = ssim_distance(a, y), ssim_distance(b, SSIMTarget(y))
+    assert SSIMTarget(y).fast_mean and not SSIMTarget(y, fast_mean=False).fast_mean
+    g = torch.randn_like(d_plain)
+    d_plain.backward(g)
+    d_fast.backward(g)
+    assert torch.equal(d_plain, d_fast) and torch.equal(a.grad, b.grad)
 
 
 @pytest.fixture(scope="module")
