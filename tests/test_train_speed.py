@@ -2,9 +2,11 @@
 
 - Bit for bit: the target's SSIM statistics and the SBM percentiles once per step, SSIM's mean filters as shifted
   slices, L_G's backward without the discriminator's weight gradients, the daytime frames loaded ahead on a
-  thread, glibc keeping freed memory: two full RNW steps (PBR + MCIE + SBM) with ``reference_step: false`` and the
-  sub-pixel up-convolution switched off give the same losses, gradients, weights and BatchNorm buffers as
-  ``reference_step: true``, exactly.
+  thread, glibc keeping freed memory: two full RNW steps (PBR + MCIE + SBM) with ``reference_step: false``, the
+  sub-pixel up-convolution switched off and the discriminator's forward not reused give the same losses,
+  gradients, weights and BatchNorm buffers as ``reference_step: true``, exactly.
+- The discriminator step taking the scores of the step's own pooled maps from L_G's forward: from the same state,
+  the same pool draws, the generator's gradients bit for bit and the discriminator's to batch-shape rounding.
 - To float rounding: the sub-pixel up-convolution (4 instead of 9 multiply-adds per output) is the same
   function as upsample-then-convolve; in float32 its outputs and gradients are no farther from a float64
   evaluation than the plain path's, and one full step with every change on keeps the losses to 1e-6 relative and
@@ -121,6 +123,7 @@ def test_fast_step_without_subpixel_is_the_reference_step_bit_for_bit(toy):
     assert fast.fast and not ref.fast
     set_subpixel(fast.depth, False)
     set_subpixel(fast.day_net, False)
+    fast.disc.reuse_fake_forward = False
     for indices in ((0, 1), (2, 1)):  # the second step's daytime frames come from the prefetch thread
         batch = collate([ref.data[i] for i in indices])
         (out_r, grads_r), (out_f, grads_f) = _step(ref, batch), _step(fast, batch)
@@ -134,6 +137,46 @@ def test_fast_step_without_subpixel_is_the_reference_step_bit_for_bit(toy):
             assert torch.equal(x, y), k
 
 
+def _grad_rel(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor], net: str) -> float:
+    x = torch.cat([g.flatten() for k, g in a.items() if k.startswith(net + ".")])
+    y = torch.cat([g.flatten() for k, g in b.items() if k.startswith(net + ".")])
+    return float((y - x).norm() / x.norm())
+
+
+def test_reused_discriminator_forward_keeps_the_step(toy):
+    """While the pool returns this step's own maps, the discriminator step takes their scores from L_G's forward.
+    From the same state (weights, pool, SBM), each step makes the same pool draws, L_D and L_G to float rounding,
+    the depth and pose gradients bit for bit (L_G's gradient reaches disp0 first, as through the joined graph) and
+    the discriminator's to batch-shape rounding (the fake maps go through in a batch of B instead of 2B); steps
+    whose pool returns a stored map forward the day and pooled maps together, as before."""
+    ref, fast = _trainer(toy, reference=True), _trainer(toy, reference=False)
+    set_subpixel(fast.depth, False)  # only the reuse differs from the reference step
+    set_subpixel(fast.day_net, False)
+    assert fast.disc.reuse_fake_forward
+    batches: list[int] = []
+    fast.disc.register_forward_hook(lambda m, args, out: batches.append(args[0].shape[0]))
+    reused = 0
+    for step, indices in enumerate(((0, 1), (2, 1), (1, 0), (2, 0), (0, 2))):
+        for net in ("depth", "pose", "disc"):  # the reference's state after its previous step
+            getattr(fast, net).load_state_dict(getattr(ref, net).state_dict())
+        fast.pool.load_state_dict(ref.pool.state_dict())
+        fast.sbm.load_state_dict(ref.sbm.state_dict())
+        batch = collate([ref.data[i] for i in indices])
+        (out_r, grads_r), (out_f, grads_f) = _step(ref, batch), _step(fast, batch)
+        reused += batches[-2:] == [2, 2]  # L_G's forward of the fakes, then the day maps alone
+        assert batches[-2:] in ([2, 2], [2, 4]), step
+        if step == 0:  # an empty pool returns the new maps
+            assert batches[-2:] == [2, 2]
+        for k in LOSSES:
+            assert out_f[k] == pytest.approx(out_r[k], rel=1e-6, abs=1e-12), (step, k)
+        for k, g in grads_r.items():
+            if not k.startswith("disc."):
+                assert torch.equal(grads_f[k], g), (step, k)
+        assert _grad_rel(grads_r, grads_f, "disc") < 1e-5, step
+        assert all(torch.equal(x, y) for x, y in zip(ref.pool.images, fast.pool.images))
+    assert 0 < reused < 5  # both kinds of step were taken
+
+
 def test_fast_step_keeps_losses_and_gradients(toy):
     ref, fast = _trainer(toy, reference=True), _trainer(toy, reference=False)
     batch = collate([ref.data[i] for i in (0, 1)])
@@ -141,9 +184,7 @@ def test_fast_step_keeps_losses_and_gradients(toy):
     for k in LOSSES:
         assert out_f[k] == pytest.approx(out_r[k], rel=1e-6, abs=1e-12), k
     for net in ("depth", "pose", "disc"):
-        a = torch.cat([g.flatten() for k, g in grads_r.items() if k.startswith(net + ".")])
-        b = torch.cat([g.flatten() for k, g in grads_f.items() if k.startswith(net + ".")])
-        assert float((b - a).norm() / a.norm()) < 1e-5, net
+        assert _grad_rel(grads_r, grads_f, net) < 1e-5, net
 
 
 def test_keep_freed_memory_takes_glibc_settings():

@@ -21,6 +21,9 @@ class PatchDiscriminator(nn.Module):
     def __init__(self, use_coords: bool = True, ndf: int = 64, n_layers: int = 3):
         super().__init__()
         self.use_coords = use_coords
+        # the training step's fast path (reference_step: false) may take the discriminator step's scores of this
+        # step's own fake maps from L_G's forward of them (train/loop.py); False forwards them again
+        self.reuse_fake_forward = True
         layers: list[nn.Module] = [nn.Conv2d(3 if use_coords else 1, ndf, 4, 2, 1), nn.LeakyReLU(0.2, True)]
         mult = 1
         for n in range(1, n_layers + 1):
@@ -67,22 +70,31 @@ class ImagePool:
         self.generator = torch.Generator().manual_seed(seed)
 
     def query(self, maps: torch.Tensor) -> torch.Tensor:
+        """(B, ...) new maps -> (B, ...) the maps the discriminator step sees (detached), the pool updated."""
+        return self.query_sources(maps)[0]
+
+    def query_sources(self, maps: torch.Tensor) -> tuple[torch.Tensor, list[bool]]:
+        """:meth:`query`, and per returned map whether it is the new map itself (True) or a stored one (False).
+        The same random draws as :meth:`query`: the two return the same maps and leave the same pool."""
         if self.size <= 0:
-            return maps
-        out = []
+            return maps, [True] * maps.shape[0]
+        out, own = [], []
         for m in maps.detach():
             m = m.unsqueeze(0)
             if len(self.images) < self.size:
                 self.images.append(m.cpu().clone())
                 out.append(m)
+                own.append(True)
             elif torch.rand(1, generator=self.generator).item() > 0.5:
                 i = int(torch.randint(0, self.size, (1,), generator=self.generator).item())
                 old = self.images[i].to(m.device)
                 self.images[i] = m.cpu().clone()
                 out.append(old)
+                own.append(False)
             else:
                 out.append(m)
-        return torch.cat(out, 0)
+                own.append(True)
+        return torch.cat(out, 0), own
 
     def state_dict(self) -> dict:
         return {"size": self.size, "images": [t.clone() for t in self.images],

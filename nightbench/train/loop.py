@@ -309,21 +309,38 @@ class Trainer:
                "smoothness": float(terms["smoothness"].detach()), "sbm_threshold": terms["threshold"],
                "mask_share": float(1 - terms["won"].mean()), "g_loss": float("nan"), "d_loss": float("nan")}
         disp0 = disps[0].float()
+        view_loss, fake_scores, grad_disp0 = loss, None, None
         if self.pbr:
             ref = self._reference_disparity(cur.shape[0])
+            # the discriminator step's fake maps, drawn now (the pool has its own generator: the same draws and
+            # maps as after the generator step); own[i]: map i is this step's own
+            fake, own = self.pool.query_sources(disp0.detach())
             # L_G's gradient reaches the discriminator's weights too, and the discriminator step clears it: the
             # fast step skips computing it (and DDP's reduction of it) by calling the network outside DDP
             disc = dist_.unwrap(self.disc) if self.fast else self.disc
+            # when every pooled map is this step's own, the discriminator step would forward the same maps through
+            # the same weights (instance norm: each map's scores are its own): the fast step forwards them once, on
+            # a leaf whose graph to the weights is kept for that step, and hands L_G's gradient at the leaf to the
+            # generator's backward
+            reuse = self.fast and disc.reuse_fake_forward and all(own)
+            x = disp0.detach().requires_grad_() if reuse else disp0
             with torch.autocast(device_type=dev.type, enabled=self.amp):
-                g_loss = lsgan_g_loss(disc(disp0).float())
+                scores = disc(x).float()
+                g_loss = lsgan_g_loss(scores)
+            if reuse:
+                fake_scores = scores
+                (grad_disp0,) = torch.autograd.grad(self.scaler_g.scale(r.g_weight * g_loss), x, retain_graph=True)
             loss = loss + r.g_weight * g_loss
             out["g_loss"] = float(g_loss.detach())
         self.optim_g.zero_grad(set_to_none=True)
-        self.scaler_g.scale(loss).backward(inputs=self.g_params if self.fast else None)
+        if grad_disp0 is None:
+            self.scaler_g.scale(loss).backward(inputs=self.g_params if self.fast else None)
+        else:  # the same gradients: L_G's arrives at disp0 first, as it does through the joined graph
+            torch.autograd.backward([self.scaler_g.scale(view_loss), disp0], [None, grad_disp0], inputs=self.g_params)
         self.scaler_g.step(self.optim_g)
         self.scaler_g.update()
         if self.pbr:
-            out["d_loss"] = self._discriminator_step(ref, disp0.detach())
+            out["d_loss"] = self._discriminator_step(ref, fake, fake_scores)
         out["loss"] = float(loss.detach())
         self.last_preview = Preview(cur[0], terms["enhanced"][0], terms["won"][0], disps[0][0].detach())
         return out
@@ -372,14 +389,23 @@ class Trainer:
         return {"photometric": photometric, "smoothness": smooth_total, "threshold": threshold, "won": won,
                 "enhanced": cur_p}
 
-    def _discriminator_step(self, ref: torch.Tensor, fake_disp: torch.Tensor) -> float:
-        """One discriminator step on real ``ref`` and pooled fake (night) disparities (B, 1, H, W); returns L_D."""
-        fake = self.pool.query(fake_disp)
+    def _discriminator_step(self, ref: torch.Tensor, fake: torch.Tensor, fake_scores: torch.Tensor | None = None
+                            ) -> float:
+        """One discriminator step on real ``ref`` and pooled fake (night) disparities ``fake`` (B, 1, H, W, both
+        without gradient); returns L_D. ``fake_scores``: the discriminator's scores of ``fake`` (B, 1, h, w) already
+        computed with these weights and with their graph to them (L_G's forward of the step's own maps); then only
+        ``ref`` is forwarded and the backward reaches the discriminator's weights only."""
         with torch.autocast(device_type=self.dev.type, enabled=self.amp):
-            scores = self.disc(torch.cat([ref, fake], 0)).float()
-        d_loss = lsgan_d_loss(scores[: ref.shape[0]], scores[ref.shape[0]:])
+            if fake_scores is None:
+                scores = self.disc(torch.cat([ref, fake], 0)).float()
+                real_scores, fake_scores = scores[: ref.shape[0]], scores[ref.shape[0]:]
+                inputs = None
+            else:
+                real_scores = self.disc(ref).float()
+                inputs = list(self.disc.parameters())
+        d_loss = lsgan_d_loss(real_scores, fake_scores)
         self.optim_d.zero_grad(set_to_none=True)
-        self.scaler_d.scale(self.cfg.d_weight * d_loss).backward()
+        self.scaler_d.scale(self.cfg.d_weight * d_loss).backward(inputs=inputs)
         self.scaler_d.step(self.optim_d)
         self.scaler_d.update()
         return float(d_loss.detach())
