@@ -7,9 +7,10 @@
   gradients, weights and BatchNorm buffers as ``reference_step: true``, exactly.
 - The discriminator step taking the scores of the step's own pooled maps from L_G's forward: from the same state,
   the same pool draws, the generator's gradients bit for bit and the discriminator's to batch-shape rounding.
-- To float rounding: the sub-pixel up-convolution (4 instead of 9 multiply-adds per output) is the same
-  function as upsample-then-convolve; in float32 its outputs and gradients are no farther from a float64
-  evaluation than the plain path's, and one full step with every change on keeps the losses to 1e-6 relative and
+- To float rounding: the sub-pixel up-convolution (4 instead of 9 multiply-adds per output; a transposed
+  convolution, or four phases of one 2x2 convolution on large maps) is the same function as
+  upsample-then-convolve; in float32 its outputs and gradients are no farther from a float64 evaluation than the
+  plain path's, and one full step with every change on keeps the losses to 1e-6 relative and
   each network's gradient to 1e-5 relative L2 (measured 2e-6; the float32 sums of the two paths round differently,
   and at the rc input a pixel whose reprojection terms tie to rounding can change winner, so there the difference
   is ~5e-4: less than the 6e-3 by which the reference step itself differs between one and two threads).
@@ -23,6 +24,7 @@ import torch.nn.functional as F
 from support.rnw_toy import SMALL, write_rnw_toy
 
 from nightbench.datasets.dataset import open_dataset
+from nightbench.models import depth_net
 from nightbench.models.depth_net import UpConv, set_subpixel
 from nightbench.models.losses import SSIMTarget, mean_filter3, ssim_distance
 from nightbench.train import distributed as dist_
@@ -41,8 +43,12 @@ def _upconv_outputs(m: UpConv, x: torch.Tensor, g: torch.Tensor, subpixel: bool)
     return [y.detach(), *torch.autograd.grad(y, [x, m.conv.weight, m.conv.bias], g)]
 
 
+@pytest.mark.parametrize("phase", [False, True], ids=["transposed", "phases"])
 @pytest.mark.parametrize("cin,cout,h,w", [(8, 4, 24, 33), (16, 8, 37, 20), (32, 16, 40, 72)])
-def test_subpixel_upconv_is_upsample_then_convolve(cin, cout, h, w):
+def test_subpixel_upconv_is_upsample_then_convolve(cin, cout, h, w, phase, monkeypatch):
+    """Both sub-pixel forms (the transposed convolution; the four-phase convolution, taken from PHASE_MIN_PIXELS
+    input pixels, here forced) against upsample-then-convolve in float64 and float32."""
+    monkeypatch.setattr(depth_net, "PHASE_MIN_PIXELS", 0 if phase else 10 ** 9)
     torch.manual_seed(cin + h)
     m = UpConv(cin, cout)
     x, g = torch.randn(1, cin, h, w), torch.randn(1, cout, 2 * h, 2 * w)

@@ -49,18 +49,54 @@ def _conv3x3(cin: int, cout: int) -> nn.Conv2d:
 # nearest-upsampled map, output row 2i reads input rows (i-1, i, i) and row 2i+1 rows (i, i, i+1), so taps 3, 1
 # (output row 2i) and 2, 0 (row 2i+1) of a 4-tap kernel carry w0, w1+w2 and w0+w1, w2.
 _TAPS = ((0.0, 0.0, 1.0), (0.0, 1.0, 1.0), (1.0, 1.0, 0.0), (1.0, 0.0, 0.0))
+# The same sums per output phase: output row 2i + a reads the edge-padded input's rows i + a, i + a + 1 (padded
+# coordinates) with the 3x3 rows (w0, w1 + w2) for a = 0 and (w0 + w1, w2) for a = 1; indexed (a, tap, 3x3 row).
+_PHASE_TAPS = (((1.0, 0.0, 0.0), (0.0, 1.0, 1.0)), ((1.0, 1.0, 0.0), (0.0, 0.0, 1.0)))
 SUBPIXEL_MIN_PIXELS = 512  # below this input area (10x18 at the rc recipe's 1/32) the plain path is faster on CPU
+PHASE_MIN_PIXELS = 32768  # from this input area (160x288 at rc's 1/2) the four-phase convolution is faster on CPU
+
+
+
+def _phase_view(z: torch.Tensor) -> torch.Tensor:
+    """(B, 4C, H + 1, W + 1) phase maps, channel 4c + 2a + b holding output pixels (2i + a, 2j + b) at (i + a, j + b)
+    -> a (B, C, H, 2, W, 2) view of them, element (c, i, a, j, b) = z[4c + 2a + b, i + a, j + b]."""
+    b, _, h1, w1 = z.shape
+    sb, sc, sh, sw = z.stride()
+    return z.as_strided((b, z.shape[1] // 4, h1 - 1, 2, w1 - 1, 2),
+                        (sb, 4 * sc, sh, 2 * sc + sh, sw, sc + sw), z.storage_offset())
+
+
+class _Interleave(torch.autograd.Function):
+    """(B, 4C, H + 1, W + 1) phase maps -> (B, C, 2H, 2W): each output pixel copied from its phase's map
+    (one gather pass); backward scatters the gradient back into zeroed phase maps (one pass, no overlap)."""
+
+    @staticmethod
+    def forward(ctx, z: torch.Tensor) -> torch.Tensor:
+        ctx.shape = z.shape
+        b, c4, h1, w1 = z.shape
+        return _phase_view(z).reshape(b, c4 // 4, 2 * (h1 - 1), 2 * (w1 - 1))
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
+        gz = grad.new_zeros(ctx.shape)
+        view = _phase_view(gz)
+        view.copy_(grad.reshape(view.shape))
+        return gz
 
 
 class UpConv(nn.Module):
-    """Nearest x2 upsampling, 3x3 reflect-padded convolution, LeakyReLU(0.01).
+    """Nearest x2 upsampling, 3x3 reflect-padded convolution, LeakyReLU(0.01): (B, cin, H, W) -> (B, cout, 2H, 2W).
 
-    With ``subpixel`` (the default) the same function is computed without making the upsampled map: a stride-2
-    transposed convolution whose 4x4 kernel sums the 3x3 weights that fall on one input pixel, on the input
-    padded by edge replication (the upsampled map's reflected border is the input's edge pixel). That is 4 instead
-    of 9 multiply-adds per output pixel and channel, forward and backward; parameters and their names are
-    unchanged, and results differ only by float rounding (closer to a float64 evaluation than the plain path,
-    tests/test_train_speed.py)."""
+    With ``subpixel`` (the default) the same function is computed without making the upsampled map: each output
+    pixel (2i + a, 2j + b) is a 2x2 convolution of the input padded by edge replication (the upsampled map's
+    reflected border is the input's edge pixel) whose weights sum the 3x3 weights that fall on one input pixel.
+    That is 4 instead of 9 multiply-adds per output pixel and channel, forward and backward. Computed as a
+    stride-2 transposed convolution with a 4x4 kernel, or, from ``PHASE_MIN_PIXELS`` input pixels, as one 2x2
+    convolution to 4 cout phase channels interleaved by one copy (oneDNN's transposed convolution hands its
+    result back through a reorder copy, 70-100 ms there on one core, the interleave 10 ms). Parameters and their
+    names are unchanged, and results differ only by float rounding (closer to a float64 evaluation than the plain
+    path, tests/test_train_speed.py)."""
 
     def __init__(self, cin: int, cout: int):
         super().__init__()
@@ -69,14 +105,18 @@ class UpConv(nn.Module):
         self.subpixel = True
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if not self.subpixel or x.shape[-1] * x.shape[-2] < SUBPIXEL_MIN_PIXELS:
+        pixels = x.shape[-1] * x.shape[-2]
+        if not self.subpixel or pixels < SUBPIXEL_MIN_PIXELS:
             return self.act(self.conv(F.interpolate(x, scale_factor=2.0, mode="nearest")))
-        w = self.conv.weight
+        w, bias = self.conv.weight, self.conv.bias
+        xp = F.pad(x, (1, 1, 1, 1), mode="replicate")
+        if pixels >= PHASE_MIN_PIXELS:
+            taps = torch.tensor(_PHASE_TAPS, dtype=w.dtype, device=w.device)
+            kernel = torch.einsum("atp,oipq,buq->oabitu", taps, w, taps).reshape(4 * w.shape[0], w.shape[1], 2, 2)
+            return self.act(_Interleave.apply(F.conv2d(xp, kernel, bias.repeat_interleave(4))))
         taps = torch.tensor(_TAPS, dtype=w.dtype, device=w.device)
         kernel = torch.einsum("kp,oipq,lq->iokl", taps, w, taps)  # (cin, cout, 4, 4)
-        y = F.conv_transpose2d(F.pad(x, (1, 1, 1, 1), mode="replicate"), kernel, self.conv.bias, stride=2,
-                               padding=3)
-        return self.act(y)
+        return self.act(F.conv_transpose2d(xp, kernel, bias, stride=2, padding=3))
 
 
 def set_subpixel(net: nn.Module, on: bool) -> None:
