@@ -3,17 +3,18 @@
 - Bit for bit: the target's SSIM statistics and the SBM percentiles once per step, SSIM's mean filters as shifted
   slices, L_G's backward without the discriminator's weight gradients, the daytime frames loaded ahead on a
   thread, glibc keeping freed memory: two full RNW steps (PBR + MCIE + SBM) with ``reference_step: false``, the
-  sub-pixel up-convolution switched off and the discriminator's forward not reused give the same losses,
-  gradients, weights and BatchNorm buffers as ``reference_step: true``, exactly.
+  depth network's rounding-level forms (``set_subpixel``) switched off and the discriminator's forward not reused
+  give the same losses, gradients, weights and BatchNorm buffers as ``reference_step: true``, exactly.
 - The discriminator step taking the scores of the step's own pooled maps from L_G's forward: from the same state,
   the same pool draws, the generator's gradients bit for bit and the discriminator's to batch-shape rounding.
 - To float rounding: the sub-pixel up-convolution (4 instead of 9 multiply-adds per output; a transposed
-  convolution, or four phases of one 2x2 convolution on large maps) is the same function as
-  upsample-then-convolve; in float32 its outputs and gradients are no farther from a float64 evaluation than the
-  plain path's, and one full step with every change on keeps the losses to 1e-6 relative and
-  each network's gradient to 1e-5 relative L2 (measured 2e-6; the float32 sums of the two paths round differently,
-  and at the rc input a pixel whose reprojection terms tie to rounding can change winner, so there the difference
-  is ~5e-4: less than the 6e-3 by which the reference step itself differs between one and two threads).
+  convolution, or four phases of one 2x2 convolution on large maps) and the disparity heads' tap-sum form are the
+  same functions as upsample-then-convolve and the direct convolution; in float32 their outputs and gradients are
+  no farther from a float64 evaluation than the plain path's, and one full step with every change on keeps the
+  losses to 1e-6 relative and each network's gradient to 1e-5 relative L2 once each pixel's minimum-reprojection
+  winner is pinned to the reference step's (a pixel whose terms tie to rounding can change winner: one such pixel
+  of 8192 moves the depth gradient by ~1e-4; at the rc input the unpinned difference is ~5e-4, less than the 6e-3
+  by which the reference step itself differs between one and two threads).
 """
 
 from __future__ import annotations
@@ -25,9 +26,10 @@ from support.rnw_toy import SMALL, write_rnw_toy
 
 from nightbench.datasets.dataset import open_dataset
 from nightbench.models import depth_net
-from nightbench.models.depth_net import UpConv, set_subpixel
-from nightbench.models.losses import SSIMTarget, mean_filter3, ssim_distance
+from nightbench.models.depth_net import DispHead, UpConv, set_subpixel
+from nightbench.models.losses import SSIMTarget, mean_filter3, min_reprojection, ssim_distance
 from nightbench.train import distributed as dist_
+from nightbench.train import loop as loop_module
 from nightbench.train.data import collate
 from nightbench.train.loop import Trainer
 from nightbench.train.memory import keep_freed_memory
@@ -64,6 +66,51 @@ def test_subpixel_upconv_is_upsample_then_convolve(cin, cout, h, w, phase, monke
         err_sub = float((s.double() - t).norm() / t.norm())
         assert err_sub <= 2 * err_plain + 1e-7, (name, err_sub, err_plain)
         assert float((s - p).norm() / p.norm()) < 1e-5, name
+
+
+@pytest.mark.parametrize("cin,h,w", [(64, 40, 56), (128, 21, 30), (8, 2, 3)])
+def test_tap_sum_head_is_the_direct_convolution(cin, h, w, monkeypatch):
+    """A disparity head as a 1x1 convolution to per-tap maps and their shifted sum (taken from TAP_SUM_MIN_PIXELS,
+    here forced): the 3x3 reflect-padded convolution's function (equal in float64), in float32 no farther from
+    float64 than the direct convolution."""
+    monkeypatch.setattr(depth_net, "TAP_SUM_MIN_PIXELS", 0)
+    torch.manual_seed(cin + h)
+    m = DispHead(cin)
+    x, g = torch.randn(2, cin, h, w), torch.randn(2, 1, h, w)
+
+    def outputs(net: DispHead, x: torch.Tensor, g: torch.Tensor, tap_sum: bool) -> list[torch.Tensor]:
+        net.tap_sum = tap_sum
+        x = x.detach().requires_grad_()
+        y = net(x)
+        return [y.detach(), *torch.autograd.grad(y, [x, net.weight, net.bias], g)]
+
+    m64 = DispHead(cin).double()
+    m64.load_state_dict(m.state_dict())
+    truth = outputs(m64, x.double(), g.double(), tap_sum=False)
+    for a, b in zip(truth, outputs(m64, x.double(), g.double(), tap_sum=True)):
+        torch.testing.assert_close(b, a, rtol=1e-10, atol=1e-10)
+    direct, taps = outputs(m, x, g, tap_sum=False), outputs(m, x, g, tap_sum=True)
+    for name, d, s, t in zip(("output", "d/dx", "d/dweight", "d/dbias"), direct, taps, truth):
+        err_direct = float((d.double() - t).norm() / t.norm())
+        err_taps = float((s.double() - t).norm() / t.norm())
+        assert err_taps <= 2 * err_direct + 1e-7, (name, err_taps, err_direct)
+
+
+def test_tap_sum_head_skips_small_maps():
+    m = DispHead(4)
+    x = torch.randn(1, 4, 64, 64)  # 4096 pixels: below TAP_SUM_MIN_PIXELS, the direct convolution either way
+    a = m(x)
+    m.tap_sum = False
+    assert torch.equal(a, m(x))
+
+
+def test_set_subpixel_switches_heads_and_upconvs():
+    net = depth_net.DepthNet(18)
+    set_subpixel(net, False)
+    assert not any(m.subpixel for m in net.modules() if isinstance(m, UpConv))
+    assert not any(m.tap_sum for m in net.modules() if isinstance(m, DispHead))
+    set_subpixel(net, True)
+    assert all(m.tap_sum for m in net.modules() if isinstance(m, DispHead))
 
 
 def test_subpixel_upconv_skips_small_maps():
@@ -183,10 +230,51 @@ def test_reused_discriminator_forward_keeps_the_step(toy):
     assert 0 < reused < 5  # both kinds of step were taken
 
 
-def test_fast_step_keeps_losses_and_gradients(toy):
+class _PinnedWinners:
+    """Stands in for ``min_reprojection`` in the training loop: computes it, records each pixel's winning term
+    (reference step) or makes the recorded winners win (fast step), so that the two steps' gradients compare the
+    same terms. Where a pixel's two best terms lie within rounding of each other (the tie noise is 1e-5 randn),
+    any float re-ordering may change its winner, and one such pixel of the test's 8192 per scale moves the depth
+    gradient by ~1e-4 relative L2; ``gaps`` keeps, per changed winner, how far the pinned term is from the best."""
+
+    def __init__(self) -> None:
+        self.recorded: list[torch.Tensor] = []
+        self.replay: list[torch.Tensor] | None = None
+        self.gaps: list[float] = []
+
+    def __call__(self, reprojection, identity, identity_masks=None, noise=None):
+        loss, won = min_reprojection(reprojection, identity, identity_masks, noise)
+        idt = torch.cat(identity, 1) + noise
+        if identity_masks is not None:
+            idt = idt * torch.cat(identity_masks, 1)
+        both = torch.cat([idt, torch.cat(reprojection, 1)], 1)  # min_reprojection's candidates
+        best = both.argmin(1, keepdim=True)
+        assert torch.equal(both.gather(1, best), loss)
+        if self.replay is None:
+            self.recorded.append(best)
+            return loss, won
+        pinned = self.replay.pop(0)
+        changed = pinned != best
+        self.gaps += (both.gather(1, pinned) - loss)[changed].tolist()
+        return both.gather(1, pinned), (pinned >= idt.shape[1]).to(loss.dtype)
+
+
+def test_fast_step_keeps_losses_and_gradients(toy, monkeypatch):
+    """Every default speed change on, the size-gated forms (four-phase up-convolution, tap-sum heads) forced at
+    the test's 64x64: the losses to 1e-6 relative, each network's gradient to 1e-5 relative L2 with each pixel's
+    minimum-reprojection winner pinned to the reference step's; winners that the float re-ordering changes are
+    ties to the tie noise's scale (a gap under 1e-5) and rare."""
+    monkeypatch.setattr(depth_net, "PHASE_MIN_PIXELS", 0)
+    monkeypatch.setattr(depth_net, "TAP_SUM_MIN_PIXELS", 0)
     ref, fast = _trainer(toy, reference=True), _trainer(toy, reference=False)
+    pins = _PinnedWinners()
+    monkeypatch.setattr(loop_module, "min_reprojection", pins)
     batch = collate([ref.data[i] for i in (0, 1)])
-    (out_r, grads_r), (out_f, grads_f) = _step(ref, batch), _step(fast, batch)
+    out_r, grads_r = _step(ref, batch)
+    pins.replay = list(pins.recorded)
+    out_f, grads_f = _step(fast, batch)
+    assert pins.replay == [] and len(pins.recorded) == 5
+    assert len(pins.gaps) <= 4 and all(0 <= g < 1e-5 for g in pins.gaps), pins.gaps
     for k in LOSSES:
         assert out_f[k] == pytest.approx(out_r[k], rel=1e-6, abs=1e-12), k
     for net in ("depth", "pose", "disc"):

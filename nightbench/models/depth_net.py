@@ -54,7 +54,13 @@ _TAPS = ((0.0, 0.0, 1.0), (0.0, 1.0, 1.0), (1.0, 1.0, 0.0), (1.0, 0.0, 0.0))
 _PHASE_TAPS = (((1.0, 0.0, 0.0), (0.0, 1.0, 1.0)), ((1.0, 1.0, 0.0), (0.0, 0.0, 1.0)))
 SUBPIXEL_MIN_PIXELS = 512  # below this input area (10x18 at the rc recipe's 1/32) the plain path is faster on CPU
 PHASE_MIN_PIXELS = 32768  # from this input area (160x288 at rc's 1/2) the four-phase convolution is faster on CPU
-
+# Disparity heads take the tap-sum form from this map area: at 288x160 and 576x320 (the rc recipe's two largest
+# heads) it takes 12 and 48 ms forward and backward against the direct convolution's 37 and 146 ms (one core); at
+# 144x80 both take 18 ms. That also keeps a 64x64 step bit for bit as before: there (random networks, nearly
+# constant maps) the discriminator's float32 gradients are ill-conditioned (3.6e-3 relative L2 from float64, with
+# either head form), and with the tap-sum form the rounding by which tests/test_train_release_step.py's restated
+# release differs moves them and the decoder's by up to 6e-4 (with the direct form 6e-6; that test allows 1e-4)
+TAP_SUM_MIN_PIXELS = 16384
 
 
 def _phase_view(z: torch.Tensor) -> torch.Tensor:
@@ -119,11 +125,63 @@ class UpConv(nn.Module):
         return self.act(F.conv_transpose2d(xp, kernel, bias, stride=2, padding=3))
 
 
+class _TapSum(torch.autograd.Function):
+    """(B, 9C, H + 2, W + 2) per-tap maps, channels 9 groups of C in row-major tap order -> (B, C, H, W): output
+    (i, j) = sum over taps (p, q) of map (p, q) at (i + p, j + q), added tap by tap in that order. Backward copies
+    the gradient into each tap's window of zeroed maps (the windows lie in different channels: no overlap)."""
+
+    @staticmethod
+    def forward(ctx, z: torch.Tensor) -> torch.Tensor:
+        ctx.shape = z.shape
+        c, h, w = z.shape[1] // 9, z.shape[-2] - 2, z.shape[-1] - 2
+        s = z[:, 0:c, 0:h, 0:w] + z[:, c:2 * c, 0:h, 1:w + 1]
+        for t in range(2, 9):
+            p, q = divmod(t, 3)
+            s += z[:, t * c:(t + 1) * c, p:p + h, q:q + w]
+        return s
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
+        gz = grad.new_zeros(ctx.shape)
+        c, (h, w) = grad.shape[1], grad.shape[-2:]
+        for t in range(9):
+            p, q = divmod(t, 3)
+            gz[:, t * c:(t + 1) * c, p:p + h, q:q + w] = grad
+        return gz
+
+
+class DispHead(nn.Conv2d):
+    """A disparity head's 3x3 reflect-padded convolution (cin -> 1, with bias; the parameters of an nn.Conv2d):
+    (B, cin, H, W) -> (B, 1, H, W), before the sigmoid.
+
+    With ``tap_sum`` (the default) and from ``TAP_SUM_MIN_PIXELS`` pixels the same function is computed as a 1x1
+    convolution to one map per tap (9 channels, an einsum), their reflect padding and the sum of the nine shifted
+    maps: oneDNN's direct convolution to a single output channel runs at a fraction of its speed (at the rc
+    recipe's full resolution, one core: 55 ms forward and 92 ms backward, the tap-sum form 15 and 34 ms), and the
+    padding copies 9 channels instead of cin. Results differ by float rounding only (closer to a float64
+    evaluation than the direct convolution, tests/test_train_speed.py)."""
+
+    def __init__(self, cin: int):
+        super().__init__(cin, 1, 3, padding=1, padding_mode="reflect", bias=True)
+        self.tap_sum = True
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.tap_sum or x.shape[-1] * x.shape[-2] < TAP_SUM_MIN_PIXELS:
+            return super().forward(x)
+        w = self.weight  # (cout, cin, 3, 3) -> (9 cout, cin), tap-major
+        taps = torch.einsum("tc,bchw->bthw", w.permute(2, 3, 0, 1).reshape(9 * w.shape[0], w.shape[1]), x)
+        return _TapSum.apply(F.pad(taps, (1, 1, 1, 1), mode="reflect")) + self.bias.view(1, -1, 1, 1)
+
+
 def set_subpixel(net: nn.Module, on: bool) -> None:
-    """Switch every :class:`UpConv` in ``net`` to the sub-pixel path (on) or the plain upsample-then-convolve path."""
+    """Switch every rounding-level reformulation in ``net`` on or off: each :class:`UpConv`'s sub-pixel path (off:
+    upsample-then-convolve) and each :class:`DispHead`'s tap-sum form (off: the direct convolution)."""
     for m in net.modules():
         if isinstance(m, UpConv):
             m.subpixel = bool(on)
+        elif isinstance(m, DispHead):
+            m.tap_sum = bool(on)
 
 
 class DepthDecoder(nn.Module):
@@ -138,7 +196,7 @@ class DepthDecoder(nn.Module):
         self.conv = nn.ModuleList(_conv3x3(i, o) for i, o in conv_io)
         self.up = nn.ModuleList(UpConv(i, o) for i, o in up_io)
         self.act = nn.LeakyReLU(LEAKY_SLOPE)
-        self.heads = nn.ModuleDict({str(s): _conv3x3(up_io[s][1], 1) for s in self.scales})
+        self.heads = nn.ModuleDict({str(s): DispHead(up_io[s][1]) for s in self.scales})
 
     def forward(self, features: list[torch.Tensor]) -> dict[int, torch.Tensor]:
         x = self.up[4](self.act(self.conv[4](self.reduce[4](features[4]))))
