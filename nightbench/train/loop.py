@@ -288,10 +288,7 @@ class Trainer:
         batch: ``images`` (B, 3, 3, H, W) frames (t-1, t, t+1) RGB in [0, 1], ``K`` (B, 3, 3) pixels. Returns the
         logged scalars; the step's preview tensors are kept in :attr:`last_preview`."""
         r, dev = self.cfg, self.dev
-        lr = learning_rate(r, self.step, self.epoch)
-        for opt in [self.optim_g] + ([self.optim_d] if self.pbr else []):
-            for g in opt.param_groups:
-                g["lr"] = lr
+        lr = self._set_learning_rate()
         self.depth.train()
         self.pose.train()
         imgs = batch["images"].to(dev, non_blocking=True)
@@ -344,6 +341,14 @@ class Trainer:
         out["loss"] = float(loss.detach())
         self.last_preview = Preview(cur[0], terms["enhanced"][0], terms["won"][0], disps[0][0].detach())
         return out
+
+    def _set_learning_rate(self) -> float:
+        """This step's learning rate (the recipe's schedule), set on every optimiser; returns it."""
+        lr = learning_rate(self.cfg, self.step, self.epoch)
+        for opt in [self.optim_g] + ([self.optim_d] if self.pbr else []):
+            for g in opt.param_groups:
+                g["lr"] = lr
+        return lr
 
     def _view_synthesis_losses(self, cur: torch.Tensor, sources: list[torch.Tensor], disps: dict[int, torch.Tensor],
                                T_src_tgt: list[torch.Tensor], K: torch.Tensor) -> dict[str, Any]:
