@@ -120,18 +120,44 @@ def label(c: dict) -> str:
     return "reference step" if c["reference"] else ("mixed precision" if c["amp"] else "this step")
 
 
+def cpu_seconds() -> tuple[float, float] | None:
+    """(busy CPU seconds of the whole machine, CPU seconds of this process's finished children) so far, from
+    /proc/stat and getrusage; None where there is no /proc/stat."""
+    import resource
+
+    try:
+        fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    except (OSError, ValueError):
+        return None
+    ticks = os.sysconf("SC_CLK_TCK")
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return (sum(fields) - fields[3] - fields[4]) / ticks, kids.ru_utime + kids.ru_stime
+
+
 def run_child(spec: dict) -> dict:
+    """One configuration in a fresh process: its result, the load average before it (``load``) and how many cores
+    other processes kept busy meanwhile on average (``others``, None where unknown)."""
     env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     env["OMP_NUM_THREADS"] = str(spec["threads"])
+    load, before, t0 = os.getloadavg()[0], cpu_seconds(), time.perf_counter()
     p = subprocess.run([sys.executable, __file__, "--child", json.dumps(spec)], capture_output=True, text=True,
                        env=env, cwd=ROOT)
     if p.returncode != 0:
         raise SystemExit(f"child failed ({label(spec)}, {spec['recipe']}, {spec['threads']} threads):\n{p.stderr}")
-    return json.loads(p.stdout.strip().splitlines()[-1])
+    after, wall = cpu_seconds(), time.perf_counter() - t0
+    others = None
+    if before is not None and after is not None:
+        others = max(0.0, (after[0] - before[0]) - (after[1] - before[1])) / wall
+    return {**json.loads(p.stdout.strip().splitlines()[-1]), "load": load, "others": others}
 
 
-def table(rows: list[dict], device: str, batch: int, load: float) -> str:
-    lines = [f"Device: {device}; batch {batch}; load average at start {load:.2f}; median of the timed iterations.",
+def table(rows: list[dict], device: str, batch: int, load: float, quiet: dict) -> str:
+    """The markdown table; ``quiet``: the highest load average before a configuration and the most cores other
+    processes kept busy during one (None where unknown)."""
+    others = ("other processes' CPU use unknown" if quiet["others"] is None else
+              f"other processes kept at most {quiet['others']:.2f} cores busy during one")
+    lines = [f"Device: {device}; batch {batch}; load average at start {load:.2f} (at most {quiet['load']:.2f} before "
+             f"a configuration; {others}); median of the timed iterations.",
              "", "| recipe (input) | threads | step | s / iteration | iterations / s | images / s | speed-up |",
              "| --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
@@ -170,23 +196,28 @@ def main() -> None:
     print(f"{device}; batch {args.batch}; load average {load:.2f}", flush=True)
     configs = configurations(args)
     times: dict[int, list[float]] = {i: [] for i in range(len(configs))}
+    quiet: dict = {"load": load, "others": 0.0}
     with tempfile.TemporaryDirectory() as tmp:
         data = {r: prepare(Path(tmp), r, args.batch) for r in args.recipes.split(",")}
         for rnd in range(args.rounds):
             for i, c in enumerate(configs):
                 spec = {**c, **data[c["recipe"]], "batch": args.batch, "steps": args.steps, "device": args.device,
                         "out": str(Path(tmp) / f"run{i}")}
-                got = run_child(spec)["seconds"]
+                res = run_child(spec)
+                got = res["seconds"]
                 times[i] += got
+                quiet = {"load": max(quiet["load"], res["load"]),
+                         "others": None if res["others"] is None else max(quiet["others"] or 0.0, res["others"])}
+                busy = "" if res["others"] is None else f" (others: {res['others']:.2f} cores)"
                 print(f"round {rnd + 1}: {c['recipe']} {c['threads']} thread(s) {label(c):16s} "
-                      + " ".join(f"{t:.2f}" for t in got) + " s", flush=True)
+                      + " ".join(f"{t:.2f}" for t in got) + f" s; load {res['load']:.2f}{busy}", flush=True)
     rows = []
     for i, c in enumerate(configs):
         s = statistics.median(times[i])
         ref = next(j for j, d in enumerate(configs) if d["recipe"] == c["recipe"] and d["threads"] == c["threads"]
                    and d["reference"])
         rows.append({**c, "s": s, "speedup": statistics.median(times[ref]) / s})
-    text = table(rows, device, args.batch, load)
+    text = table(rows, device, args.batch, load, quiet)
     print("\n" + text)
     if args.record:
         record(text)
