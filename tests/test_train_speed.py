@@ -10,9 +10,10 @@
 - To float rounding: the sub-pixel up-convolution (4 instead of 9 multiply-adds per output; a transposed
   convolution, or four phases of one 2x2 convolution on large maps) and the disparity heads' tap-sum form are the
   same functions as upsample-then-convolve and the direct convolution; in float32 their outputs and gradients are
-  no farther from a float64 evaluation than the plain path's, and one full step with every change on keeps the
-  losses to 1e-6 relative and each network's gradient to 1e-5 relative L2 once each pixel's minimum-reprojection
-  winner is pinned to the reference step's (a pixel whose terms tie to rounding can change winner: one such pixel
+  no farther from a float64 evaluation than the plain path's. One full step with every change on, each pixel's
+  minimum-reprojection winner pinned to the reference step's, is the reference step's function: in float64 the
+  losses and gradients agree to 1e-6 relative (to ~1e-14 in fact); in float32 the losses to 1e-6 relative and each
+  network's gradient to 1e-5 relative L2 (a pixel whose terms tie to rounding can change winner: one such pixel
   of 8192 moves the depth gradient by ~1e-4; at the rc input the unpinned difference is ~5e-4, less than the 6e-3
   by which the reference step itself differs between one and two threads).
 """
@@ -259,26 +260,49 @@ class _PinnedWinners:
         return both.gather(1, pinned), (pinned >= idt.shape[1]).to(loss.dtype)
 
 
-def test_fast_step_keeps_losses_and_gradients(toy, monkeypatch):
-    """Every default speed change on, the size-gated forms (four-phase up-convolution, tap-sum heads) forced at
-    the test's 64x64: the losses to 1e-6 relative, each network's gradient to 1e-5 relative L2 with each pixel's
-    minimum-reprojection winner pinned to the reference step's; winners that the float re-ordering changes are
-    ties to the tie noise's scale (a gap under 1e-5) and rare."""
-    monkeypatch.setattr(depth_net, "PHASE_MIN_PIXELS", 0)
-    monkeypatch.setattr(depth_net, "TAP_SUM_MIN_PIXELS", 0)
-    ref, fast = _trainer(toy, reference=True), _trainer(toy, reference=False)
+def _in_float64(trainer: Trainer) -> Trainer:
+    """The trainer with its networks in float64 (the same parameters, so its optimisers still hold them)."""
+    for net in (trainer.depth, trainer.pose, trainer.disc, trainer.day_net):
+        net.double()
+    return trainer
+
+
+def _pinned_pair(toy, monkeypatch, dtype: torch.dtype) -> tuple[tuple, tuple]:
+    """One step of the reference and of the fast trainer from the same state in ``dtype``, the fast step's
+    minimum-reprojection winners pinned to the reference step's: ((losses, gradients) of each)."""
     pins = _PinnedWinners()
     monkeypatch.setattr(loop_module, "min_reprojection", pins)
-    batch = collate([ref.data[i] for i in (0, 1)])
-    out_r, grads_r = _step(ref, batch)
+    ref, fast = _trainer(toy, reference=True), _trainer(toy, reference=False)
+    if dtype == torch.float64:  # the same parameters in float64, so the optimisers still hold them
+        for net in (ref.depth, ref.pose, ref.disc, ref.day_net, fast.depth, fast.pose, fast.disc, fast.day_net):
+            net.double()
+    batch = {k: v.to(dtype) if v.is_floating_point() else v for k, v in collate([ref.data[i] for i in (0, 1)]).items()}
+    stepped_ref = _step(ref, batch)
     pins.replay = list(pins.recorded)
-    out_f, grads_f = _step(fast, batch)
+    stepped_fast = _step(fast, batch)
     assert pins.replay == [] and len(pins.recorded) == 5
     assert len(pins.gaps) <= 4 and all(0 <= g < 1e-5 for g in pins.gaps), pins.gaps
+    return stepped_ref, stepped_fast
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32], ids=["float64", "float32"])
+def test_fast_step_keeps_losses_and_gradients(toy, monkeypatch, dtype):
+    """Every default speed change on, the size-gated forms (four-phase up-convolution, tap-sum heads) forced at
+    the test's 64x64, each pixel's minimum-reprojection winner pinned to the reference step's (winners that the
+    float re-ordering changes are ties to the tie noise's scale, a gap under 1e-5, and rare):
+
+    - float64: the fast step computes the reference step's function: the losses and every network's gradient
+      agree to 1e-6 relative (the issue's bound), where rounding cannot hide a change (they agree to ~1e-14);
+    - float32: the losses agree to 1e-6 relative and each network's gradient to 1e-5 relative L2 (float32
+      re-ordering moves a deep network's gradient by a few 1e-6; the reference step differs from itself by far
+      more between one and two threads)."""
+    monkeypatch.setattr(depth_net, "PHASE_MIN_PIXELS", 0)
+    monkeypatch.setattr(depth_net, "TAP_SUM_MIN_PIXELS", 0)
+    (out_r, grads_r), (out_f, grads_f) = _pinned_pair(toy, monkeypatch, dtype)
     for k in LOSSES:
         assert out_f[k] == pytest.approx(out_r[k], rel=1e-6, abs=1e-12), k
     for net in ("depth", "pose", "disc"):
-        assert _grad_rel(grads_r, grads_f, net) < 1e-5, net
+        assert _grad_rel(grads_r, grads_f, net) < (1e-6 if dtype == torch.float64 else 1e-5), net
 
 
 def test_keep_freed_memory_takes_glibc_settings():

@@ -19,8 +19,10 @@ def frame_difference(target: torch.Tensor, source: torch.Tensor) -> torch.Tensor
 
 
 def batch_percentile(diff: torch.Tensor, epsilon: float) -> torch.Tensor:
-    """d_ts (B, 1, H, W) -> scalar: mean over the batch of each image's epsilon-th percentile (0..100)."""
-    q = torch.quantile(diff.detach().flatten(1).float(), epsilon / 100.0, dim=1)
+    """d_ts (B, 1, H, W) -> scalar: mean over the batch of each image's epsilon-th percentile (0..100), in float32
+    (float64 for a float64 d_ts: the double-precision step of tests/test_train_speed.py)."""
+    d = diff.detach().flatten(1)
+    q = torch.quantile(d if d.dtype == torch.float64 else d.float(), epsilon / 100.0, dim=1)
     return q.mean()
 
 

@@ -94,6 +94,12 @@ class Preview(NamedTuple):
     disparity: torch.Tensor
 
 
+def full(t: torch.Tensor) -> torch.Tensor:
+    """A network output in at least float32: autocast's float16/bfloat16 outputs as float32; float32 as it is (the
+    same tensor), and float64 too (the double-precision step of tests/test_train_speed.py)."""
+    return t.float() if t.dtype in (torch.float16, torch.bfloat16) else t
+
+
 def grad_scaler(enabled: bool) -> torch.cuda.amp.GradScaler:
     """CUDA gradient scaler for mixed precision: ``torch.amp.GradScaler`` (torch >= 2.3) or, on older torch,
     ``torch.cuda.amp.GradScaler`` (same state_dict); a no-op when not enabled."""
@@ -298,14 +304,14 @@ class Trainer:
             disps = self.depth(cur)
             # one pose-network call per pair (models/disp_net.py predict_poses): BatchNorm sees one pair at a time
             poses = self.pose(torch.cat([prev, cur], 1), torch.cat([cur, nxt], 1))
-        (aa_p, t_p), (aa_n, t_n) = [(a.float(), t.float()) for a, t in poses]
+        (aa_p, t_p), (aa_n, t_n) = [(full(a), full(t)) for a, t in poses]
         T_src_tgt = [pose_matrix(aa_p, t_p, invert=True), pose_matrix(aa_n, t_n, invert=False)]
         terms = self._view_synthesis_losses(cur, [prev, nxt], disps, T_src_tgt, K)
         loss = terms["photometric"] + terms["smoothness"]
         out = {"lr": lr, "photometric": float(terms["photometric"].detach()),
                "smoothness": float(terms["smoothness"].detach()), "sbm_threshold": terms["threshold"],
                "mask_share": float(1 - terms["won"].mean()), "g_loss": float("nan"), "d_loss": float("nan")}
-        disp0 = disps[0].float()
+        disp0 = full(disps[0])
         view_loss, fake_scores, grad_disp0 = loss, None, None
         if self.pbr:
             ref = self._reference_disparity(cur.shape[0])
@@ -322,7 +328,7 @@ class Trainer:
             reuse = self.fast and disc.reuse_fake_forward and all(own)
             x = disp0.detach().requires_grad_() if reuse else disp0
             with torch.autocast(device_type=dev.type, enabled=self.amp):
-                scores = disc(x).float()
+                scores = full(disc(x))
                 g_loss = lsgan_g_loss(scores)
             if reuse:
                 fake_scores = scores
@@ -373,7 +379,7 @@ class Trainer:
         photometric, smooth_total = 0.0, 0.0
         won, threshold = None, float("nan")
         for s in scales:
-            disp = disps[s].float()
+            disp = full(disps[s])
             disp_full = disp if s == 0 else F.interpolate(disp, (h, w), mode="bilinear", align_corners=False)
             depth = disp_to_depth(disp_full, r.min_depth, r.max_depth)
             reps = [photometric_error(warp_source(sp, depth, T, K), target) for sp, T in zip(src_p, T_src_tgt)]
@@ -402,11 +408,11 @@ class Trainer:
         ``ref`` is forwarded and the backward reaches the discriminator's weights only."""
         with torch.autocast(device_type=self.dev.type, enabled=self.amp):
             if fake_scores is None:
-                scores = self.disc(torch.cat([ref, fake], 0)).float()
+                scores = full(self.disc(torch.cat([ref, fake], 0)))
                 real_scores, fake_scores = scores[: ref.shape[0]], scores[ref.shape[0]:]
                 inputs = None
             else:
-                real_scores = self.disc(ref).float()
+                real_scores = full(self.disc(ref))
                 inputs = list(self.disc.parameters())
         d_loss = lsgan_d_loss(real_scores, fake_scores)
         self.optim_d.zero_grad(set_to_none=True)
@@ -429,7 +435,8 @@ class Trainer:
         if self.day_prefetch is not None:  # the next step's frames load while this step computes
             after = (self.step + 1, self.epoch, batch_size)
             self.day_pending = (after, self.day_prefetch.submit(self._day_images, *after))
-        return self.day_net(images.to(self.dev))[0].float()
+        dtype = next(self.day_net.parameters()).dtype  # float32 (float64 in the double-precision step test)
+        return full(self.day_net(images.to(self.dev, dtype))[0])
 
     def _day_images(self, step: int, epoch: int, batch_size: int) -> torch.Tensor:
         """The daytime frames (B, 3, H, W) of ``step`` (``reference_batch``), flipped as in ``epoch``."""
