@@ -11,6 +11,7 @@ predictions, the condition groups results are pooled by, and the aggregation. Na
 
 from __future__ import annotations
 
+import functools
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -58,9 +59,9 @@ def protocol_dir() -> Path:
     env = os.environ.get(PROTOCOL_DIR_ENV)
     if env:
         return Path(env)
-    from importlib.resources import files
+    import nightbench.splits as shipped  # a plain package folder (importlib.resources costs eval ~7 ms of imports)
 
-    return Path(str(files("nightbench.splits") / "protocols"))
+    return Path(shipped.__file__).parent / "protocols"
 
 
 def default_depth_bins(min_depth: float, max_depth: float) -> list[float]:
@@ -356,13 +357,23 @@ def available_protocols(directory: str | Path | None = None) -> dict[str, Protoc
     directory = Path(directory) if directory is not None else protocol_dir()
     if not directory.is_dir():
         raise NightbenchError(f"protocol directory does not exist (set ${PROTOCOL_DIR_ENV})", directory)
+    files = sorted(directory.glob("*.yaml")) + sorted(directory.glob("*.yml"))
+    listing = tuple((str(p), st.st_mtime_ns, st.st_size) for p, st in ((p, p.stat()) for p in files))
+    return dict(_protocols_of_listing(listing))
+
+
+@functools.lru_cache(maxsize=8)
+def _protocols_of_listing(listing: tuple[tuple[str, int, int], ...]) -> tuple[tuple[str, Protocol], ...]:
+    """The protocols of the files (path, mtime, size) of a directory listing, keyed by versioned name and sorted:
+    parsed once per process for a listing (``eval --protocol A --protocol B`` resolves each name against the same
+    files); a file that changes changes the listing."""
     found: dict[str, Protocol] = {}
-    for p in sorted(directory.glob("*.yaml")) + sorted(directory.glob("*.yml")):
-        proto = load_protocol_file(p)
+    for path, _, _ in listing:
+        proto = load_protocol_file(path)
         if proto.id in found:
-            raise NightbenchError(f"protocol {proto.id} is defined twice", p)
+            raise NightbenchError(f"protocol {proto.id} is defined twice", path)
         found[proto.id] = proto
-    return dict(sorted(found.items()))
+    return tuple(sorted(found.items()))
 
 
 def load_protocol(spec: str | Path, directory: str | Path | None = None) -> Protocol:

@@ -19,7 +19,9 @@ from support.eval_data import make_nightbench, make_rnw_nuscenes, sparse_gt, wri
 from nightbench.datasets.gtpack import SparseGT, pack_name, read_pack
 from nightbench.errors import NightbenchError
 from nightbench.metrics.eval_run import run_eval, run_eval_many
+from nightbench.metrics.evaluate import frame_rules, scoring_of
 from nightbench.metrics.pack import pack_dataset
+from nightbench.protocols import load_protocol
 
 PROTOCOLS = ["rnw-nuscenes@1", "md4all-nuscenes@2", "md4all-nuscenes-metric@2", "steps-nuscenes@1"]
 
@@ -80,7 +82,13 @@ def test_scores_are_identical_with_and_without_the_pack(packed, workers):
 
 
 def test_several_protocols_in_one_pass_equal_separate_runs(packed):
+    """Each protocol's results equal its own run; protocols whose frame rules are equal (rnw-nuscenes@1 and
+    steps-nuscenes@1 differ only in how stacked rows are paired) are scored once in the pass."""
     tmp, ids, _ = packed
+    protos = [load_protocol(p) for p in PROTOCOLS]
+    scoring = scoring_of(protos, "depth", None, None)
+    assert [p.id for p in scoring.protocols] == PROTOCOLS[:3] and scoring.slots == (0, 1, 2, 0)
+    assert frame_rules(protos[1]) != frame_rules(protos[2])  # median-scaled and metric md4all differ
     together = run_eval_many(tmp / "ds", PROTOCOLS, pred=tmp / "pred", out_dir=tmp / "all", progress=False)
     assert [r.out_dir.name for r in together] == [p.replace("@", "_v") for p in PROTOCOLS]
     for proto, res in zip(PROTOCOLS, together):

@@ -48,7 +48,7 @@ def test_eval_uses_the_stored_luminance_and_it_equals_a_full_decode(datasets, pr
     def no_decode(*args, **kw):
         raise AssertionError("eval decoded a test image although the build stored its luminance")
 
-    monkeypatch.setattr(evaluate, "luminance_of_file", no_decode)
+    monkeypatch.setattr(evaluate, "decode_grey", no_decode)
     run_eval(ds.root, protocol, pred=pred, out_dir=tmp_path / "out", progress=False)
     with open(tmp_path / "out" / "per_image.csv") as f:
         scored = {r["id"]: float(r["mean_luminance"]) for r in csv.DictReader(f)}

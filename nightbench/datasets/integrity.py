@@ -10,7 +10,6 @@ part of a manifest: a marker records the output path, which differs between two 
 from __future__ import annotations
 
 import functools
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -102,6 +101,8 @@ def hash_files(root: Path, rels: list[str], workers: int = 1, progress: bool = T
     if workers <= 1:
         hashes = list(bar(map(fn, rels)))
     else:
+        from concurrent.futures import ProcessPoolExecutor  # here: eval, which imports this module, never needs it
+
         with ProcessPoolExecutor(max_workers=workers) as pool:
             hashes = list(bar(pool.map(fn, rels, chunksize=max(1, min(64, len(rels) // (4 * workers) or 1)))))
     return dict(zip(rels, hashes))

@@ -84,18 +84,20 @@ def luminance_of_file(path: str | Path, crop: tuple[int, int, int, int], gt_shap
                       reduced: bool = True) -> float:
     """Eval's fallback for datasets without stored values: decode the file to greyscale (at 1/4 size when
     ``reduced``: tests check that its darkness bins match a full decode) and average over the crop."""
-    return mean_luminance(_decode_grey(path, reduced), crop, gt_shape)
+    return mean_luminance(decode_grey(path, reduced), crop, gt_shape)
 
 
 def luminance_of_file_crops(path: str | Path, crops: list[tuple[int, int, int, int]], gt_shape: tuple[int, int]
                             ) -> dict[str, float]:
     """{crop key: :func:`luminance_of_file`} for several crops from one decode (what ``nightbench pack`` stores
     for a dataset made elsewhere: exactly the values eval's fallback would compute)."""
-    grey = _decode_grey(path, True)
+    grey = decode_grey(path)
     return {crop_key(c): mean_luminance(grey, c, gt_shape) for c in crops}
 
 
-def _decode_grey(path: str | Path, reduced: bool) -> np.ndarray:
+def decode_grey(path: str | Path, reduced: bool = True) -> np.ndarray:
+    """The greyscale (h, w) uint8 image that eval's fallback averages (at 1/``REDUCED_FACTOR`` size when
+    ``reduced``); one-line errors for a missing or damaged file."""
     import cv2
 
     from nightbench.io.images import read_image_strict

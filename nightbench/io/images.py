@@ -35,10 +35,12 @@ _STDERR_LOCK = threading.Lock()
 def structure_problem(data: bytes) -> str | None:
     """Why ``data`` is not a complete JPEG or PNG file, or None when it looks complete."""
     if data.startswith(b"\xff\xd8"):
-        sos = data.rfind(b"\xff\xda")
-        if sos < 0:
+        if data.find(b"\xff\xda") < 0:
             return "JPEG without image data (no start-of-scan marker)"
-        if data.rfind(b"\xff\xd9") < sos:
+        # the last EOI lies after the last SOS: searched from the end and forward from the EOI, so a baseline
+        # JPEG's scan data (the whole file after its header) is not read backwards for its one SOS
+        eoi = data.rfind(b"\xff\xd9")
+        if eoi < 0 or data.find(b"\xff\xda", eoi) >= 0:
             return "JPEG data ends early (no end-of-image marker after the last scan): truncated file"
         return None
     if data.startswith(PNG_SIGNATURE):

@@ -169,6 +169,16 @@ def plain(parameters: Mapping[str, Any]) -> dict[str, Any]:
 
 
 # --- the lock -------------------------------------------------------------------------------------------------
+def host_name() -> str:
+    """This machine's host name (``socket.gethostname()``'s value; from ``os.uname`` where there is one, so that a
+    command taking a lock does not import socket)."""
+    if hasattr(os, "uname"):
+        return os.uname().nodename
+    import socket
+
+    return socket.gethostname()
+
+
 class DirLock:
     """The lock file of an output folder, held by one process at a time: created with ``O_EXCL`` and holding the
     writer's ``{"pid", "host"}``. A lock whose pid no longer runs on this host is taken over (a killed writer left
@@ -181,9 +191,7 @@ class DirLock:
         self.held = False
 
     def acquire(self) -> None:
-        import socket  # here: a command that takes no lock does not pay for importing it
-
-        me = {"pid": os.getpid(), "host": socket.gethostname()}
+        me = {"pid": os.getpid(), "host": host_name()}
         for _ in range(2):
             try:
                 fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)

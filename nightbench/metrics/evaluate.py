@@ -11,7 +11,7 @@ of workers.
 from __future__ import annotations
 
 import functools
-from concurrent.futures import ThreadPoolExecutor
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,8 +22,9 @@ from nightbench.datasets.dataset import Dataset, read_gt_bytes
 from nightbench.datasets.gtpack import GtPack, SparseGT, check_current, pack_name, read_pack, sparse_from_npy_bytes
 from nightbench.datasets.integrity import diff_manifests, recorded_manifest
 from nightbench.datasets.layouts import data_files
-from nightbench.datasets.luminance import crop_key, luminance_of_file
+from nightbench.datasets.luminance import crop_key, decode_grey, mean_luminance
 from nightbench.errors import NightbenchError
+from nightbench.io.background import Background
 from nightbench.io.hashing import manifest_hash, sha256_bytes, sha256_file
 from nightbench.metrics.align import align
 from nightbench.metrics.core import METRIC_NAMES, images_metrics
@@ -88,12 +89,38 @@ class FrameTask:
 
 @dataclass(frozen=True)
 class Scoring:
-    """What every frame of a pass shares: the protocols, the prediction type and scale, and the pack's path."""
+    """What every frame of a pass shares: the protocols scored (one of each set whose frame rules are equal), for
+    each protocol asked for the index of the one scored for it (``slots``), the prediction type and scale, and the
+    pack's path."""
 
     protocols: tuple[Protocol, ...]
+    slots: tuple[int, ...]
     pred_type: str
     pred_scale: float | None
     pack: str | None
+
+
+# Fields of a protocol's scoring rules that act after the frames are scored (aggregation, groups, darkness bins) or
+# on the whole pass (the pairing of stacked rows, already done): protocols equal in every other field score every
+# frame to the same ImageResult (e.g. rnw-nuscenes@1 and steps-nuscenes@1).
+PASS_RULES = ("name", "base_name", "version", "dataset_kind", "pred_order", "aggregation", "condition_groups",
+              "luminance_bins")
+
+
+def frame_rules(protocol: Protocol) -> str:
+    """The rules that decide a frame's ImageResult under ``protocol``, as canonical JSON (equal strings: equal
+    results)."""
+    rules = {k: v for k, v in protocol.scoring_rules().items() if k not in PASS_RULES}
+    return json.dumps(rules, sort_keys=True)
+
+
+def scoring_of(protocols: list[Protocol], pred_type: str, pred_scale: float | None, pack: str | None) -> Scoring:
+    """The Scoring of a pass: each distinct set of frame rules scored once."""
+    rules = [frame_rules(p) for p in protocols]
+    first = {r: k for k, r in reversed(list(enumerate(rules)))}
+    scored = sorted(set(first.values()))
+    return Scoring(tuple(protocols[k] for k in scored), tuple(scored.index(first[r]) for r in rules), pred_type,
+                   pred_scale, pack)
 
 
 _PACKS: dict[str, GtPack] = {}  # the pass's pack, read once per process (forked workers inherit it)
@@ -116,8 +143,10 @@ def score_frames(chunk: list[FrameTask], scoring: Scoring) -> list[list[ImageRes
     """Score a chunk of frames (a worker's task when ``workers > 1``): each frame's GT and prediction are loaded
     once, aligned under each protocol and dropped (memory stays bounded by one frame's maps); the metrics of the
     chunk's images under one protocol are then computed in one vectorized pass
-    (:func:`nightbench.metrics.core.images_metrics`: the same numbers as image by image). Returns, per frame, one
-    result per protocol."""
+    (:func:`nightbench.metrics.core.images_metrics`: the same numbers as image by image). The test images of frames
+    without a stored luminance are decoded meanwhile on a thread (once per frame, whatever the protocols). Returns,
+    per frame, one result per protocol asked for."""
+    greys = Background(_decode_greys, [t for t in chunk if not t.luminance])
     aligned, meta = [], []
     for task in chunk:
         gt, gt_sha = _gt_of(task, scoring.pack)
@@ -127,13 +156,21 @@ def score_frames(chunk: list[FrameTask], scoring: Scoring) -> list[list[ImageRes
         aligned.append([align(gt, pred, p, task.id, scoring.pred_type, gt_path=task.gt_path,
                               pred_path=task.entry.path, pred_scale=scale, shared=shared) for p in scoring.protocols])
         meta.append((gt.shape, gt_sha, sha))
-    per_protocol = [_results(chunk, meta, [a[k] for a in aligned], protocol)
+    decoded = greys.result()
+    per_protocol = [_results(chunk, meta, [a[k] for a in aligned], protocol, decoded)
                     for k, protocol in enumerate(scoring.protocols)]
-    return [list(results) for results in zip(*per_protocol)]
+    return [[results[k] for k in scoring.slots] for results in zip(*per_protocol)]
 
 
-def _results(chunk: list[FrameTask], meta: list[tuple], aligned: list, protocol: Protocol) -> list[ImageResult]:
-    """The ImageResults of a chunk under one protocol from its aligned pixels (None: no valid GT pixel)."""
+def _decode_greys(tasks: list[FrameTask]) -> dict[str, np.ndarray]:
+    """{frame id: the greyscale test image eval's luminance fallback averages} of each task."""
+    return {t.id: decode_grey(t.image_path) for t in tasks}
+
+
+def _results(chunk: list[FrameTask], meta: list[tuple], aligned: list, protocol: Protocol,
+             greys: dict[str, np.ndarray]) -> list[ImageResult]:
+    """The ImageResults of a chunk under one protocol from its aligned pixels (None: no valid GT pixel) and the
+    decoded test images of frames without a stored luminance."""
     edges = np.asarray(protocol.depth_bins)
     scored = [a for a in aligned if a is not None]
     metrics = iter(images_metrics([a.gt for a in scored], [a.pred for a in scored],
@@ -142,8 +179,9 @@ def _results(chunk: list[FrameTask], meta: list[tuple], aligned: list, protocol:
     for task, (shape, gt_sha, sha), a in zip(chunk, meta, aligned):
         crop = a.crop if a is not None else protocol.crop_box(shape[1], shape[0], task.gt_path)
         lum = task.luminance.get(crop_key(crop))
-        if lum is None:  # a dataset without the builder's (or the pack's) stored value: decode the image
-            lum = luminance_of_file(task.image_path, crop, shape)
+        if lum is None:  # a dataset without the builder's (or the pack's) stored value for this crop
+            grey = greys[task.id] if task.id in greys else decode_grey(task.image_path)
+            lum = mean_luminance(grey, crop, shape)
         if a is None:
             out.append(ImageResult(task.id, None, 0, None, lum, pred_sha256=sha, gt_sha256=gt_sha,
                                    condition=task.condition))
@@ -213,10 +251,9 @@ def _run(fn, tasks: list, workers: int, bar, stacked: Path | None) -> tuple[list
         return done
 
     if workers <= 1:  # the stacked file is hashed on a thread meanwhile (hashlib and file reads release the GIL)
-        with ThreadPoolExecutor(max_workers=1) as hasher:
-            digest = None if stacked is None else hasher.submit(sha256_file, stacked)
-            done = collect(map(fn, chunks))
-            return done, None if digest is None else digest.result()
+        digest = None if stacked is None else Background(sha256_file, stacked)
+        done = collect(map(fn, chunks))
+        return done, None if digest is None else digest.result()
     from concurrent.futures import ProcessPoolExecutor  # here: a one-worker run does not import multiprocessing
 
     with ProcessPoolExecutor(max_workers=workers) as pool:
@@ -257,7 +294,7 @@ def evaluate(dataset: Dataset, split: str, pred_path: str | Path, protocol: Prot
         raise NightbenchError(f"the protocols pair the rows of a stacked array differently ({', '.join(orders)}): "
                               "give --pred-order, or an ids file beside the array", pset.entries[0].path)
     found = find_pack(dataset, split, pack)
-    scoring = Scoring(tuple(protocols), pred_type, pred_scale, None if found is None else str(found.path))
+    scoring = scoring_of(protocols, pred_type, pred_scale, None if found is None else str(found.path))
     if found is not None:
         _PACKS.clear()
         _PACKS[str(found.path)] = found  # forked workers inherit it
