@@ -308,8 +308,9 @@ def test_gt_size_not_matching_the_protocol_crop(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
-def test_error_in_a_worker_process_is_reported_the_same(env):
-    set_pred(env, "f002", pred_with(np.nan, 2))
-    with pytest.raises(NightbenchError, match=r"prediction for 'f002' has 2 NaN"):
+@pytest.mark.parametrize("frame", ["f001", "f002"])  # with 2 workers: a pool process's chunk, this process's
+def test_error_in_a_worker_process_is_reported_the_same(env, frame):
+    set_pred(env, frame, pred_with(np.nan, 2))
+    with pytest.raises(NightbenchError, match=rf"prediction for '{frame}' has 2 NaN"):
         run_eval(env / "ds", "rnw-nuscenes", pred=env / "pred", out_dir=env / "o2", workers=2, progress=False)
     assert not (env / "o2").exists()

@@ -62,7 +62,7 @@ def test_pack_holds_the_nonzero_gt_and_is_byte_identical_when_made_again(packed)
     assert path.read_bytes() == first
 
 
-@pytest.mark.parametrize("workers", [1, 2])
+@pytest.mark.parametrize("workers", [1, 2, 3])  # 3: this process and two pool processes share the chunks
 def test_scores_are_identical_with_and_without_the_pack(packed, workers):
     tmp, ids, _ = packed
     files = run_eval_many(tmp / "ds", PROTOCOLS, pred=tmp / "pred", out_dir=tmp / "files", progress=False,

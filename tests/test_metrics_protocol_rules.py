@@ -8,7 +8,7 @@ import pytest
 from support.eval_data import custom_protocol
 
 from nightbench.errors import NightbenchError
-from nightbench.metrics.align import align
+from nightbench.metrics.align import align, median
 from nightbench.metrics.core import compute_metrics
 from nightbench.protocols import load_protocol
 
@@ -67,6 +67,18 @@ def test_median_scale_uses_valid_pixels_only():
     a = align(gt, pred, RNW_NS, "x")
     assert a.scale == pytest.approx(4.0)                         # median(2,4,6) / median(1,1,3)
     assert a.pred.tolist() == pytest.approx([4.0, 4.0, 12.0])
+
+
+def test_median_rules_are_numpys_and_torchs():
+    """``mean_of_middle`` is np.median's value bit for bit (float32 and float64, odd and even counts, ties); ``lower``
+    is torch.median's lower middle value."""
+    rng = np.random.default_rng(0)
+    for k in range(4000):
+        n = int(rng.integers(1, 50))
+        values = (rng.uniform(0, 100, n) * rng.choice([1e-4, 1.0, 1e5])).astype(np.float32 if k % 2 else np.float64)
+        values = np.round(values, 1).astype(values.dtype) if k % 5 == 0 else values
+        assert median(values, "mean_of_middle") == float(np.median(values)), values
+        assert median(values, "lower") == float(np.sort(values)[(n - 1) // 2])
 
 
 def test_k_times_gt_scores_zero_under_median_scaling():

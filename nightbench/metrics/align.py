@@ -196,10 +196,16 @@ def sample_prediction(pred: np.ndarray, rows: np.ndarray, cols: np.ndarray, widt
 def median(values: np.ndarray, rule: str) -> float:
     """The median of ``values`` (N,) by the protocol's rule: numpy's (the mean of the two middle values for an even
     count, computed in the array's dtype) or torch's (``lower``: the lower of the two)."""
-    if rule == "lower":
-        k = (values.size - 1) // 2
+    n = values.size
+    if rule == "lower" or n % 2:
+        k = (n - 1) // 2
         return float(np.partition(values, k)[k])
-    return float(np.median(values))
+    # np.median's value without its overhead (~4x slower on a few thousand values): the two middle values' mean in
+    # the array's dtype (their float64 sum is exact and halving commutes with rounding); pinned against np.median
+    k = n // 2
+    part = np.partition(values, [k - 1, k])
+    middle = (float(part[k - 1]) + float(part[k])) / 2
+    return float(values.dtype.type(middle))
 
 
 @dataclass(frozen=True)

@@ -54,8 +54,8 @@ def _group_metrics(terms: dict[str, np.ndarray], labels: np.ndarray, n_bins: int
     if keep is not None:
         labels = labels[keep]
     counts = np.bincount(labels, minlength=n_bins).astype(np.int64)
-    totals = {k: np.bincount(labels, weights=(v if keep is None else v[keep]).astype(np.float64), minlength=n_bins)
-              for k, v in terms.items()}
+    totals = {k: np.bincount(labels, weights=(v if keep is None else v[keep]).astype(np.float64, copy=False),
+                             minlength=n_bins) for k, v in terms.items()}
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = {k: totals[k] / counts for k in terms}
         out = {

@@ -237,30 +237,36 @@ CHUNK = 16  # frames per task: the metrics of a chunk are one vectorized pass pe
 
 def _run(fn, tasks: list, workers: int, bar, stacked: Path | None) -> tuple[list, str | None]:
     """(fn over chunks of the tasks, flattened to one item per task in order; the SHA-256 of the stacked predictions
-    file when ``stacked``), hashed beside the frames (one worker: on a thread; with workers: a pool task queued first),
-    so no serial hashing follows the scoring. ``bar``: a progress bar over the tasks."""
+    file when ``stacked``). The stacked file is hashed on a thread beside the scoring (hashlib and file reads release
+    the GIL), so no serial hashing follows it. With ``workers`` > 1 this process is one of the workers: it scores
+    every ``workers``-th chunk itself while ``workers`` - 1 pool processes score the others (one process forked
+    less, half the results never pickled). ``bar``: a progress bar over the tasks."""
     size = max(1, min(CHUNK, len(tasks) // (4 * workers))) if workers > 1 else CHUNK
     chunks = [tasks[i:i + size] for i in range(0, len(tasks), size)]
 
-    def collect(parts) -> list:
-        done = []
-        for part in parts:
-            done += part
-            bar.update(len(part))
-        bar.close()
-        return done
+    def scored(chunk: list) -> list:
+        part = fn(chunk)
+        bar.update(len(part))
+        return part
 
-    if workers <= 1:  # the stacked file is hashed on a thread meanwhile (hashlib and file reads release the GIL)
+    if workers <= 1:
         digest = None if stacked is None else Background(sha256_file, stacked)
-        done = collect(map(fn, chunks))
+        done = [item for chunk in chunks for item in scored(chunk)]
+        bar.close()
         return done, None if digest is None else digest.result()
     from concurrent.futures import ProcessPoolExecutor  # here: a one-worker run does not import multiprocessing
 
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with ProcessPoolExecutor(max_workers=workers - 1) as pool:
         try:
-            digest = None if stacked is None else pool.submit(sha256_file, stacked)
-            done = collect(pool.map(fn, chunks))
-            return done, None if digest is None else digest.result()
+            # submitting forks the pool's processes, before this process starts any thread of its own
+            theirs = {i: pool.submit(fn, c) for i, c in enumerate(chunks) if i % workers}
+            digest = None if stacked is None else Background(sha256_file, stacked)
+            parts = {i: scored(c) for i, c in enumerate(chunks) if i % workers == 0}
+            for i, future in theirs.items():
+                parts[i] = future.result()
+                bar.update(len(parts[i]))
+            bar.close()
+            return [item for i in range(len(chunks)) for item in parts[i]], None if digest is None else digest.result()
         except BaseException:
             pool.shutdown(wait=True, cancel_futures=True)
             raise
