@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from nightbench.cli.main import cli
-from support.eval_data import make_nightbench, sparse_gt, write_preds
+from support.eval_data import make_nightbench, make_rnw_nuscenes, sparse_gt, write_preds
 
 from nightbench.errors import NightbenchError
 from nightbench.metrics.eval_run import run_eval
@@ -46,8 +46,8 @@ def _f64(value, count):
     return p
 
 
-def pred_with(value, count=2):
-    p = np.full((12, 16), 5.0, np.float32)
+def pred_with(value, count=2, shape=(12, 16)):
+    p = np.full(shape, 5.0, np.float32)
     p.flat[:count] = value
     return p
 
@@ -314,3 +314,31 @@ def test_error_in_a_worker_process_is_reported_the_same(env, frame):
     with pytest.raises(NightbenchError, match=rf"prediction for '{frame}' has 2 NaN"):
         run_eval(env / "ds", "rnw-nuscenes", pred=env / "pred", out_dir=env / "o2", workers=2, progress=False)
     assert not (env / "o2").exists()
+
+
+def test_an_error_waits_for_the_image_decodes_running_beside_it(tmp_path, monkeypatch):
+    """A dataset without stored luminance has its test images decoded on a thread while the frames are scored; the
+    decoder captures file descriptor 2 while it runs, so an error found meanwhile is raised only once the decodes
+    have ended (else its message went into the capture and the interpreter could exit inside the decoder)."""
+    import threading
+    import time
+
+    from nightbench.metrics import evaluate
+
+    ids, _ = make_rnw_nuscenes(tmp_path / "rnw", n=3, h=96, w=192)
+    write_preds(tmp_path / "pred", ids, [np.full((48, 96), 10.0, np.float32), pred_with(np.nan, 1, (48, 96)),
+                                         np.full((48, 96), 10.0, np.float32)])
+    decoding, real = threading.Event(), evaluate.decode_grey
+    ended: list[str] = []
+
+    def slow_decode(path, *args):
+        decoding.set()
+        time.sleep(0.2)
+        ended.append(str(path))
+        return real(path, *args)
+
+    monkeypatch.setattr(evaluate, "decode_grey", slow_decode)
+    with pytest.raises(NightbenchError, match=r"prediction for '.*00001' has 1 NaN"):
+        run_eval(tmp_path / "rnw", "rnw-nuscenes", pred=tmp_path / "pred", split="night_test",
+                 out_dir=tmp_path / "o", progress=False)
+    assert decoding.is_set() and len(ended) == 3  # every decode of the chunk ended before the error left eval

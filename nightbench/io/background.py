@@ -27,6 +27,12 @@ class Background(Generic[T]):
         except BaseException as exc:  # handed to the caller by result()
             self._error = exc
 
+    def join(self) -> None:
+        """Wait for the call to end, keeping what it returned or raised; callers that are about to raise an error of
+        their own call this first, so that no thread is still inside a C library (a decoder that has taken over
+        file descriptor 2, say) when the error is printed and the interpreter exits."""
+        self._thread.join()
+
     def result(self) -> T:
         self._thread.join()
         if self._error is not None:

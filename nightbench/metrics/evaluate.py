@@ -148,14 +148,19 @@ def score_frames(chunk: list[FrameTask], scoring: Scoring) -> list[list[ImageRes
     per frame, one result per protocol asked for."""
     greys = Background(_decode_greys, [t for t in chunk if not t.luminance])
     aligned, meta = [], []
-    for task in chunk:
-        gt, gt_sha = _gt_of(task, scoring.pack)
-        pred, sha = load_entry(task.entry)
-        scale = None if task.entry.path.suffix.lower() == ".png" else scoring.pred_scale
-        shared: dict = {}  # what the protocols have in common for this frame is computed once
-        aligned.append([align(gt, pred, p, task.id, scoring.pred_type, gt_path=task.gt_path,
-                              pred_path=task.entry.path, pred_scale=scale, shared=shared) for p in scoring.protocols])
-        meta.append((gt.shape, gt_sha, sha))
+    try:
+        for task in chunk:
+            gt, gt_sha = _gt_of(task, scoring.pack)
+            pred, sha = load_entry(task.entry)
+            scale = None if task.entry.path.suffix.lower() == ".png" else scoring.pred_scale
+            shared: dict = {}  # what the protocols have in common for this frame is computed once
+            aligned.append([align(gt, pred, p, task.id, scoring.pred_type, gt_path=task.gt_path,
+                                  pred_path=task.entry.path, pred_scale=scale, shared=shared)
+                            for p in scoring.protocols])
+            meta.append((gt.shape, gt_sha, sha))
+    except BaseException:
+        greys.join()  # the decoder captures file descriptor 2 while it runs: the error is printed after it
+        raise
     decoded = greys.result()
     per_protocol = [_results(chunk, meta, [a[k] for a in aligned], protocol, decoded)
                     for k, protocol in enumerate(scoring.protocols)]
@@ -251,11 +256,16 @@ def _run(fn, tasks: list, workers: int, bar, stacked: Path | None) -> tuple[list
 
     if workers <= 1:
         digest = None if stacked is None else Background(sha256_file, stacked)
-        done = [item for chunk in chunks for item in scored(chunk)]
+        try:
+            done = [item for chunk in chunks for item in scored(chunk)]
+        except BaseException:
+            _join(digest)
+            raise
         bar.close()
         return done, None if digest is None else digest.result()
     from concurrent.futures import ProcessPoolExecutor  # here: a one-worker run does not import multiprocessing
 
+    digest = None
     with ProcessPoolExecutor(max_workers=workers - 1) as pool:
         try:
             # submitting forks the pool's processes, before this process starts any thread of its own
@@ -269,7 +279,14 @@ def _run(fn, tasks: list, workers: int, bar, stacked: Path | None) -> tuple[list
             return [item for i in range(len(chunks)) for item in parts[i]], None if digest is None else digest.result()
         except BaseException:
             pool.shutdown(wait=True, cancel_futures=True)
+            _join(digest)
             raise
+
+
+def _join(call: Background | None) -> None:
+    """Wait for a background call (if any) before an error leaves the pass."""
+    if call is not None:
+        call.join()
 
 
 def evaluate(dataset: Dataset, split: str, pred_path: str | Path, protocol: Protocol | list[Protocol],
