@@ -44,3 +44,6 @@ def test_missing_file_and_other_stderr_output_passes_through(tmp_path, capfd):
         os.write(2, b"a message from another library\n")
     assert bytes(said) == b"a message from another library\n"
     assert "a message from another library" in capfd.readouterr().err
+    with _stderr_captured():  # a progress bar redrawn meanwhile comes out as written, complaints left out
+        os.write(2, b"\reval  10%\rCorrupt JPEG data: 3 extraneous bytes\n\reval  20%")
+    assert capfd.readouterr().err == "\reval  10%\r\reval  20%"

@@ -89,6 +89,7 @@ def _stderr_captured() -> Iterator[bytearray]:
             os.close(saved)
             tmp.seek(0)
             said.extend(tmp.read())
-            rest = b"\n".join(ln for ln in bytes(said).splitlines() if not ln.startswith(DECODER_COMPLAINTS))
-            if rest.strip():
-                os.write(2, rest + b"\n")
+            # the rest as it was written, line endings kept (a progress bar redrawn with \r stays one line)
+            rest = b"".join(ln for ln in bytes(said).splitlines(keepends=True) if not ln.startswith(DECODER_COMPLAINTS))
+            if rest:
+                os.write(2, rest)
