@@ -358,17 +358,18 @@ def available_protocols(directory: str | Path | None = None) -> dict[str, Protoc
     if not directory.is_dir():
         raise NightbenchError(f"protocol directory does not exist (set ${PROTOCOL_DIR_ENV})", directory)
     files = sorted(directory.glob("*.yaml")) + sorted(directory.glob("*.yml"))
-    listing = tuple((str(p), st.st_mtime_ns, st.st_size) for p, st in ((p, p.stat()) for p in files))
+    listing = tuple((str(p), st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+                    for p, st in ((p, p.stat()) for p in files))
     return dict(_protocols_of_listing(listing))
 
 
 @functools.lru_cache(maxsize=8)
-def _protocols_of_listing(listing: tuple[tuple[str, int, int], ...]) -> tuple[tuple[str, Protocol], ...]:
-    """The protocols of the files (path, mtime, size) of a directory listing, keyed by versioned name and sorted:
-    parsed once per process for a listing (``eval --protocol A --protocol B`` resolves each name against the same
-    files); a file that changes changes the listing."""
+def _protocols_of_listing(listing: tuple[tuple[str, int, int, int, int], ...]) -> tuple[tuple[str, Protocol], ...]:
+    """The protocols of the files (path, inode, size, mtime, ctime) of a directory listing, keyed by versioned name
+    and sorted: parsed once per process for a listing (``eval --protocol A --protocol B`` resolves each name against
+    the same files); a file that is written or replaced changes the listing."""
     found: dict[str, Protocol] = {}
-    for path, _, _ in listing:
+    for path, *_ in listing:
         proto = load_protocol_file(path)
         if proto.id in found:
             raise NightbenchError(f"protocol {proto.id} is defined twice", path)

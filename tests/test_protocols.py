@@ -93,6 +93,10 @@ def test_lookup_with_and_without_version_and_unknown(tmp_path):
     (d / "c.yaml").write_text(yaml.safe_dump(src))
     with pytest.raises(NightbenchError, match="rnw-robotcar@1 is defined twice"):
         available_protocols(d)
+    # the files are parsed once per listing: a file rewritten in place (same size) is read again
+    (d / "c.yaml").unlink()
+    (d / "b.yaml").write_text(yaml.safe_dump({**src, "version": 2, "max_depth": 20.0}))
+    assert load_protocol("rnw-robotcar@2", d).max_depth == 20.0
 
 
 def test_user_protocol_file_and_validation(tmp_path):
