@@ -60,3 +60,7 @@ def eval_cmd(dataset_dir, pred, model, protocols, split, out_dir, workers, pred_
     for k, results in enumerate(every):
         click.echo(("\n" if k else "") + format_results(results))
         click.echo(f"\nwrote {results.path} and {PER_IMAGE_NAME}")
+    if every[0].data["gt_source"]["kind"] == "files" and not no_pack:
+        click.echo(f"note: no GT pack for this split, so every GT map was read and hashed; `nightbench pack "
+                   f"{dataset_dir}` (or --out PACK_DIR, then eval --pack PACK_DIR) writes one once for faster evals",
+                   err=True)

@@ -139,6 +139,10 @@ def test_cli_scores_several_protocols_and_refuses_pack_with_no_pack(packed):
     assert out.exit_code == 0, out.output
     assert sorted(p.name for p in (tmp / "two").iterdir()) == ["md4all-nuscenes_v2", "rnw-nuscenes_v1"]
     assert out.output.count("wrote ") == 2 and "by condition group:" in out.output
+    assert "note: no GT pack for this split" in out.output  # the dataset has none yet: the way to one is named
+    pack_dataset(tmp / "ds", progress=False)
+    packed_run = CliRunner().invoke(cli, [*args, "--protocol", "rnw-nuscenes", "--out", str(tmp / "one")])
+    assert packed_run.exit_code == 0 and "no GT pack" not in packed_run.output
     bad = CliRunner().invoke(cli, [*args, "--protocol", "rnw-nuscenes", "--pack", str(tmp), "--no-pack"])
     assert bad.exit_code == 2 and "give --pack or --no-pack, not both" in bad.output
 
