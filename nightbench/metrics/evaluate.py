@@ -117,10 +117,13 @@ def frame_rules(protocol: Protocol) -> str:
 def scoring_of(protocols: list[Protocol], pred_type: str, pred_scale: float | None, pack: str | None) -> Scoring:
     """The Scoring of a pass: each distinct set of frame rules scored once."""
     rules = [frame_rules(p) for p in protocols]
-    first = {r: k for k, r in reversed(list(enumerate(rules)))}
-    scored = sorted(set(first.values()))
-    return Scoring(tuple(protocols[k] for k in scored), tuple(scored.index(first[r]) for r in rules), pred_type,
-                   pred_scale, pack)
+    slot_of: dict[str, int] = {}  # frame rules -> index of the protocol scored for them (the first with them)
+    scored = []
+    for p, r in zip(protocols, rules):
+        if r not in slot_of:
+            slot_of[r] = len(scored)
+            scored.append(p)
+    return Scoring(tuple(scored), tuple(slot_of[r] for r in rules), pred_type, pred_scale, pack)
 
 
 _PACKS: dict[str, GtPack] = {}  # the pass's pack, read once per process (forked workers inherit it)
@@ -146,7 +149,8 @@ def score_frames(chunk: list[FrameTask], scoring: Scoring) -> list[list[ImageRes
     (:func:`nightbench.metrics.core.images_metrics`: the same numbers as image by image). The test images of frames
     without a stored luminance are decoded meanwhile on a thread (once per frame, whatever the protocols). Returns,
     per frame, one result per protocol asked for."""
-    greys = Background(_decode_greys, [t for t in chunk if not t.luminance])
+    undecoded = [t for t in chunk if not t.luminance]
+    greys = Background(_decode_greys, undecoded) if undecoded else None  # no thread where nothing is decoded
     aligned, meta = [], []
     try:
         for task in chunk:
@@ -159,9 +163,9 @@ def score_frames(chunk: list[FrameTask], scoring: Scoring) -> list[list[ImageRes
                             for p in scoring.protocols])
             meta.append((gt.shape, gt_sha, sha))
     except BaseException:
-        greys.join()  # the decoder captures file descriptor 2 while it runs: the error is printed after it
+        _join(greys)  # the decoder captures file descriptor 2 while it runs: the error is printed after it
         raise
-    decoded = greys.result()
+    decoded = {} if greys is None else greys.result()
     per_protocol = [_results(chunk, meta, [a[k] for a in aligned], protocol, decoded)
                     for k, protocol in enumerate(scoring.protocols)]
     return [[results[k] for k in scoring.slots] for results in zip(*per_protocol)]
