@@ -38,6 +38,22 @@ from nightbench.train.recipes import resolve
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
+OUTPUT_NAMES = ("output", "d/dx", "d/dweight", "d/dbias")
+
+
+def _same_function(plain64: list[torch.Tensor], fast64: list[torch.Tensor], plain: list[torch.Tensor],
+                   fast: list[torch.Tensor]) -> None:
+    """A reformulation's (output, d/dx, d/dweight, d/dbias) against the plain form's: equal to float64 rounding in
+    float64 (the same function), and in float32 no farther from the float64 evaluation than twice the plain form's
+    error (+1e-7)."""
+    for a, b in zip(plain64, fast64):
+        torch.testing.assert_close(b, a, rtol=1e-10, atol=1e-10)
+    for name, p, f, t in zip(OUTPUT_NAMES, plain, fast, plain64):
+        err_plain = float((p.double() - t).norm() / t.norm())
+        err_fast = float((f.double() - t).norm() / t.norm())
+        assert err_fast <= 2 * err_plain + 1e-7, (name, err_fast, err_plain)
+
+
 def _upconv_outputs(m: UpConv, x: torch.Tensor, g: torch.Tensor, subpixel: bool) -> list[torch.Tensor]:
     """(output, d/dx, d/dweight, d/dbias) of ``m`` at ``x`` for the output gradient ``g``."""
     m.subpixel = subpixel
@@ -58,14 +74,9 @@ def test_subpixel_upconv_is_upsample_then_convolve(cin, cout, h, w, phase, monke
     m64 = UpConv(cin, cout).double()
     m64.load_state_dict(m.state_dict())
     truth = _upconv_outputs(m64, x.double(), g.double(), subpixel=False)
-    sub64 = _upconv_outputs(m64, x.double(), g.double(), subpixel=True)
-    for a, b in zip(truth, sub64):  # the same function: equal to float64 rounding
-        torch.testing.assert_close(b, a, rtol=1e-10, atol=1e-10)
     plain, sub = _upconv_outputs(m, x, g, subpixel=False), _upconv_outputs(m, x, g, subpixel=True)
-    for name, p, s, t in zip(("output", "d/dx", "d/dweight", "d/dbias"), plain, sub, truth):
-        err_plain = float((p.double() - t).norm() / t.norm())
-        err_sub = float((s.double() - t).norm() / t.norm())
-        assert err_sub <= 2 * err_plain + 1e-7, (name, err_sub, err_plain)
+    _same_function(truth, _upconv_outputs(m64, x.double(), g.double(), subpixel=True), plain, sub)
+    for name, p, s in zip(OUTPUT_NAMES, plain, sub):
         assert float((s - p).norm() / p.norm()) < 1e-5, name
 
 
@@ -87,14 +98,9 @@ def test_tap_sum_head_is_the_direct_convolution(cin, h, w, monkeypatch):
 
     m64 = DispHead(cin).double()
     m64.load_state_dict(m.state_dict())
-    truth = outputs(m64, x.double(), g.double(), tap_sum=False)
-    for a, b in zip(truth, outputs(m64, x.double(), g.double(), tap_sum=True)):
-        torch.testing.assert_close(b, a, rtol=1e-10, atol=1e-10)
-    direct, taps = outputs(m, x, g, tap_sum=False), outputs(m, x, g, tap_sum=True)
-    for name, d, s, t in zip(("output", "d/dx", "d/dweight", "d/dbias"), direct, taps, truth):
-        err_direct = float((d.double() - t).norm() / t.norm())
-        err_taps = float((s.double() - t).norm() / t.norm())
-        assert err_taps <= 2 * err_direct + 1e-7, (name, err_taps, err_direct)
+    _same_function(outputs(m64, x.double(), g.double(), tap_sum=False),
+                   outputs(m64, x.double(), g.double(), tap_sum=True),
+                   outputs(m, x, g, tap_sum=False), outputs(m, x, g, tap_sum=True))
 
 
 def test_tap_sum_head_skips_small_maps():
